@@ -1,0 +1,152 @@
+"""Computed-torque position + internal-force control in object space (MODEL.md section 5, paper eq. 11-13).
+
+    u = pdd_d + Kd (pd_d - pd) + Kp (p_d - p)
+
+1. zdd from [A; P] zdd = [-Adot zd; u]  (the ideal constraint, no Baumgarte term);
+2. tau and the model's contact forces from [[S, A^T], [0, C^T]] [tau; lam] = [M^ zdd + h^; f_d],
+
+with M^, h^ the controller's (estimated) model and f_int = C^T lam the internal forces. Step 2 is square:
+nz + n_int = nq + nc. Multiplying it by the task velocity map gives the paper's D tau = U^ u + b^.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._jit import kernel
+from ..contact import constraints, internal_force_map
+from ..dynamics import solve_inplace
+from ..kinematics import mass_and_bias
+from ..model import Model
+from ..trajectory import TaskTrajectory
+from .base import Measurement
+
+
+@kernel
+def computed_torque(model, z, zd, u, f_d, tau, lam, zdd):
+    """The computed-torque law of the model ``model`` at state (z, zd).
+
+    Args:
+        model: the controller's model.
+        z, zd: (nz,) measured state.
+        u: (n_task,) commanded task acceleration [m/s^2, rad/s^2].
+        f_d: (n_int,) desired internal forces [N].
+        tau: (nq,) output torques [N m]; lam: (nc,) output model contact forces [N, N m];
+        zdd: (nz,) output model accelerations.
+
+    Returns:
+        the smaller of the two solves' smallest pivots (0 = singular).
+    """
+    nz = model.nz
+    nc = model.nc
+    nq = model.nq
+    n_int = model.n_int
+    g = np.empty(nc)
+    A = np.empty((nc, nz))
+    adzd = np.empty(nc)
+    constraints(model, z, zd, g, A, adzd)
+    K1 = np.empty((nz, nz))
+    for r in range(nc):
+        for j in range(nz):
+            K1[r, j] = A[r, j]
+        zdd[r] = -adzd[r]
+    for r in range(model.n_task):
+        for j in range(nz):
+            K1[nc + r, j] = model.task_P[r, j]
+        zdd[nc + r] = u[r]
+    piv1 = solve_inplace(K1, zdd)
+    M = np.empty((nz, nz))
+    hv = np.empty(nz)
+    mass_and_bias(model, z, zd, M, hv)
+    Cmap = np.empty((n_int, nc))
+    internal_force_map(model, z, A, Cmap)
+    n2 = nq + nc
+    K2 = np.zeros((n2, n2))
+    rhs = np.empty(n2)
+    for i in range(nz):
+        if i < nq:
+            K2[i, i] = 1.0
+        for r in range(nc):
+            K2[i, nq + r] = A[r, i]
+        acc = hv[i]
+        for j in range(nz):
+            acc += M[i, j] * zdd[j]
+        rhs[i] = acc
+    for m in range(n_int):
+        for r in range(nc):
+            K2[nz + m, nq + r] = Cmap[m, r]
+        rhs[nz + m] = f_d[m]
+    piv2 = solve_inplace(K2, rhs)
+    for i in range(nq):
+        tau[i] = rhs[i]
+    for r in range(nc):
+        lam[r] = rhs[nq + r]
+    return min(piv1, piv2)
+
+
+@dataclass(frozen=True)
+class ComputedTorque:
+    """Computed-torque controller on the estimated model.
+
+    Attributes:
+        model: the controller's (estimated) model.
+        trajectory: desired task motion.
+        kp, kd: (n_task,) gains [1/s^2], [1/s].
+        f_d: (n_int,) desired internal forces [N].
+    """
+
+    model: Model
+    trajectory: TaskTrajectory
+    kp: np.ndarray
+    kd: np.ndarray
+    f_d: np.ndarray
+    uses_force_sensor: bool = False
+
+    def init(self) -> None:
+        return None
+
+    def command(self, meas: Measurement) -> np.ndarray:
+        """Commanded task acceleration u at the measurement (paper eq. 12)."""
+        P = self.model.task_P
+        p_d, pd_d, pdd_d = self.trajectory.evaluate(meas.t)
+        return pdd_d + self.kd * (pd_d - P @ meas.zd) + self.kp * (p_d - P @ meas.z)
+
+    def step(self, state: Any, meas: Measurement) -> tuple[np.ndarray, Any, dict[str, Any]]:
+        m = self.model
+        u = self.command(meas)
+        tau = np.empty(m.nq)
+        lam = np.empty(m.nc)
+        zdd = np.empty(m.nz)
+        piv = computed_torque(m, meas.z, meas.zd, u, self.f_d, tau, lam, zdd)
+        return tau, state, {"u": u, "lam_model": lam, "pivot": piv}
+
+
+@dataclass(frozen=True)
+class ZeroTorque:
+    """No actuation (passive runs)."""
+
+    nq: int
+    uses_force_sensor: bool = False
+
+    def init(self) -> None:
+        return None
+
+    def step(self, state: Any, meas: Measurement) -> tuple[np.ndarray, Any, dict[str, Any]]:
+        return np.zeros(self.nq), state, {}
+
+
+@dataclass(frozen=True)
+class TorqueReplay:
+    """Open-loop replay of a torque history tau[k] (K, nq) [N m], held on [k dt_ctrl, (k+1) dt_ctrl)."""
+
+    tau: np.ndarray
+    uses_force_sensor: bool = False
+
+    def init(self) -> None:
+        return None
+
+    def step(self, state: Any, meas: Measurement) -> tuple[np.ndarray, Any, dict[str, Any]]:
+        return np.array(self.tau[meas.k], dtype=float), state, {}

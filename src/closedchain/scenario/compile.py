@@ -1,0 +1,372 @@
+"""Compile a validated :class:`Scenario` into a :class:`System`: plant model, the controller's model,
+initial state, desired trajectory and run settings. All invariants are checked here, once."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..contact import constraints, grasp_points, internal_force_map
+from ..integrator import project_state
+from ..kinematics import arm_conditioning
+from ..model import INT_F12, INT_LINKAGE, INT_NONE, ROLLING, WELD, Model, build_task_matrix, task_names, with_inertial_scale
+from ..trajectory import TaskTrajectory
+from .load import ScenarioError
+from .schema import Scenario
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Run settings of the simulation loop.
+
+    Attributes:
+        duration: simulated time [s]; h: plant step [s]; dt_ctrl: control interval [s].
+        project: project onto the constraint manifold after every control interval.
+        on_event: "continue" or "stop".
+        residual_tol: constraint residual counted as drift [m]; singular_tol: arm conditioning limit [-].
+    """
+
+    duration: float
+    h: float
+    dt_ctrl: float
+    project: bool = False
+    on_event: str = "continue"
+    residual_tol: float = 1e-6
+    singular_tol: float = 1e-3
+
+    @property
+    def steps_per_ctrl(self) -> int:
+        return int(round(self.dt_ctrl / self.h))
+
+    @property
+    def n_ctrl(self) -> int:
+        return int(round(self.duration / self.dt_ctrl))
+
+    @property
+    def n_steps(self) -> int:
+        return self.n_ctrl * self.steps_per_ctrl
+
+
+@dataclass(frozen=True)
+class System:
+    """Everything a run needs, built once from a scenario.
+
+    Attributes:
+        scenario: the validated scenario it came from.
+        model: the plant's model; est_model: the controller's model (same structure, its own parameters).
+        z0, zd0: (nz,) initial state; p0: (n_task,) initial task coordinates.
+        trajectory: desired task motion; settings: run settings.
+        kp, kd: (n_task,) gains [1/s^2], [1/s]; f_d: (n_int,) desired internal forces [N].
+    """
+
+    scenario: Scenario
+    model: Model
+    est_model: Model
+    z0: np.ndarray
+    zd0: np.ndarray
+    p0: np.ndarray
+    trajectory: TaskTrajectory
+    settings: SimSettings
+    kp: np.ndarray
+    kd: np.ndarray
+    f_d: np.ndarray
+
+    @property
+    def task_names(self) -> list[str]:
+        return task_names(self.model)
+
+
+def _rot(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+def _u(a: float) -> np.ndarray:
+    return np.array([math.cos(a), math.sin(a)])
+
+
+def _v(a: float) -> np.ndarray:
+    return np.array([-math.sin(a), math.cos(a)])
+
+
+def _plant_model(sc: Scenario) -> Model:
+    arms = sc.arms
+    n_arms = len(arms)
+    arm_nl = np.array([len(a.links) for a in arms], dtype=np.int64)
+    arm_q0 = np.concatenate([[0], np.cumsum(arm_nl)[:-1]]).astype(np.int64)
+    links = [lk for a in arms for lk in a.links]
+    nq = len(links)
+    grasp_type = np.array([ROLLING if a.grasp.type == "rolling_palm" else WELD for a in arms], dtype=np.int64)
+    rows = np.where(grasp_type == ROLLING, 2, 3)
+    grasp_row0 = np.concatenate([[0], np.cumsum(rows)[:-1]]).astype(np.int64)
+    nc = int(rows.sum())
+    if nc < 3:
+        raise ScenarioError(
+            "arms: one rolling palm cannot hold the object (it constrains 2 of the object's 3 degrees of freedom); "
+            "use two or more palms, or a weld"
+        )
+    obj = sc.object
+    if obj.inertia is not None:
+        inertia = obj.inertia
+    elif obj.shape == "disc":
+        inertia = 0.5 * obj.mass * obj.radius**2
+    else:
+        inertia = obj.mass * (obj.size[0] ** 2 + obj.size[1] ** 2) / 12.0
+    radius = obj.radius if obj.shape == "disc" else 0.0
+    palm_sigma = np.zeros(n_arms)
+    palm_c = np.zeros(n_arms)
+    weld_r = np.zeros((n_arms, 2))
+    weld_beta = np.zeros(n_arms)
+    weld_tip = np.zeros((n_arms, 2))
+    for i, arm in enumerate(arms):
+        gr = arm.grasp
+        if gr.type == "rolling_palm":
+            palm_sigma[i] = gr.palm_side
+            palm_c[i] = gr.d0 - radius * gr.palm_side * (gr.phi0 - obj.psi)
+        else:
+            weld_r[i] = gr.point
+            weld_beta[i] = gr.angle
+            weld_tip[i] = gr.tip if gr.tip is not None else (arm.links[-1].length, 0.0)
+    g = sc.gravity
+    direction = math.radians(g.direction)
+    return Model(
+        n_arms=n_arms,
+        nq=nq,
+        nz=nq + 3,
+        nc=nc,
+        n_task=nq + 3 - nc,
+        n_int=nc - 3,
+        arm_q0=arm_q0,
+        arm_nl=arm_nl,
+        arm_base=np.array([a.base for a in arms], dtype=float),
+        arm_base_angle=np.array([a.base_angle for a in arms], dtype=float),
+        link_len=np.array([lk.length for lk in links]),
+        link_mass=np.array([lk.mass for lk in links]),
+        link_com=np.array([[lk.length / 2 if lk.com is None else lk.com, lk.com_lateral] for lk in links]),
+        link_inertia=np.array([lk.mass * lk.length**2 / 12 if lk.inertia is None else lk.inertia for lk in links]),
+        joint_damping=np.array([lk.damping for lk in links]),
+        obj_mass=float(obj.mass),
+        obj_inertia=float(inertia),
+        obj_radius=float(radius),
+        gravity=g.magnitude * np.array([math.cos(direction), math.sin(direction)]),
+        grasp_type=grasp_type,
+        grasp_row0=grasp_row0,
+        palm_sigma=palm_sigma,
+        palm_c=palm_c,
+        weld_r=weld_r,
+        weld_beta=weld_beta,
+        weld_tip=weld_tip,
+        mu=float(sc.contact.mu),
+        baumgarte=float(sc.simulation.baumgarte),
+        task_P=build_task_matrix(arm_nl, grasp_type),
+        int_mode=INT_NONE,
+        int_probe=np.zeros((0, 2), dtype=np.int64),
+    )
+
+
+def _initial_task(sc: Scenario) -> np.ndarray:
+    p0 = [sc.object.x, sc.object.y, sc.object.psi]
+    for arm in sc.arms:
+        if arm.grasp.type == "rolling_palm":
+            p0.append(arm.grasp.phi0)
+        p0.extend(arm.posture)
+    return np.array(p0, dtype=float)
+
+
+def _arm_ik(sc: Scenario, model: Model, i: int) -> np.ndarray:
+    """Closed-form start pose of arm i: posture joints given, the last three joints from 2-link IK + palm angle."""
+    arm = sc.arms[i]
+    obj = sc.object
+    nl = len(arm.links)
+    lengths = [lk.length for lk in arm.links]
+    O = np.array([obj.x, obj.y])
+    gr = arm.grasp
+    if gr.type == "rolling_palm":
+        phi = gr.phi0
+        wrist = O - model.obj_radius * gr.palm_side * _v(phi) - gr.d0 * _u(phi)
+    else:
+        phi = obj.psi + gr.angle
+        tip = O + _rot(obj.psi) @ np.array(gr.point)
+        local = model.weld_tip[i]
+        wrist = tip - local[0] * _u(phi) - local[1] * _v(phi)
+    q = list(arm.posture)
+    ang = arm.base_angle + sum(q)
+    pos = np.array(arm.base, dtype=float)
+    for k in range(nl - 3):
+        pos = pos + lengths[k] * _u(arm.base_angle + sum(q[: k + 1]))
+    l1, l2 = lengths[nl - 3], lengths[nl - 2]
+    r = wrist - pos
+    dist = float(np.hypot(*r))
+    cos_b = (dist**2 - l1**2 - l2**2) / (2 * l1 * l2)
+    if abs(cos_b) > 1.0:
+        raise ScenarioError(
+            f"arms[{i}]: the start pose is out of reach: its wrist must be at ({wrist[0]:.4f}, {wrist[1]:.4f}) m, "
+            f"{dist:.4f} m from joint {nl - 2}, but links {nl - 2} and {nl - 1} reach only "
+            f"{abs(l1 - l2):.4f} ... {l1 + l2:.4f} m; change object.x/object.y, the grasp, the base or the links"
+        )
+    q_b = arm.elbow * math.acos(cos_b)
+    if abs(math.sin(q_b)) < 1e-6:
+        raise ScenarioError(
+            f"arms[{i}]: the start pose is singular (links {nl - 2} and {nl - 1} are stretched straight or folded); "
+            "move the object or the base so that the elbow bends"
+        )
+    q_a = math.atan2(r[1], r[0]) - ang - math.atan2(l2 * math.sin(q_b), l1 + l2 * math.cos(q_b))
+    q_a = math.atan2(math.sin(q_a), math.cos(q_a))
+    q_last = phi - (ang + q_a + q_b)  # not wrapped: the joint sum must equal the palm angle exactly
+    return np.array([*q, q_a, q_b, q_last])
+
+
+def _constraint_jacobian(model: Model, z0: np.ndarray) -> np.ndarray:
+    nz, nc = model.nz, model.nc
+    g = np.empty(nc)
+    A = np.empty((nc, nz))
+    ad = np.empty(nc)
+    constraints(model, z0, np.zeros(nz), g, A, ad)
+    return A
+
+
+def _choose_internal_members(model: Model, z0: np.ndarray, A: np.ndarray) -> Model:
+    n = model.n_arms
+    if model.n_int == 0:
+        return model._replace(int_mode=INT_NONE, int_probe=np.zeros((0, 2), dtype=np.int64))
+    if n == 2 and model.n_int == 1:
+        return model._replace(int_mode=INT_F12, int_probe=np.array([[0, 1]], dtype=np.int64))
+    candidates = [(i, i + s) for s in range(1, n) for i in range(n - s)]
+    candidates += [(k, -1) for k in range(n) if model.grasp_type[k] == WELD]
+    chosen: list[tuple[int, int]] = []
+    for cand in candidates:
+        trial = model._replace(
+            int_mode=INT_LINKAGE, n_int=len(chosen) + 1, int_probe=np.array([*chosen, cand], dtype=np.int64)
+        )
+        C = np.empty((trial.n_int, model.nc))
+        try:
+            internal_force_map(trial, z0, A, C)
+        except Exception:  # a dependent member makes B^T B singular
+            continue
+        if np.all(np.isfinite(C)) and np.linalg.matrix_rank(C, tol=1e-8 * max(1.0, np.abs(C).max())) == trial.n_int:
+            chosen.append(cand)
+        if len(chosen) == model.n_int:
+            break
+    if len(chosen) < model.n_int:
+        raise ScenarioError("arms: the grasp points are degenerate (coincident or collinear); internal forces are undefined")
+    return model._replace(int_mode=INT_LINKAGE, int_probe=np.array(chosen, dtype=np.int64))
+
+
+def _vector(value, n: int, field: str, unit: str) -> np.ndarray:
+    if isinstance(value, list):
+        if len(value) != n:
+            raise ScenarioError(f"{field}: needs {n} value(s) [{unit}] (one per entry), got {len(value)}")
+        return np.array(value, dtype=float)
+    return np.full(n, float(value))
+
+
+def _trajectory(sc: Scenario, names: list[str], p0: np.ndarray) -> TaskTrajectory:
+    n = len(names)
+    tr = sc.trajectory
+    offset = p0.copy()
+    terms: list[list[tuple[float, float, float]]] = [[] for _ in range(n)]
+    minjerk = np.zeros((n, 3))
+    is_mj = np.zeros(n, dtype=bool)
+    if tr.type == "shm":
+        for k in (0, 1):
+            terms[k].append((tr.sign * tr.amplitude, tr.omega, 0.0))
+    elif tr.type == "general":
+        for key, motion in tr.coordinates.items():
+            if key not in names:
+                raise ScenarioError(f"trajectory.coordinates.{key}: unknown task coordinate; allowed: {', '.join(names)}")
+            k = names.index(key)
+            if motion.offset is not None:
+                offset[k] = motion.offset
+            terms[k] = [(s.amplitude, s.omega, s.phase) for s in motion.sines]
+            if motion.minjerk is not None:
+                is_mj[k] = True
+                minjerk[k] = (motion.minjerk.goal, motion.minjerk.t0, motion.minjerk.duration)
+    width = max(1, max(len(t) for t in terms))
+    sines = np.zeros((n, width, 3))
+    for k, t in enumerate(terms):
+        for j, term in enumerate(t):
+            sines[k, j] = term
+    return TaskTrajectory(offset, sines, minjerk, is_mj)
+
+
+def _estimated_model(sc: Scenario, model: Model) -> Model:
+    ctrl = sc.controller
+    est = with_inertial_scale(model, ctrl.est_scale)
+    e = ctrl.estimate
+    if e is None:
+        return est
+    updates = {}
+    if e.object_mass is not None:
+        updates["obj_mass"] = float(e.object_mass)
+    if e.object_inertia is not None:
+        updates["obj_inertia"] = float(e.object_inertia)
+    for field, target in (("link_mass", "link_mass"), ("link_inertia", "link_inertia"), ("joint_damping", "joint_damping")):
+        value = getattr(e, field)
+        if value is None:
+            continue
+        shape = [len(a.links) for a in sc.arms]
+        if [len(v) for v in value] != shape:
+            raise ScenarioError(f"controller.estimate.{field}: needs one list per arm with {shape} entries")
+        updates[target] = np.array([x for v in value for x in v], dtype=float)
+    return est._replace(**updates)
+
+
+def compile_scenario(sc: Scenario) -> System:
+    """Build the :class:`System` for a validated scenario; raise :class:`ScenarioError` on a bad set-up."""
+    model = _plant_model(sc)
+    names = task_names(model)
+    p0 = _initial_task(sc)
+    z0 = np.concatenate([_arm_ik(sc, model, i) for i in range(len(sc.arms))] + [[sc.object.x, sc.object.y, sc.object.psi]])
+    res = project_state(model, z0, np.zeros(model.nz), 20, 1e-14)
+    if res > 1e-10:
+        raise ScenarioError(f"the start pose does not close the chain (residual {res:.3g} m)")
+    A = _constraint_jacobian(model, z0)
+    model = _choose_internal_members(model, z0, A)
+    if model.int_mode == INT_F12:
+        g_pts = np.empty((2, 2))
+        grasp_points(model, z0, g_pts)
+        if np.hypot(*(g_pts[1] - g_pts[0])) < 1e-9:
+            raise ScenarioError("arms: the two contact points coincide; the squeeze direction e12 is undefined")
+    AP = np.vstack([A, model.task_P])
+    if np.linalg.cond(AP) > 1e10:
+        raise ScenarioError(
+            "arms: singular grasp at the start pose: the constraints and task coordinates do not fix the motion "
+            "(an arm is stretched or two grasps are redundant)"
+        )
+    for a in range(model.n_arms):
+        cond = arm_conditioning(model, z0, a)
+        if cond < sc.simulation.singular_tol:
+            raise ScenarioError(
+                f"arms[{a}]: singular at the start pose (conditioning {cond:.2e} < simulation.singular_tol)"
+            )
+    traj = _trajectory(sc, names, p0)
+    ctrl = sc.controller
+    kp = _vector(ctrl.kp, model.n_task, "controller.kp", "1/s^2")
+    kd = _vector(ctrl.kd, model.n_task, "controller.kd", "1/s")
+    f_d = _vector(ctrl.f_d, model.n_int, "controller.f_d", "N") if model.n_int else np.zeros(0)
+    sim = sc.simulation
+    if sim.start == "trajectory":
+        pd0 = traj.evaluate(0.0)[1]
+    elif sim.start == "rest":
+        pd0 = np.zeros(model.n_task)
+    else:
+        pd0 = _vector(sim.initial_task_velocity or [0.0], model.n_task, "simulation.initial_task_velocity", "m/s, rad/s")
+        if len(sim.initial_task_velocity) != model.n_task:
+            raise ScenarioError(
+                f"simulation.initial_task_velocity: needs {model.n_task} values ({', '.join(names)}), "
+                f"got {len(sim.initial_task_velocity)}"
+            )
+    zd0 = np.linalg.solve(AP, np.concatenate([np.zeros(model.nc), pd0]))
+    est = _estimated_model(sc, model)
+    settings = SimSettings(
+        duration=sim.duration,
+        h=sim.h,
+        dt_ctrl=sim.dt_ctrl,
+        project=sim.project,
+        on_event=sim.on_event,
+        residual_tol=sim.residual_tol,
+        singular_tol=sim.singular_tol,
+    )
+    return System(sc, model, est, z0, zd0, p0, traj, settings, kp, kd, f_d)

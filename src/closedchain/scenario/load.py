@@ -1,0 +1,167 @@
+"""Loading scenarios: built-in names or TOML files, ``extends``, ``--set`` overrides, clear errors."""
+
+from __future__ import annotations
+
+import copy
+import re
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from .schema import Scenario
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used: the message names the field and what is allowed."""
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in scenarios, sorted."""
+    folder = resources.files("closedchain") / "scenarios"
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def _builtin_text(name: str) -> str:
+    return (resources.files("closedchain") / "scenarios" / f"{name}.toml").read_text()
+
+
+def _parse_toml(text: str, origin: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{origin}: not valid TOML: {exc}") from None
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """Deep merge: tables merge key by key, every other value (lists included) replaces."""
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def raw_scenario(name_or_path: str | Path, _seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The scenario as a plain dict after resolving ``extends`` (no validation yet)."""
+    key = str(name_or_path)
+    if key in _seen:
+        raise ScenarioError(f"extends: circular chain {' -> '.join((*_seen, key))}")
+    path = Path(key)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ScenarioError(f"scenario file {key!r} does not exist")
+        data = _parse_toml(path.read_text(), key)
+    elif key in builtin_names():
+        data = _parse_toml(_builtin_text(key), f"built-in scenario {key!r}")
+    else:
+        raise ScenarioError(
+            f"unknown scenario {key!r}: give a .toml file or one of the built-ins: {', '.join(builtin_names())}"
+        )
+    parent = data.pop("extends", None)
+    if parent is not None:
+        if not isinstance(parent, str):
+            raise ScenarioError(f"{key}: extends must be a scenario name or file (a string)")
+        if not Path(parent).is_absolute() and path.is_file() and (path.parent / parent).is_file():
+            parent = str(path.parent / parent)
+        data = _merge(raw_scenario(parent, (*_seen, key)), data)
+    return data
+
+
+_INDEX = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\[(\d+)\]$")
+
+
+def _split_key(key: str) -> list[str | int]:
+    parts: list[str | int] = []
+    for piece in key.split("."):
+        m = _INDEX.match(piece)
+        if m:
+            parts.extend([m.group(1), int(m.group(2))])
+        elif piece.isdigit():
+            parts.append(int(piece))
+        elif piece:
+            parts.append(piece)
+        else:
+            raise ScenarioError(f"--set {key!r}: empty part in the key")
+    return parts
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``key=value`` overrides (dotted keys, list items as ``arms[1]`` or ``arms.1``; values in TOML syntax)."""
+    out = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise ScenarioError(f"--set {item!r}: expected key=value, e.g. controller.est_scale=0.5")
+        key, _, text = item.partition("=")
+        parts = _split_key(key.strip())
+        node: Any = out
+        for depth, part in enumerate(parts[:-1]):
+            nxt = parts[depth + 1]
+            if isinstance(part, int):
+                if not isinstance(node, list) or part >= len(node):
+                    raise ScenarioError(f"--set {key}: index {part} out of range")
+                node = node[part]
+            else:
+                if not isinstance(node, dict):
+                    raise ScenarioError(f"--set {key}: {part!r} is not a table")
+                node = node.setdefault(part, [] if isinstance(nxt, int) else {})
+        last = parts[-1]
+        if isinstance(last, int):
+            if not isinstance(node, list) or last >= len(node):
+                raise ScenarioError(f"--set {key}: index {last} out of range")
+            node[last] = _parse_value(text.strip())
+        else:
+            if not isinstance(node, dict):
+                raise ScenarioError(f"--set {key}: cannot set {last!r} inside a non-table")
+            node[last] = _parse_value(text.strip())
+    return out
+
+
+def _location(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("rolling_palm", "weld"):  # pydantic's tag of a discriminated union: not a user key
+            continue
+        else:
+            out += f".{part}" if out else str(part)
+    return out or "(top level)"
+
+
+def format_validation_error(exc: ValidationError, origin: str) -> str:
+    lines = [f"invalid scenario {origin}:"]
+    for err in exc.errors():
+        where = _location(err["loc"])
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown field (check the spelling; `closedchain show paper` lists the fields)"
+        elif "input" in err and err["type"] not in ("missing",) and not isinstance(err["input"], dict | list):
+            msg = f"{msg} (got {err['input']!r})"
+        lines.append(f"  {where}: {msg}")
+    return "\n".join(lines)
+
+
+def validate(data: dict[str, Any], origin: str = "") -> Scenario:
+    """Validate a scenario dict; raise :class:`ScenarioError` naming every bad field."""
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(format_validation_error(exc, origin or data.get("name", "scenario"))) from None
+
+
+def load_scenario(name_or_path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Load a built-in scenario by name or a TOML file, apply ``key=value`` overrides, and validate."""
+    data = apply_overrides(raw_scenario(name_or_path), list(overrides))
+    return validate(data, str(name_or_path))

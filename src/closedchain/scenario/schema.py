@@ -1,0 +1,234 @@
+"""The scenario schema: every field with its unit, default and allowed range.
+
+A scenario file is TOML; unknown keys and out-of-range values are errors that name the field. Lists
+count from 0 in field paths (``arms[1].links[0].mass``); outputs name arms and links from 1.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class Link(_Strict):
+    """One rigid link of a planar serial arm, with the revolute joint that drives it."""
+
+    length: PositiveFloat = Field(description="link length [m]")
+    mass: PositiveFloat = Field(description="link mass [kg]")
+    com: Finite | None = Field(None, description="centre of mass along the link from its joint [m]; default length/2")
+    com_lateral: Finite = Field(0.0, description="centre of mass offset to the link's left [m]")
+    inertia: PositiveFloat | None = Field(
+        None, description="rotational inertia about the centre of mass [kg m^2]; default mass*length^2/12 (uniform rod)"
+    )
+    damping: NonNegFloat = Field(0.0, description="viscous friction of the joint in the plant [N m s/rad]")
+
+
+class RollingGrasp(_Strict):
+    """The last link is a flat palm rolling without slip on the disc object (MODEL.md section 3)."""
+
+    type: Literal["rolling_palm"] = "rolling_palm"
+    palm_side: Literal[-1, 1] = Field(
+        description="palm side sigma: +1 the left-hand side of the last link (seen from its joint), -1 the right-hand side [-]"
+    )
+    phi0: Finite = Field(description="initial absolute palm angle (direction of the last link) [rad]")
+    d0: NonNegFloat = Field(description="initial contact point, distance from the last joint along the palm [m]")
+
+
+class WeldGrasp(_Strict):
+    """The last link is rigidly attached to the object (three constraints)."""
+
+    type: Literal["weld"] = "weld"
+    point: tuple[Finite, Finite] = Field(description="grasp point in the object frame [m]")
+    angle: Finite = Field(description="last link's absolute angle minus the object angle psi [rad]")
+    tip: tuple[Finite, Finite] | None = Field(
+        None, description="grasp point in the last link's frame (along, lateral) [m]; default (length, 0), the link tip"
+    )
+
+
+class Arm(_Strict):
+    """A planar serial arm of revolute joints ending in one grasp."""
+
+    base: tuple[Finite, Finite] = Field(description="base position [m]")
+    base_angle: Finite = Field(0.0, description="direction from which the first joint angle is measured [rad]")
+    elbow: Literal[-1, 1] = Field(
+        description="elbow branch for the start pose: sign of the middle one of the last three joint angles (q_2 of a 3-link arm) [-]"
+    )
+    posture: list[Finite] = Field(
+        default_factory=list,
+        description="initial angles of the leading joints that the grasp leaves free (arms with more joints than needed) [rad]",
+    )
+    links: list[Link] = Field(min_length=3, description="links from base to palm (at least 3)")
+    grasp: RollingGrasp | WeldGrasp = Field(discriminator="type", description="how the last link holds the object")
+
+
+class ObjectSpec(_Strict):
+    """The rigid object held by the arms."""
+
+    shape: Literal["disc", "box"] = Field("disc", description="disc (needed for rolling palms) or box")
+    mass: PositiveFloat = Field(description="object mass [kg]")
+    inertia: PositiveFloat | None = Field(
+        None, description="rotational inertia about the centre [kg m^2]; default from the shape (uniform)"
+    )
+    radius: PositiveFloat | None = Field(None, description="disc radius [m]")
+    size: tuple[PositiveFloat, PositiveFloat] | None = Field(None, description="box width and height [m]")
+    x: Finite = Field(0.0, description="initial centre x [m]")
+    y: Finite = Field(0.0, description="initial centre y [m]")
+    psi: Finite = Field(0.0, description="initial rotation, counter-clockwise [rad]")
+
+    @model_validator(mode="after")
+    def _shape_fields(self):
+        if self.shape == "disc" and self.radius is None:
+            raise ValueError("a disc needs `radius` [m] > 0")
+        if self.shape == "box" and self.size is None:
+            raise ValueError("a box needs `size` = [width, height] [m], both > 0")
+        return self
+
+
+class Gravity(_Strict):
+    magnitude: NonNegFloat = Field(9.81, description="gravitational acceleration [m/s^2]; 0 switches gravity off")
+    direction: Finite = Field(-90.0, description="direction of gravity from the +x axis [deg]; -90 points down (-y)")
+
+
+class Contact(_Strict):
+    mu: NonNegFloat = Field(0.1, description="Coulomb friction coefficient at rolling palms (checked, not enforced) [-]")
+
+
+class Simulation(_Strict):
+    duration: PositiveFloat = Field(2.0, description="simulated time [s]; a whole number of control intervals")
+    h: PositiveFloat = Field(1e-3, description="RK4 plant step [s]")
+    dt_ctrl: PositiveFloat = Field(1e-2, description="control interval, zero-order hold [s]; a whole number of plant steps")
+    baumgarte: NonNegFloat = Field(20.0, description="Baumgarte rate omega_b [1/s]; 0 switches stabilisation off")
+    project: bool = Field(False, description="project the state onto the constraint manifold after each control interval")
+    start: Literal["trajectory", "rest", "velocity"] = Field(
+        "trajectory",
+        description="initial task velocity: that of the desired trajectory, zero, or `initial_task_velocity`",
+    )
+    initial_task_velocity: list[Finite] = Field(
+        default_factory=list, description="initial task velocity p_dot(0) for start = 'velocity' [m/s, rad/s]"
+    )
+    on_event: Literal["continue", "stop"] = Field(
+        "continue", description="what a detected event (lost contact, NaN, drift, ...) does to the run"
+    )
+    residual_tol: PositiveFloat = Field(1e-6, description="constraint residual max |g| that counts as drift [m]")
+    singular_tol: PositiveFloat = Field(
+        1e-3, description="arm conditioning (Hadamard ratio of the wrist Jacobian) below which an arm counts as singular [-]"
+    )
+
+    @model_validator(mode="after")
+    def _grid(self):
+        ratio = self.dt_ctrl / self.h
+        if abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ValueError(f"dt_ctrl / h must be a whole number (got {ratio:.6g})")
+        k = self.duration / self.dt_ctrl
+        if abs(k - round(k)) > 1e-9 * max(k, 1.0):
+            raise ValueError(f"duration / dt_ctrl must be a whole number (got {k:.6g})")
+        return self
+
+
+class SineTerm(_Strict):
+    amplitude: Finite = Field(description="amplitude [m or rad]")
+    omega: NonNegFloat = Field(description="angular frequency [rad/s]")
+    phase: Finite = Field(0.0, description="phase [rad]")
+
+
+class MinJerk(_Strict):
+    goal: Finite = Field(description="final value [m or rad]")
+    t0: NonNegFloat = Field(0.0, description="start time of the move [s]")
+    duration: PositiveFloat = Field(description="duration of the move [s]")
+
+
+class CoordinateMotion(_Strict):
+    """Desired motion of one task coordinate: offset + sum of sines, or a minimum-jerk move from the start value."""
+
+    offset: Finite | None = Field(None, description="constant part [m or rad]; default the initial value")
+    sines: list[SineTerm] = Field(default_factory=list, description="sine terms added to the offset")
+    minjerk: MinJerk | None = Field(None, description="minimum-jerk point-to-point move (instead of sines)")
+
+    @model_validator(mode="after")
+    def _one_kind(self):
+        if self.minjerk is not None and self.sines:
+            raise ValueError("give either `sines` or `minjerk`, not both")
+        return self
+
+
+class Trajectory(_Strict):
+    """Desired task trajectory.
+
+    ``shm``: the paper's straight-line simple harmonic motion, x_d = x0 + sign A sin(w t) and the same in y
+    (MODEL.md section 6); every other task coordinate holds its initial value. ``general``: per task
+    coordinate (names as in the outputs: x, y, psi, phi_<arm>, q_<arm>_<joint>) a `CoordinateMotion`;
+    unnamed coordinates hold their initial value.
+    """
+
+    type: Literal["shm", "general", "hold"] = Field("shm", description="shm, general or hold (every coordinate constant)")
+    amplitude: Finite = Field(0.3, description="shm amplitude A [m]")
+    omega: NonNegFloat = Field(2 * math.pi, description="shm angular frequency [rad/s]")
+    sign: Literal[-1, 1] = Field(-1, description="shm sign: -1 starts down-left (the paper's form)")
+    coordinates: dict[str, CoordinateMotion] = Field(default_factory=dict, description="general: motion per coordinate")
+
+
+class EstimatedModel(_Strict):
+    """A full second set of inertial parameters for the controller (overrides est_scale where given)."""
+
+    object_mass: PositiveFloat | None = Field(None, description="estimated object mass [kg]")
+    object_inertia: PositiveFloat | None = Field(None, description="estimated object inertia [kg m^2]")
+    link_mass: list[list[PositiveFloat]] | None = Field(None, description="estimated link masses per arm [kg]")
+    link_inertia: list[list[PositiveFloat]] | None = Field(None, description="estimated link inertias per arm [kg m^2]")
+    joint_damping: list[list[NonNegFloat]] | None = Field(None, description="estimated joint friction per arm [N m s/rad]")
+
+
+class Controller(_Strict):
+    """Computed-torque position + internal-force control in object space (MODEL.md section 5)."""
+
+    type: Literal["computed_torque", "zero_torque"] = Field(
+        "computed_torque", description="computed_torque, or zero_torque (passive runs)"
+    )
+    kp: Finite | list[Finite] = Field(100.0, description="position gain per task coordinate [1/s^2]")
+    kd: Finite | list[Finite] = Field(20.0, description="velocity gain per task coordinate [1/s]")
+    est_scale: PositiveFloat = Field(1.0, description="factor on every inertial parameter of the controller's model [-]")
+    estimate: EstimatedModel | None = Field(None, description="explicit estimated parameters (instead of est_scale)")
+    f_d: Finite | list[Finite] = Field(
+        40.0, description="desired internal force(s) [N]: F12 for two palms, else one per internal-force member"
+    )
+
+
+class Scenario(_Strict):
+    """A whole closed-chain scenario."""
+
+    name: str = Field("custom", description="scenario name")
+    description: str = Field("", description="one line about the scenario")
+    simulation: Simulation = Field(default_factory=Simulation)
+    gravity: Gravity = Field(default_factory=Gravity)
+    contact: Contact = Field(default_factory=Contact)
+    object: ObjectSpec
+    arms: list[Arm] = Field(min_length=1, description="the arms, each holding the object")
+    controller: Controller = Field(default_factory=Controller)
+    trajectory: Trajectory = Field(default_factory=Trajectory)
+
+    @model_validator(mode="after")
+    def _grasps_fit_object(self):
+        for i, arm in enumerate(self.arms):
+            if arm.grasp.type == "rolling_palm":
+                if self.object.shape != "disc":
+                    raise ValueError(f"arms[{i}].grasp: a rolling palm needs object.shape = 'disc'")
+                if arm.grasp.d0 > arm.links[-1].length:
+                    raise ValueError(
+                        f"arms[{i}].grasp.d0 = {arm.grasp.d0} m lies off the palm: allowed 0 ... {arm.links[-1].length} m"
+                    )
+            free = len(arm.links) - 3
+            if len(arm.posture) != free:
+                raise ValueError(
+                    f"arms[{i}].posture needs {free} angle(s) [rad] for its {len(arm.links)} joints "
+                    f"(joints beyond the 3 the grasp uses), got {len(arm.posture)}"
+                )
+        return self

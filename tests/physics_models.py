@@ -1,0 +1,258 @@
+"""Hand-built :class:`~closedchain.model.Model` instances for the physics tests (no scenario files).
+
+* :func:`paper_model`: the paper system exactly as MODEL.md section 2 fixes it (two 3-R palms on a disc).
+* :func:`random_palm_pair_model`: the same structure (2 arms x 3 links, rolling palms, so the task-space
+  formulation applies) with every symmetry and zero broken: perturbed geometry and masses, lateral centre
+  of mass offsets, base angles, joint damping, tilted gravity.
+* :func:`random_general_model`: 2-3 arms of 3-5 links with mixed rolling and weld grasps, for Jacobian and
+  mass-matrix tests (its states need not satisfy the constraints).
+
+Every field is filled with the same Python/numpy types as the scenario compiler would (ints, float64 and
+int64 C-contiguous arrays), so all models share one set of numba specialisations.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from closedchain.model import GRASP_ROWS, INT_F12, INT_LINKAGE, ROLLING, WELD, Model, build_task_matrix
+from closedchain.model import with_inertial_scale
+from closedchain.taskspace import closed_form_z, task_velocity_map
+
+PAPER_ALPHA = np.deg2rad(2.25)
+"""Palm tilt alpha [rad] (MODEL.md section 2)."""
+PAPER_PHI0 = np.array([np.pi / 2 + PAPER_ALPHA, np.pi / 2 - PAPER_ALPHA])
+"""(2,) initial palm angles [rad]."""
+PAPER_P0 = np.array([0.0, 1.7033, 0.0, PAPER_PHI0[0], PAPER_PHI0[1]])
+"""(5,) initial task coordinates [x, y, psi, phi_1, phi_2] [m, rad]."""
+PAPER_ELBOW = (-1.0, 1.0)
+"""Signs of q_12 and q_22 (elbows outward)."""
+PAPER_Q0 = np.array([2.13770304, -1.48914534, 0.96150853, 1.00388961, 1.48914534, -0.96150853])
+"""(6,) initial joint angles as printed in MODEL.md section 2 (8 decimals) [rad]."""
+PAPER_PD0 = np.array([-0.6 * np.pi, -0.6 * np.pi, 0.0, 0.0, 0.0])
+"""(5,) initial task velocity on the trajectory, p_d'(0) = sgn A omega (1, 1, 0, 0, 0), A = 0.3 m, omega = 2 pi [m/s]."""
+
+
+def _model(
+    *,
+    arm_nl,
+    arm_base,
+    arm_base_angle,
+    link_len,
+    link_mass,
+    link_com,
+    link_inertia,
+    joint_damping,
+    obj_mass,
+    obj_inertia,
+    obj_radius,
+    gravity,
+    grasp_type,
+    palm_sigma,
+    palm_c,
+    weld_r,
+    weld_beta,
+    weld_tip,
+    mu,
+    baumgarte,
+    int_mode,
+    int_probe,
+) -> Model:
+    """Assemble a Model, deriving the sizes, index arrays and task matrix from the per-arm data."""
+    arm_nl = np.asarray(arm_nl, dtype=np.int64)
+    grasp_type = np.asarray(grasp_type, dtype=np.int64)
+    n_arms = len(arm_nl)
+    nq = int(arm_nl.sum())
+    rows = np.array([GRASP_ROWS[int(gt)] for gt in grasp_type], dtype=np.int64)
+    nc = int(rows.sum())
+    nz = nq + 3
+
+    def f64(x, shape):
+        return np.ascontiguousarray(np.asarray(x, dtype=np.float64).reshape(shape))
+
+    return Model(
+        n_arms=n_arms,
+        nq=nq,
+        nz=nz,
+        nc=nc,
+        n_task=nz - nc,
+        n_int=nc - 3,
+        arm_q0=np.concatenate([[0], np.cumsum(arm_nl)[:-1]]).astype(np.int64),
+        arm_nl=arm_nl,
+        arm_base=f64(arm_base, (n_arms, 2)),
+        arm_base_angle=f64(arm_base_angle, (n_arms,)),
+        link_len=f64(link_len, (nq,)),
+        link_mass=f64(link_mass, (nq,)),
+        link_com=f64(link_com, (nq, 2)),
+        link_inertia=f64(link_inertia, (nq,)),
+        joint_damping=f64(joint_damping, (nq,)),
+        obj_mass=float(obj_mass),
+        obj_inertia=float(obj_inertia),
+        obj_radius=float(obj_radius),
+        gravity=f64(gravity, (2,)),
+        grasp_type=grasp_type,
+        grasp_row0=np.concatenate([[0], np.cumsum(rows)[:-1]]).astype(np.int64),
+        palm_sigma=f64(palm_sigma, (n_arms,)),
+        palm_c=f64(palm_c, (n_arms,)),
+        weld_r=f64(weld_r, (n_arms, 2)),
+        weld_beta=f64(weld_beta, (n_arms,)),
+        weld_tip=f64(weld_tip, (n_arms, 2)),
+        mu=float(mu),
+        baumgarte=float(baumgarte),
+        task_P=np.ascontiguousarray(build_task_matrix(arm_nl, grasp_type), dtype=np.float64),
+        int_mode=int(int_mode),
+        int_probe=np.ascontiguousarray(np.asarray(int_probe, dtype=np.int64).reshape(nc - 3, 2)),
+    )
+
+
+def paper_model(est_scale: float = 1.0) -> Model:
+    """The paper system of MODEL.md section 2; ``est_scale`` multiplies every inertial parameter (0.5: estimate).
+
+    Uniform rods l = (1, 1, 0.5) m, m = (2, 1.5, 0.5) kg; bases at (-0.4, 0) and (0.4, 0); disc R = 0.15 m,
+    m_o = 0.3 kg, I_o = m_o R^2 / 2; palm sides sigma = (-1, +1); contacts at mid-palm (d0 = 0.25 m) at the
+    start pose; mu = 0.1; Baumgarte rate 20 1/s; gravity (0, -9.81) m/s^2; internal force F12.
+    """
+    length = np.array([1.0, 1.0, 0.5] * 2)
+    mass = np.array([2.0, 1.5, 0.5] * 2)
+    radius = 0.15
+    sigma = np.array([-1.0, 1.0])
+    d0 = 0.25
+    psi0 = 0.0
+    obj_mass = 0.3
+    true = _model(
+        arm_nl=[3, 3],
+        arm_base=[[-0.4, 0.0], [0.4, 0.0]],
+        arm_base_angle=[0.0, 0.0],
+        link_len=length,
+        link_mass=mass,
+        link_com=np.column_stack([length / 2, np.zeros(6)]),
+        link_inertia=mass * length**2 / 12,
+        joint_damping=np.zeros(6),
+        obj_mass=obj_mass,
+        obj_inertia=obj_mass * radius**2 / 2,
+        obj_radius=radius,
+        gravity=[0.0, -9.81],
+        grasp_type=[ROLLING, ROLLING],
+        palm_sigma=sigma,
+        palm_c=d0 - radius * sigma * (PAPER_PHI0 - psi0),
+        weld_r=np.zeros((2, 2)),
+        weld_beta=np.zeros(2),
+        weld_tip=np.zeros((2, 2)),
+        mu=0.1,
+        baumgarte=20.0,
+        int_mode=INT_F12,
+        int_probe=[[0, 1]],
+    )
+    return true if est_scale == 1.0 else with_inertial_scale(true, est_scale)
+
+
+def paper_initial_state(start_on_traj: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Initial (z, zd) of the paper scenario: z = Z(p0) (closed form), zd = T(p0) p_d'(0) or at rest.
+
+    Returns:
+        z (9,) [rad, m] and zd (9,) [rad/s, m/s].
+    """
+    model = paper_model()
+    z = closed_form_z(model, PAPER_P0, PAPER_ELBOW)
+    pd = PAPER_PD0 if start_on_traj else np.zeros(5)
+    return z, task_velocity_map(model, PAPER_P0, PAPER_ELBOW) @ pd
+
+
+def random_palm_pair_model(rng: np.random.Generator) -> Model:
+    """A two-arm, three-link, rolling-palm model like the paper's with every symmetry and zero broken.
+
+    Link lengths, masses, centres of mass (with lateral offsets), inertias and the bases are perturbed by
+    up to about 10 %; base angles up to 0.3 rad; joint damping 0.05-0.5 N m s/rad; gravity 9.81 m/s^2 tilted
+    up to 0.3 rad from -y. The paper's start pose PAPER_P0 stays reachable with the paper's elbow branch.
+    """
+    length = np.array([1.0, 1.0, 0.5] * 2) * rng.uniform(0.95, 1.05, 6)
+    mass = np.array([2.0, 1.5, 0.5] * 2) * rng.uniform(0.8, 1.2, 6)
+    com = np.column_stack([length * rng.uniform(0.35, 0.65, 6), rng.uniform(-0.08, 0.08, 6)])
+    radius = 0.15 * rng.uniform(0.9, 1.1)
+    obj_mass = 0.3 * rng.uniform(0.8, 1.2)
+    sigma = np.array([-1.0, 1.0])
+    tilt = rng.uniform(-0.3, 0.3)
+    return _model(
+        arm_nl=[3, 3],
+        arm_base=[[-0.4, 0.0], [0.4, 0.0]] + rng.uniform(-0.04, 0.04, (2, 2)),
+        arm_base_angle=rng.uniform(-0.3, 0.3, 2),
+        link_len=length,
+        link_mass=mass,
+        link_com=com,
+        link_inertia=mass * length**2 / 12 * rng.uniform(0.7, 1.3, 6),
+        joint_damping=rng.uniform(0.05, 0.5, 6),
+        obj_mass=obj_mass,
+        obj_inertia=obj_mass * radius**2 / 2 * rng.uniform(0.8, 1.2),
+        obj_radius=radius,
+        gravity=9.81 * np.array([np.sin(tilt), -np.cos(tilt)]),
+        grasp_type=[ROLLING, ROLLING],
+        palm_sigma=sigma,
+        palm_c=rng.uniform(0.2, 0.3, 2) - radius * sigma * PAPER_PHI0,
+        weld_r=np.zeros((2, 2)),
+        weld_beta=np.zeros(2),
+        weld_tip=np.zeros((2, 2)),
+        mu=0.1,
+        baumgarte=20.0,
+        int_mode=INT_F12,
+        int_probe=[[0, 1]],
+    )
+
+
+def random_general_model(rng: np.random.Generator) -> Model:
+    """2-3 arms of 3-5 links, mixed rolling and weld grasps, no zeros and no symmetry.
+
+    Links: lengths 0.3-1.2 m, masses 0.3-3 kg, centre of mass 20-80 % along and up to +-0.1 m lateral,
+    inertias 0.5-1.5 x m l^2 / 12. Bases anywhere in a 2 m square, base angles anywhere; damping
+    0.05-0.5 N m s/rad; gravity 9.81 m/s^2 in a random direction. At least one grasp of each kind.
+    Internal forces use the virtual linkage: a squeeze member for every pair of grasps (2 n_arms - 3 of
+    them, independent for 2 or 3 non-collinear grasp points) and a moment member per weld grasp, which
+    gives the n_int = nc - 3 members.
+    """
+    n_arms = int(rng.integers(2, 4))
+    arm_nl = rng.integers(3, 6, n_arms)
+    grasp_type = rng.integers(0, 2, n_arms)
+    if np.all(grasp_type == grasp_type[0]):
+        grasp_type[rng.integers(n_arms)] = 1 - grasp_type[0]
+    nq = int(arm_nl.sum())
+    length = rng.uniform(0.3, 1.2, nq)
+    mass = rng.uniform(0.3, 3.0, nq)
+    radius = rng.uniform(0.1, 0.3)
+    obj_mass = rng.uniform(0.2, 2.0)
+    weld = grasp_type == WELD
+    rolling = ~weld
+    pairs = [(i, j) for i in range(n_arms) for j in range(i + 1, n_arms)]
+    moments = [(k, -1) for k in range(n_arms) if weld[k]]
+    gravity_angle = rng.uniform(-np.pi, np.pi)
+    return _model(
+        arm_nl=arm_nl,
+        arm_base=rng.uniform(-1.0, 1.0, (n_arms, 2)),
+        arm_base_angle=rng.uniform(-np.pi, np.pi, n_arms),
+        link_len=length,
+        link_mass=mass,
+        link_com=np.column_stack([length * rng.uniform(0.2, 0.8, nq), rng.uniform(-0.1, 0.1, nq)]),
+        link_inertia=mass * length**2 / 12 * rng.uniform(0.5, 1.5, nq),
+        joint_damping=rng.uniform(0.05, 0.5, nq),
+        obj_mass=obj_mass,
+        obj_inertia=obj_mass * radius**2 / 2 * rng.uniform(0.5, 1.5),
+        obj_radius=radius,
+        gravity=9.81 * np.array([np.cos(gravity_angle), np.sin(gravity_angle)]),
+        grasp_type=grasp_type,
+        palm_sigma=np.where(rng.uniform(size=n_arms) < 0.5, -1.0, 1.0),  # unused by weld arms
+        palm_c=rng.uniform(0.1, 0.4, n_arms) * rolling,
+        weld_r=rng.uniform(-0.3, 0.3, (n_arms, 2)) * weld[:, None],
+        weld_beta=rng.uniform(-np.pi, np.pi, n_arms) * weld,
+        weld_tip=np.column_stack([rng.uniform(0.1, 0.5, n_arms), rng.uniform(-0.1, 0.1, n_arms)]) * weld[:, None],
+        mu=0.3,
+        baumgarte=20.0,
+        int_mode=INT_LINKAGE,
+        int_probe=pairs + moments,
+    )
+
+
+def random_state(rng: np.random.Generator, model: Model) -> tuple[np.ndarray, np.ndarray]:
+    """A random (z, zd): angles in (-pi, pi), object position in (-1, 1) m, velocities in (-2, 2) per second.
+
+    It does not satisfy the constraints; for Jacobian and mass-matrix tests only.
+    """
+    z = np.concatenate([rng.uniform(-np.pi, np.pi, model.nq), rng.uniform(-1.0, 1.0, 2), rng.uniform(-np.pi, np.pi, 1)])
+    return z, rng.uniform(-2.0, 2.0, model.nz)
