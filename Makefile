@@ -19,7 +19,7 @@ $(TEST_STAMP): pyproject.toml | $(BIN)/python
 	touch $@ $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/closedchain paper-table --out results
+	$(BIN)/closedchain table paper paper-half-model --out results
 
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q

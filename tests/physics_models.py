@@ -15,8 +15,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from closedchain.model import GRASP_ROWS, INT_F12, INT_LINKAGE, ROLLING, WELD, Model, build_task_matrix
-from closedchain.model import with_inertial_scale
+from closedchain.model import (
+    GRASP_ROWS,
+    INT_F12,
+    INT_LINKAGE,
+    ROLLING,
+    WELD,
+    Model,
+    build_task_matrix,
+    with_inertial_scale,
+)
 from closedchain.taskspace import closed_form_z, task_velocity_map
 
 PAPER_ALPHA = np.deg2rad(2.25)
@@ -30,7 +38,8 @@ PAPER_ELBOW = (-1.0, 1.0)
 PAPER_Q0 = np.array([2.13770304, -1.48914534, 0.96150853, 1.00388961, 1.48914534, -0.96150853])
 """(6,) initial joint angles as printed in MODEL.md section 2 (8 decimals) [rad]."""
 PAPER_PD0 = np.array([-0.6 * np.pi, -0.6 * np.pi, 0.0, 0.0, 0.0])
-"""(5,) initial task velocity on the trajectory, p_d'(0) = sgn A omega (1, 1, 0, 0, 0), A = 0.3 m, omega = 2 pi [m/s]."""
+"""(5,) initial task velocity on the trajectory [m/s, rad/s]: p_d'(0) = sgn A omega (1, 1, 0, 0, 0), sgn = -1,
+A = 0.3 m, omega = 2 pi rad/s (MODEL.md section 6)."""
 
 
 def _model(

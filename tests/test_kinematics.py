@@ -6,10 +6,11 @@
 * The mass matrix M (kinematics.mass_and_bias) is symmetric positive definite, and its arm blocks and bias
   equal an independent recursive Newton-Euler computation (closedchain.taskspace.rnea).
 
-Finite-difference tolerances: a central difference with step eps has truncation error
-eps^2 |f'''| / 6 and rounding error about 1e-16 |f| / eps. With eps = 1e-5 and |f|, |f'''| of a few
-units (positions of a few metres, the models' reach is below 8 m), both are below about 1e-10; the
-tolerances below are 1e-8 times the scale of the compared quantity, 100x above that.
+Finite differences use the fourth-order central stencil (-f(2h) + 8 f(h) - 8 f(-h) + f(-2h)) / 12h with
+h = 1e-4: truncation h^4 |f^(5)| / 30 ~ 3e-18 |f^(5)| and rounding ~1e-16 |f| / h = 1e-12 |f|. The
+functions are positions of a few metres (reach below 8 m) along paths with link rates up to ~10 rad/s,
+so |f^(5)| <~ 8 * 10^5 and both errors stay below ~1e-11 of the compared quantity's scale (observed:
+at most 1e-11). The tolerance, 1e-8 of that scale, leaves a factor of ~1000.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from physics_models import paper_initial_state, paper_model, random_general_mode
 from closedchain import contact, kinematics
 from closedchain.taskspace import arm_mass_bias, rnea
 
-EPS = 1e-5
+EPS = 1e-4
 """Finite-difference step [rad, m, or s along a velocity]."""
 FD_RTOL = 1e-8
 """Finite-difference tolerance relative to the compared quantity's scale (see the module docstring)."""
@@ -77,6 +78,11 @@ def _constraints(model, z, zd):
     return g, A, adzd
 
 
+def _derivative(fn):
+    """d/dt fn(t) at t = 0 by the fourth-order central stencil with step EPS."""
+    return (-fn(2 * EPS) + 8 * fn(EPS) - 8 * fn(-EPS) + fn(-2 * EPS)) / (12 * EPS)
+
+
 def _close(actual, expected, rtol, scale=None):
     """|actual - expected|_max <= rtol * scale, scale defaulting to max(1, |expected|_max)."""
     actual, expected = np.asarray(actual), np.asarray(expected)
@@ -93,11 +99,8 @@ def test_point_jacobian_matches_finite_differences(model, z, zd):
         q0, nl = int(model.arm_q0[a]), int(model.arm_nl[a])
         for k in range(nl):
             s, w = rng.uniform(-0.5, 1.5) * model.link_len[q0 + k], rng.uniform(-0.3, 0.3)
-            fd = np.empty((2, nl))
-            for j in range(nl):
-                dz = np.zeros(model.nz)
-                dz[q0 + j] = EPS
-                fd[:, j] = (_point(model, z + dz, a, k, s, w) - _point(model, z - dz, a, k, s, w)) / (2 * EPS)
+            unit = np.eye(model.nz)[q0 : q0 + nl]
+            fd = np.column_stack([_derivative(lambda t, e=e: _point(model, z + t * e, a, k, s, w)) for e in unit])
             _close(_point_jacobian(model, z, a, k, s, w), fd, FD_RTOL)
 
 
@@ -114,19 +117,15 @@ def test_point_velocity_product_matches_finite_differences(model, z, zd):
             s, w = rng.uniform(-0.5, 1.5) * model.link_len[q0 + k], rng.uniform(-0.3, 0.3)
             acc = np.empty(2)
             kinematics.point_bias_acc(model, a, k, _point(model, z, a, k, s, w), theta, omega, P, acc)
-            dJ = (_point_jacobian(model, z + EPS * zd, a, k, s, w) - _point_jacobian(model, z - EPS * zd, a, k, s, w))
+            dJ = _derivative(lambda t, s=s, w=w, k=k: _point_jacobian(model, z + t * zd, a, k, s, w))
             # scale: |Jdot qd| ~ reach |qd|^2, so compare relative to that product
-            _close(acc, dJ @ qd / (2 * EPS), FD_RTOL, scale=max(1.0, np.max(np.abs(qd))) ** 2 * 8.0)
+            _close(acc, dJ @ qd, FD_RTOL, scale=max(1.0, np.max(np.abs(qd))) ** 2 * 8.0)
 
 
 @pytest.mark.parametrize(("model", "z", "zd"), ALL_CASES)
 def test_constraint_jacobian_matches_finite_differences(model, z, zd):
     _, A, _ = _constraints(model, z, zd)
-    fd = np.empty_like(A)
-    for j in range(model.nz):
-        dz = np.zeros(model.nz)
-        dz[j] = EPS
-        fd[:, j] = (_constraints(model, z + dz, zd)[0] - _constraints(model, z - dz, zd)[0]) / (2 * EPS)
+    fd = np.column_stack([_derivative(lambda t, e=e: _constraints(model, z + t * e, zd)[0]) for e in np.eye(model.nz)])
     _close(A, fd, FD_RTOL)
 
 
@@ -134,8 +133,8 @@ def test_constraint_jacobian_matches_finite_differences(model, z, zd):
 def test_constraint_velocity_product_matches_finite_differences(model, z, zd):
     """Adot zd = d/dt [A(z + t zd)] zd at t = 0."""
     _, _, adzd = _constraints(model, z, zd)
-    dA = _constraints(model, z + EPS * zd, zd)[1] - _constraints(model, z - EPS * zd, zd)[1]
-    _close(adzd, dA @ zd / (2 * EPS), FD_RTOL, scale=max(1.0, np.max(np.abs(zd))) ** 2 * 8.0)
+    dA = _derivative(lambda t: _constraints(model, z + t * zd, zd)[1])
+    _close(adzd, dA @ zd, FD_RTOL, scale=max(1.0, np.max(np.abs(zd))) ** 2 * 8.0)
 
 
 def test_paper_start_satisfies_constraints():

@@ -91,6 +91,15 @@ def _v(a: float) -> np.ndarray:
     return np.array([-math.sin(a), math.cos(a)])
 
 
+def _direction(degrees: float) -> np.ndarray:
+    """Unit vector at ``degrees`` from +x; exact for multiples of 90 deg (gravity straight down is exactly -y)."""
+    quarter = degrees / 90.0
+    if quarter == round(quarter):
+        return np.array([(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)][int(round(quarter)) % 4])
+    rad = math.radians(degrees)
+    return np.array([math.cos(rad), math.sin(rad)])
+
+
 def _plant_model(sc: Scenario) -> Model:
     arms = sc.arms
     n_arms = len(arms)
@@ -130,7 +139,6 @@ def _plant_model(sc: Scenario) -> Model:
             weld_beta[i] = gr.angle
             weld_tip[i] = gr.tip if gr.tip is not None else (arm.links[-1].length, 0.0)
     g = sc.gravity
-    direction = math.radians(g.direction)
     return Model(
         n_arms=n_arms,
         nq=nq,
@@ -150,7 +158,7 @@ def _plant_model(sc: Scenario) -> Model:
         obj_mass=float(obj.mass),
         obj_inertia=float(inertia),
         obj_radius=float(radius),
-        gravity=g.magnitude * np.array([math.cos(direction), math.sin(direction)]),
+        gravity=g.magnitude * _direction(g.direction),
         grasp_type=grasp_type,
         grasp_row0=grasp_row0,
         palm_sigma=palm_sigma,
@@ -250,7 +258,10 @@ def _choose_internal_members(model: Model, z0: np.ndarray, A: np.ndarray) -> Mod
         if len(chosen) == model.n_int:
             break
     if len(chosen) < model.n_int:
-        raise ScenarioError("arms: the grasp points are degenerate (coincident or collinear); internal forces are undefined")
+        raise ScenarioError(
+            "arms: singular grasp: the grasp points are degenerate (coincident or collinear), so the internal "
+            "forces are undefined; move the grasps (grasp.point, grasp.phi0) apart"
+        )
     return model._replace(int_mode=INT_LINKAGE, int_probe=np.array(chosen, dtype=np.int64))
 
 
@@ -328,7 +339,7 @@ def compile_scenario(sc: Scenario) -> System:
         g_pts = np.empty((2, 2))
         grasp_points(model, z0, g_pts)
         if np.hypot(*(g_pts[1] - g_pts[0])) < 1e-9:
-            raise ScenarioError("arms: the two contact points coincide; the squeeze direction e12 is undefined")
+            raise ScenarioError("arms: singular grasp: the two contact points coincide, so the squeeze direction e12 is undefined")
     AP = np.vstack([A, model.task_P])
     if np.linalg.cond(AP) > 1e10:
         raise ScenarioError(

@@ -1,0 +1,193 @@
+"""The ``closedchain`` command line: thin calls into the public API.
+
+Exit codes: 0 success, 1 a run finished but numerical trouble stopped it early, 2 bad input
+(scenario, options, run folder).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from .output import load_run_scenario, read_trajectory, resolved_scenario_toml, torque_history, write_run
+from .scenario import ScenarioError, builtin_names, compile_scenario, load_scenario, raw_scenario
+from .sim import replay as replay_run
+from .sim import run_system
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
+console = Console()
+err_console = Console(stderr=True)
+
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="override one value, e.g. --set controller.est_scale=0.5 (repeatable)"),
+]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, only the summary line")]
+
+
+def _fail(message: str, code: int = 2) -> None:
+    err_console.print(f"[bold red]error:[/] {message}", highlight=False)
+    raise typer.Exit(code)
+
+
+class _LazyProgress:
+    """A progress bar that appears only once a run has taken more than a second."""
+
+    def __init__(self, label: str, quiet: bool):
+        self.label = label
+        self.quiet = quiet
+        self.start = time.perf_counter()
+        self.bar: Progress | None = None
+        self.task = None
+
+    def __call__(self, fraction: float) -> None:
+        if self.quiet:
+            return
+        if self.bar is None:
+            if time.perf_counter() - self.start < 1.0:
+                return
+            self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                                TimeRemainingColumn(), console=err_console, transient=True)
+            self.bar.start()
+            self.task = self.bar.add_task(self.label, total=1.0)
+        self.bar.update(self.task, completed=fraction)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def _system(scenario: str, overrides: list[str] | None):
+    try:
+        return compile_scenario(load_scenario(scenario, overrides or []))
+    except ScenarioError as exc:
+        _fail(str(exc))
+
+
+def _run_and_write(system, out: Path, quiet: bool, label: str):
+    bar = _LazyProgress(label, quiet)
+    try:
+        result = run_system(system, progress=bar)
+    finally:
+        bar.close()
+    metrics = write_run(result, system, out)
+    return result, metrics
+
+
+def _summary(name: str, metrics: dict, out: Path) -> str:
+    err = metrics["max_abs_error"]
+    parts = [f"{name}: max |e_x| {err['x'] * 1e3:.3f} mm, max |e_y| {err['y'] * 1e3:.3f} mm"]
+    if metrics["max_abs_internal_force_error"] is not None:
+        parts.append(f"max |F - f_d| {metrics['max_abs_internal_force_error']:.4f} N")
+    if metrics["min_friction_margin"] is not None:
+        parts.append(f"min margin {metrics['min_friction_margin']:.3f} N")
+    parts.append(f"contact held: {'yes' if metrics['contact_held'] else 'no'}")
+    parts.append(f"-> {out}")
+    return ", ".join(parts)
+
+
+def _report_events(metrics: dict) -> None:
+    for ev in metrics["events"]:
+        arm = f" (arm {ev['arm']})" if ev["arm"] else ""
+        err_console.print(f"[yellow]event[/] {ev['kind']}{arm} first at t = {ev['t']:.3f} s", highlight=False)
+
+
+@app.command("list")
+def list_scenarios() -> None:
+    """List the built-in scenarios."""
+    for name in builtin_names():
+        data = raw_scenario(name)
+        console.print(f"[bold]{name}[/]  {data.get('description', '')}", highlight=False)
+
+
+@app.command()
+def show(scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")], set_: SetOption = None) -> None:
+    """Print the resolved scenario (every default filled in) as TOML."""
+    try:
+        sc = load_scenario(scenario, set_ or [])
+    except ScenarioError as exc:
+        _fail(str(exc))
+    print(resolved_scenario_toml(sc), end="")
+
+
+@app.command()
+def run(
+    scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
+    set_: SetOption = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="run folder (default results/<name>)")] = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Simulate a scenario and write trajectory.csv, metrics.json, scenario.toml and figures."""
+    system = _system(scenario, set_)
+    out = out or Path("results") / system.scenario.name
+    result, metrics = _run_and_write(system, out, quiet, system.scenario.name)
+    _report_events(metrics)
+    console.print(_summary(system.scenario.name, metrics, out), highlight=False)
+    if not result.completed:
+        _fail(f"the run stopped at t = {result.t[-1]:.3f} s (simulation.on_event = 'stop'); see metrics.json", 1)
+
+
+@app.command()
+def replay(
+    run_dir: Annotated[Path, typer.Argument(help="a run folder written by `closedchain run`")],
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="folder for the replay (default RUN_DIR/replay)")] = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Replay a run's torque history open loop and compare with the recorded trajectory."""
+    try:
+        system = compile_scenario(load_run_scenario(run_dir))
+        tau = torque_history(run_dir, system)
+        names, original = read_trajectory(Path(run_dir) / "trajectory.csv")
+    except (ScenarioError, FileNotFoundError, ValueError) as exc:
+        _fail(str(exc))
+    if tau.shape[0] != system.settings.n_ctrl:
+        _fail(f"{run_dir}: the run stopped early; only complete runs can be replayed")
+    bar = _LazyProgress("replay", quiet)
+    try:
+        result = replay_run(system, tau, progress=bar)
+    finally:
+        bar.close()
+    out = out or Path(run_dir) / "replay"
+    write_run(result, system, out)
+    _, table = read_trajectory(out / "trajectory.csv")
+    q_cols = [i for i, n in enumerate(names) if n.startswith(("q_", "x", "y", "psi"))]
+    diff = np.nanmax(np.abs(table[:, q_cols] - original[:, q_cols]))
+    console.print(f"replay -> {out}: max |difference| in q and object pose = {diff:.3g}", highlight=False)
+
+
+@app.command()
+def table(
+    scenarios: Annotated[list[str], typer.Argument(help="built-in names or .toml files")],
+    set_: SetOption = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="parent folder; each run goes to OUT/<name>")] = Path("results"),
+    quiet: QuietOption = False,
+) -> None:
+    """Run several scenarios and print a table of their key metrics."""
+    systems = [_system(name, set_) for name in scenarios]
+    tab = Table(title="closedchain runs")
+    for col in ("scenario", "max|e_x| mm", "max|e_y| mm", "max|e_psi| mrad", "max|F-f_d| N", "min margin N", "held"):
+        tab.add_column(col, justify="right")
+    for system in systems:
+        name = system.scenario.name
+        _, m = _run_and_write(system, out / name, quiet, name)
+        err = m["max_abs_error"]
+        force = m["max_abs_internal_force_error"]
+        margin = m["min_friction_margin"]
+        tab.add_row(
+            name, f"{err['x'] * 1e3:.3f}", f"{err['y'] * 1e3:.3f}", f"{err['psi'] * 1e3:.3f}",
+            "-" if force is None else f"{force:.4f}", "-" if margin is None else f"{margin:.3f}",
+            "yes" if m["contact_held"] else "no",
+        )
+    console.print(tab)
+    console.print(f"run folders under {out}/", highlight=False)
+
+
+def main() -> None:  # pragma: no cover
+    app()

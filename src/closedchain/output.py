@@ -1,0 +1,139 @@
+"""Result files: the interface users script against.
+
+A run folder holds ``trajectory.csv`` (one row per plant step, full float64 precision), ``metrics.json``,
+``scenario.toml`` (the resolved scenario: a run can be reproduced from its folder alone) and PNG figures.
+Files are written to a temporary folder first and moved into place at the end, so a failure never leaves
+half-written results.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from .model import INT_F12, ROLLING
+from .scenario import Scenario, System, validate
+from .sim import SimResult
+
+
+def trajectory_columns(result: SimResult) -> tuple[list[str], np.ndarray]:
+    """Column names and the (J+1, n_cols) table of ``trajectory.csv``.
+
+    Force columns exist for the J plant steps where a torque is applied; the final row holds NaN there.
+    """
+    m = result.model
+    rec = result.rec
+    n_rows = rec.z.shape[0]
+    names: list[str] = ["t"]
+    cols: list[np.ndarray] = [result.t]
+
+    def pad(values: np.ndarray) -> np.ndarray:
+        out = np.full(n_rows, np.nan)
+        out[: len(values)] = values
+        return out
+
+    joint = [(a + 1, j + 1, int(m.arm_q0[a]) + j) for a in range(m.n_arms) for j in range(int(m.arm_nl[a]))]
+    for prefix, data, padded in (("q", rec.z, False), ("qd", rec.zd, False), ("tau", rec.tau, True)):
+        for arm, link, idx in joint:
+            names.append(f"{prefix}_{arm}_{link}")
+            cols.append(pad(data[:, idx]) if padded else data[:, idx])
+    nq = m.nq
+    for k, label in enumerate(("x", "y", "psi")):
+        names.append(label)
+        cols.append(rec.z[:, nq + k])
+    for k, label in enumerate(("xd", "yd", "psid")):
+        names.append(label)
+        cols.append(rec.zd[:, nq + k])
+    task = result.task_names
+    for i, n in enumerate(task):
+        names.append(f"{n}_d")
+        cols.append(result.p_d[:, i])
+    for i, n in enumerate(task):
+        names.append(f"e_{n}")
+        cols.append(result.e[:, i])
+    if m.int_mode == INT_F12:
+        names.append("F12")
+        cols.append(pad(rec.f_int[:, 0]))
+    else:
+        for k in range(m.n_int):
+            names.append(f"F_int_{k + 1}")
+            cols.append(pad(rec.f_int[:, k]))
+    for a in range(m.n_arms):
+        if m.grasp_type[a] != ROLLING:
+            continue
+        N, T, d = rec.contact[:, a, 0], rec.contact[:, a, 1], rec.contact[:, a, 2]
+        for label, values in (("N", N), ("T", T), ("margin", m.mu * N - np.abs(T)), ("d", d)):
+            names.append(f"{label}_{a + 1}")
+            cols.append(pad(values))
+    names += ["res_pos", "res_vel"]
+    cols += [rec.res[:, 0], rec.res[:, 1]]
+    return names, np.column_stack(cols)
+
+
+def resolved_scenario_toml(scenario: Scenario) -> str:
+    """The scenario with every default filled in, as TOML."""
+    return tomli_w.dumps(scenario.model_dump(mode="json", exclude_none=True))
+
+
+def read_trajectory(path: Path) -> tuple[list[str], np.ndarray]:
+    """Read a ``trajectory.csv`` back: column names and the float64 table."""
+    with open(path) as fh:
+        header = fh.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return header, data
+
+
+def load_run_scenario(folder: Path) -> Scenario:
+    """The resolved scenario saved in a run folder."""
+    import tomllib
+
+    path = Path(folder) / "scenario.toml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} does not exist: not a closedchain run folder")
+    return validate(tomllib.loads(path.read_text()), str(path))
+
+
+def torque_history(folder: Path, system: System) -> np.ndarray:
+    """The torque of each control interval, read from a run folder's trajectory.csv (K, nq) [N m]."""
+    names, data = read_trajectory(Path(folder) / "trajectory.csv")
+    m = system.model
+    cols = [names.index(f"tau_{a + 1}_{j + 1}") for a in range(m.n_arms) for j in range(int(m.arm_nl[a]))]
+    n_sub = system.settings.steps_per_ctrl
+    return data[:-1:n_sub][:, cols]
+
+
+def write_run(result: SimResult, system: System, out_dir: Path, *, figures: bool = True,
+              extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Write a run folder; returns the metrics written.
+
+    Everything goes into a temporary folder beside ``out_dir`` and is moved into place at the end.
+    """
+    from .figures import save_figures
+    from .metrics import compute_metrics
+
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    metrics = compute_metrics(result)
+    if extra:
+        metrics.update(extra)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
+    try:
+        names, table = trajectory_columns(result)
+        np.savetxt(tmp / "trajectory.csv", table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        (tmp / "scenario.toml").write_text(resolved_scenario_toml(system.scenario))
+        if figures:
+            size = system.scenario.object.size
+            save_figures(result, tmp, object_size=tuple(size) if size else None)
+        out_dir.mkdir(exist_ok=True)
+        for path in sorted(tmp.iterdir()):
+            path.replace(out_dir / path.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return metrics

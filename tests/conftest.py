@@ -1,0 +1,24 @@
+"""Shared fixtures: compiled systems are cached per (scenario, overrides)."""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+
+from closedchain import compile_scenario, load_scenario
+
+
+@functools.lru_cache(maxsize=None)
+def _system(name: str, overrides: tuple[str, ...]):
+    return compile_scenario(load_scenario(name, list(overrides)))
+
+
+@pytest.fixture
+def system_of():
+    """system_of("paper", "simulation.duration=0.1", ...) -> a compiled System (cached)."""
+
+    def make(name: str, *overrides: str):
+        return _system(name, tuple(overrides))
+
+    return make

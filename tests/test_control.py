@@ -1,0 +1,68 @@
+"""Computed-torque control: the inverse-dynamics identity and the effect of the zero-order hold."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from closedchain import compute_metrics, run_system
+from closedchain.contact import constraints, internal_force_map
+from closedchain.control import computed_torque
+from closedchain.dynamics import forward_dynamics
+from closedchain.integrator import project_state
+
+
+def _random_consistent_state(system, rng):
+    """A state near the start pose that satisfies g = 0 and A zd = 0 (projected), with general velocities."""
+    m = system.model
+    z = system.z0 + rng.normal(scale=0.02, size=m.nz)
+    zd = rng.normal(scale=0.5, size=m.nz)
+    project_state(m, z, zd, 30, 1e-15)
+    return z, zd
+
+
+@pytest.mark.parametrize("name", ["paper", "rolling-three-arm", "weld-two-arm"])
+def test_perfect_model_torques_realise_the_command(system_of, name):
+    system = system_of(name)
+    m = system.model
+    plant = m._replace(baumgarte=0.0)  # the controller assumes the ideal constraint
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        z, zd = _random_consistent_state(system, rng)
+        u = rng.normal(scale=3.0, size=m.n_task)
+        f_d = rng.uniform(10.0, 40.0, size=m.n_int)
+        tau, lam_model, zdd_model = np.empty(m.nq), np.empty(m.nc), np.empty(m.nz)
+        piv = computed_torque(system.model, z, zd, u, f_d, tau, lam_model, zdd_model)
+        assert piv > 1e-6
+        zdd, lam = forward_dynamics(plant, z, zd, tau)
+        # feeding the torques back: p_dd = u and f_int = f_d, to round-off of two 10-20 unknown solves
+        np.testing.assert_allclose(m.task_P @ zdd, u, rtol=1e-9, atol=1e-9 * np.max(np.abs(u)))
+        g, A, ad = np.empty(m.nc), np.empty((m.nc, m.nz)), np.empty(m.nc)
+        constraints(m, z, zd, g, A, ad)
+        C = np.empty((m.n_int, m.nc))
+        internal_force_map(m, z, A, C)
+        np.testing.assert_allclose(C @ lam, f_d, rtol=1e-9, atol=1e-9 * np.max(f_d))
+        np.testing.assert_allclose(lam, lam_model, rtol=1e-9, atol=1e-8)
+
+
+def test_hold_sets_the_error_floor(system_of):
+    # MODEL.md section 5: with a perfect model the 10 ms hold, not the model, limits accuracy
+    slow = compute_metrics(run_system(system_of("paper")))
+    fast = compute_metrics(run_system(system_of("paper", "simulation.dt_ctrl=0.001")))
+    for key in ("x", "y"):
+        assert slow["max_abs_error"][key] >= 5.0 * fast["max_abs_error"][key]
+    # and the paper's lag error is "a few mm"
+    assert 1e-3 < slow["max_abs_error"]["y"] < 1e-2
+
+
+def test_half_model_is_worse_and_keeps_its_internal_force_close(system_of):
+    perfect = compute_metrics(run_system(system_of("paper")))
+    half = compute_metrics(run_system(system_of("paper-half-model")))
+    assert half["max_abs_error"]["y"] > 10 * perfect["max_abs_error"]["y"]
+    # the squeeze is set kinematically (null space of the grasp map), so F12 stays near 40 N either way
+    assert perfect["max_abs_internal_force_error"] < 0.2
+    assert half["max_abs_internal_force_error"] < 1.0
+    # MODEL.md section 2: the contact stays near mid-palm, d in [0.23, 0.29] m in every closed-loop run
+    for run in (perfect, half):
+        for lo, hi in run["contact_range"].values():
+            assert 0.23 <= lo and hi <= 0.29
