@@ -66,3 +66,54 @@ def test_half_model_is_worse_and_keeps_its_internal_force_close(system_of):
     for run in (perfect, half):
         for lo, hi in run["contact_range"].values():
             assert 0.23 <= lo and hi <= 0.29
+
+
+def test_perfect_model_torques_in_the_papers_task_space_formulation(system_of):
+    # the same identity checked in the independent formulation (paper eqs. 6-8, recursive Newton-Euler)
+    from closedchain.taskspace import task_space_dynamics
+
+    system = system_of("paper")
+    m = system.model
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        z, zd = _random_consistent_state(system, rng)
+        u = rng.normal(scale=3.0, size=m.n_task)
+        tau, lam, zdd = np.empty(m.nq), np.empty(m.nc), np.empty(m.nz)
+        computed_torque(m, z, zd, u, np.array([40.0]), tau, lam, zdd)
+        ts = task_space_dynamics(m, z, zd, tau)
+        np.testing.assert_allclose(ts.pdd, u, rtol=1e-9, atol=1e-9 * np.max(np.abs(u)))
+        C1, C2 = (z[m.nq : m.nq + 2] - m.obj_radius * m.palm_sigma[a]
+                  * np.array([-np.sin(z[3 * a : 3 * a + 3].sum()), np.cos(z[3 * a : 3 * a + 3].sum())]) for a in (0, 1))
+        e12 = (C2 - C1) / np.linalg.norm(C2 - C1)
+        assert ts.lam[0:2] @ e12 == pytest.approx(40.0, rel=1e-9)
+
+
+def test_explicit_estimated_parameters(system_of):
+    system = system_of(
+        "paper",
+        "controller.estimate.object_mass=0.2",
+        "controller.estimate.link_mass=[[1.0, 1.0, 0.25], [2.0, 1.5, 0.5]]",
+        "controller.estimate.joint_damping=[[0.1, 0.1, 0.1], [0.0, 0.0, 0.0]]",
+    )
+    est = system.est_model
+    assert est.obj_mass == 0.2 and system.model.obj_mass == 0.3
+    np.testing.assert_array_equal(est.link_mass, [1.0, 1.0, 0.25, 2.0, 1.5, 0.5])
+    np.testing.assert_array_equal(est.joint_damping[:3], 0.1)
+    np.testing.assert_array_equal(system.model.joint_damping, 0.0)
+    # arm 2's model is exact, arm 1's and the object's are not: tracking is worse than the perfect model
+    perfect = compute_metrics(run_system(system_of("paper", "simulation.duration=0.5")))
+    wrong = compute_metrics(run_system(system_of(
+        "paper", "simulation.duration=0.5", "controller.estimate.object_mass=0.2",
+        "controller.estimate.link_mass=[[1.0, 1.0, 0.25], [2.0, 1.5, 0.5]]")))
+    assert wrong["max_abs_error"]["y"] > 2 * perfect["max_abs_error"]["y"]
+
+
+def test_unmodelled_joint_friction_degrades_tracking(system_of):
+    # viscous friction of 20 N m s/rad in every plant joint; by default the controller's model knows it
+    damped = [f"arms[{a}].links[{k}].damping=20.0" for a in (0, 1) for k in (0, 1, 2)]
+    known = compute_metrics(run_system(system_of("weld-two-arm", "simulation.duration=1.0", *damped)))
+    unknown = compute_metrics(run_system(system_of(
+        "weld-two-arm", "simulation.duration=1.0", *damped,
+        "controller.estimate.joint_damping=[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]")))
+    for key in ("x", "y", "psi"):
+        assert unknown["max_abs_error"][key] > 3 * known["max_abs_error"][key]

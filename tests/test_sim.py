@@ -95,3 +95,14 @@ def test_projection_restores_closure(system_of):
         run_system(system_of("paper", "simulation.baumgarte=0.0", "simulation.h=0.01", "simulation.project=true"))
     )
     assert projected["max_constraint_residual"] < 0.1 * loose["max_constraint_residual"]
+
+
+def test_off_palm_and_singular_arm_are_flagged(system_of):
+    # contact starting near the palm tip rolls off it under the half model (d grows by about 0.035 m)
+    m = compute_metrics(run_system(system_of("paper-half-model", "arms[1].grasp.d0=0.48", "simulation.duration=1.0")))
+    assert ("off_palm", 2) in {(ev["kind"], ev["arm"]) for ev in m["events"]}
+    # the arms start at conditioning 0.438 and arm 1 drops to about 0.25 along the path: a threshold of
+    # 0.4 passes the start-pose check and flags arm 1 on the way
+    system = system_of("paper", "simulation.duration=1.0", "simulation.singular_tol=0.4")
+    events = {(ev.kind, ev.arm) for ev in run_system(system).events}
+    assert ("singular_arm", 1) in events

@@ -23,7 +23,7 @@ from .sim import run_system
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
 console = Console()
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)
 
 SetOption = Annotated[
     list[str] | None,
@@ -171,9 +171,10 @@ def table(
 ) -> None:
     """Run several scenarios and print a table of their key metrics."""
     systems = [_system(name, set_) for name in scenarios]
-    tab = Table(title="closedchain runs")
-    for col in ("scenario", "max|e_x| mm", "max|e_y| mm", "max|e_psi| mrad", "max|F-f_d| N", "min margin N", "held"):
-        tab.add_column(col, justify="right")
+    tab = Table(title="maximum errors and smallest friction margin over each run")
+    tab.add_column("scenario", no_wrap=True)
+    for col in ("e_x mm", "e_y mm", "e_psi mrad", "F-f_d N", "margin N", "held"):
+        tab.add_column(col, justify="right", no_wrap=True)
     for system in systems:
         name = system.scenario.name
         _, m = _run_and_write(system, out / name, quiet, name)

@@ -41,6 +41,8 @@ _SNAPSHOT_ALPHA_MIN = 0.2
 
 _LENGTH_TASKS = ("x", "y")
 _GREEK = {"psi": r"\psi", "phi": r"\varphi"}
+_MEMBER_COLORS = ("k", "C4", "C5", "C6", "C8", "C9", "C7")
+"""Colours of internal-force members, apart from the arm colours C0, C1, ... of the same figure."""
 
 
 def _arm_color(a: int) -> str:
@@ -52,6 +54,18 @@ def _task_label(name: str) -> str:
     head, *idx = name.split("_")
     sym = _GREEK.get(head, head)
     return f"${sym}_{{{','.join(idx)}}}$" if idx else f"${sym}$"
+
+
+def _task_description(name: str) -> str:
+    """Plain words for a task coordinate (x, y, psi, phi_<arm>, q_<arm>_<joint>)."""
+    head, *idx = name.split("_")
+    if head in _LENGTH_TASKS:
+        return f"object centre {head}"
+    if head == "psi":
+        return "object rotation"
+    if head == "phi":
+        return f"palm angle of arm {idx[0]}"
+    return f"posture: joint {idx[1]} of arm {idx[0]}"
 
 
 def _task_scale(name: str) -> tuple[float, str]:
@@ -124,16 +138,17 @@ def plot_task_errors(result: SimResult, *, title: str | None = None) -> Figure:
         if finite.size:
             stats = f"max |e| = {np.max(np.abs(finite)):.3g} {unit},  RMS = {np.sqrt(np.mean(finite**2)):.3g} {unit}"
             ax.set_title(stats, loc="right", fontsize=8, pad=2)
+        ax.set_title(_task_description(name), loc="left", fontsize=9, pad=2)
     _finish_time_axes(axs, t)
     _suptitle(fig, "task-space tracking error $e = p_d - p$", title)
     return fig
 
 
 def _plot_internal(axs_val: Axes, axs_err: Axes, t: np.ndarray, f: np.ndarray, f_d: np.ndarray,
-                   members: list[tuple[str, str]], idx: list[int], unit: str) -> None:
+                   members: list[tuple[str, str]], idx: list[int], unit: str, heading: str) -> None:
     for n, k in enumerate(idx):
         label, _ = members[k]
-        color = f"C{n % 10}"
+        color = _MEMBER_COLORS[n % len(_MEMBER_COLORS)]
         axs_val.plot(t, f[:, k], color=color, lw=0.9, label=label)
         axs_val.axhline(f_d[k], color=color, lw=1.0, ls="--", label=f"desired {f_d[k]:.3g} {unit}")
         err = f_d[k] - f[:, k]
@@ -143,8 +158,7 @@ def _plot_internal(axs_val: Axes, axs_err: Axes, t: np.ndarray, f: np.ndarray, f
     kind = "internal force" if unit == "N" else "internal moment"
     axs_val.set_ylabel(f"{kind.split()[1]} [{unit}]")
     axs_err.set_ylabel(f"error [{unit}]")
-    axs_val.set_title(f"{kind}s" + (" (paper's critical force $F_{12}$)" if members[idx[0]][0] == "$F_{12}$" else ""),
-                      loc="left", fontsize=9, pad=2)
+    axs_val.set_title(heading, loc="left", fontsize=9, pad=2)
     axs_err.set_title(f"{kind} error, desired $-$ actual", loc="left", fontsize=9, pad=2)
     for ax in (axs_val, axs_err):
         _side_legend(ax)
@@ -187,9 +201,14 @@ def plot_contact_forces(result: SimResult, *, title: str | None = None) -> Figur
     axs = list(fig.subplots(n_panels, 1, sharex=True, squeeze=False)[:, 0])
     f = result.rec.f_int
     if squeeze:
-        _plot_internal(axs.pop(0), axs.pop(0), t, f, result.f_d, members, squeeze, "N")
+        if model.int_mode == INT_F12:
+            heading = r"internal force: the paper's critical force $F_{12} = \lambda_1 \cdot e_{12}$ (> 0: squeezing)"
+        else:
+            heading = "internal squeeze forces $F_{ij}$ between grasps i and j (> 0: squeezing)"
+        _plot_internal(axs.pop(0), axs.pop(0), t, f, result.f_d, members, squeeze, "N", heading)
     if moments:
-        _plot_internal(axs.pop(0), axs.pop(0), t, f, result.f_d, members, moments, "N m")
+        _plot_internal(axs.pop(0), axs.pop(0), t, f, result.f_d, members, moments, "N m",
+                       "internal moments $M_k$ at weld grasps k")
     if rolling:
         ax_n, ax_t, ax_m = axs
         mu = model.mu
@@ -205,7 +224,8 @@ def plot_contact_forces(result: SimResult, *, title: str | None = None) -> Figur
             ax_t.plot(t, -cone, color=c, lw=0.9, ls="--")
             ax_t.plot(t, T, color=c, lw=0.9, label=f"$T_{{{a + 1}}}$")
             low = np.nanmin(margin) if np.any(np.isfinite(margin)) else np.nan
-            ax_m.plot(t, margin, color=c, lw=0.9, label=rf"$\mu N_{{{a + 1}}} - |T_{{{a + 1}}}|$" f"\nmin {low:.3g} N")
+            label = rf"$\mu N_{{{a + 1}}} - |T_{{{a + 1}}}|$" f"\nmin {low:.3g} N"
+            ax_m.plot(t, margin, color=c, lw=0.9, label=label)
             ax_m.fill_between(t, margin, 0.0, where=margin < 0.0, color="red", alpha=0.35, lw=0)
             if np.nanmin(N) <= 0.0:
                 ax_n.axhline(0.0, color="red", lw=0.8)
@@ -214,9 +234,10 @@ def plot_contact_forces(result: SimResult, *, title: str | None = None) -> Figur
         ax_t.set_ylabel("$T_i$ [N]")
         ax_m.set_ylabel("margin [N]")
         ax_n.set_title("normal forces of the rolling palms (> 0: pushing)", loc="left", fontsize=9, pad=2)
-        ax_t.set_title(rf"tangential forces and friction cone $|T_i| \leq \mu N_i$, $\mu$ = {mu:g} (checked, not enforced)",
-                       loc="left", fontsize=9, pad=2)
-        ax_m.set_title(r"friction margins $\mu N_i - |T_i|$ (< 0: outside the cone, shaded)", loc="left", fontsize=9, pad=2)
+        cone_title = rf"tangential forces and friction cone $|T_i| \leq \mu N_i$, $\mu$ = {mu:g} (checked, not enforced)"
+        ax_t.set_title(cone_title, loc="left", fontsize=9, pad=2)
+        ax_m.set_title(r"friction margins $\mu N_i - |T_i|$ (< 0: outside the cone, shaded)", loc="left", fontsize=9,
+                       pad=2)
         for ax in (ax_n, ax_t, ax_m):
             _side_legend(ax)
     _finish_time_axes(fig.axes, result.t)
@@ -305,8 +326,9 @@ def plot_snapshots(result: SimResult, n: int = 5, object_size: tuple[float, floa
     Links are thick lines in the arm's colour, joints white dots, bases triangles, the palm (last link)
     outlined in black, grasp/contact points black diamonds. The object is a disc (with a body-fixed radius
     line, straight up at psi = 0) or a box rotated by psi. The instants are t_k = k T / n, k = 0 ... n-1,
-    rounded to recorded samples: a grid that ends at T would land every snapshot on the same pose of a
-    periodic trajectory whose period divides T/(n-1) (the paper's 1 s period with T = 2 s and n = 5).
+    rounded to recorded samples. The grid leaves out t = T on purpose: ending at T, the paper run (T = 2 s,
+    n = 5: t = 0, 0.5, ..., 2 s) would show one pose five times, since its straight-line sine motion of
+    period 1 s passes the start point every half period.
 
     Args:
         result: a finished run; uses ``rec.z`` (J+1, nz) [rad, m], ``p_d`` (J+1, n_task) and ``t`` [s].
@@ -338,7 +360,8 @@ def plot_snapshots(result: SimResult, n: int = 5, object_size: tuple[float, floa
     ax.plot(result.p_d[: last + 1, 0], result.p_d[: last + 1, 1], color="0.45", lw=1.0, ls="--", zorder=1.5)
     ax.plot(path[:, 0], path[:, 1], color="k", lw=1.0, zorder=1.6)
     for k, j in enumerate(rows):
-        alpha = 1.0 if len(rows) == 1 else _SNAPSHOT_ALPHA_MIN + (1.0 - _SNAPSHOT_ALPHA_MIN) * k / (len(rows) - 1)
+        fade = 1.0 if len(rows) == 1 else k / (len(rows) - 1)
+        alpha = min(1.0, _SNAPSHOT_ALPHA_MIN + (1.0 - _SNAPSHOT_ALPHA_MIN) * fade)  # rounding may pass 1
         z = z_all[j]
         half = _draw_object(ax, model, z[nq : nq + 3], alpha, size)
         for a in range(model.n_arms):
@@ -346,11 +369,11 @@ def plot_snapshots(result: SimResult, n: int = 5, object_size: tuple[float, floa
         ax.text(z[nq], z[nq + 1] - 0.3 * half, str(k + 1), ha="center", va="top", fontsize=7, zorder=5,
                 bbox={"boxstyle": "circle,pad=0.15", "fc": "white", "ec": (0.2, 0.2, 0.2, alpha), "lw": 0.6})
     ax.plot(model.arm_base[:, 0], model.arm_base[:, 1], "^", ms=13, mfc="0.35", mec="k", zorder=4, ls="none")
-    ax.axhline(float(np.min(model.arm_base[:, 1])) - 0.04, color="0.5", lw=1.0, zorder=0)
 
     handles = [Line2D([], [], color=_arm_color(a), lw=4.5, label=f"arm {a + 1}") for a in range(model.n_arms)]
     handles += [
-        Line2D([], [], color="0.5", lw=5, path_effects=[Stroke(linewidth=8, foreground="k"), Normal()], label="palm / last link"),
+        Line2D([], [], color="0.5", lw=5, path_effects=[Stroke(linewidth=8, foreground="k"), Normal()],
+               label="palm / last link"),
         Line2D([], [], color="k", marker="D", ms=4.5, ls="none", label="contact / grasp point"),
         Line2D([], [], color="k", lw=1.0, label="object centre path"),
         Line2D([], [], color="0.45", lw=1.0, ls="--", label="desired path"),

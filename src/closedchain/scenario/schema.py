@@ -195,7 +195,11 @@ class Controller(_Strict):
     )
     kp: Finite | list[Finite] = Field(100.0, description="position gain per task coordinate [1/s^2]")
     kd: Finite | list[Finite] = Field(20.0, description="velocity gain per task coordinate [1/s]")
-    est_scale: PositiveFloat = Field(1.0, description="factor on every inertial parameter of the controller's model [-]")
+    est_scale: PositiveFloat = Field(
+        1.0,
+        description="factor on every inertial parameter of the controller's model (joint friction is the plant's "
+        "unless `estimate.joint_damping` says otherwise) [-]",
+    )
     estimate: EstimatedModel | None = Field(None, description="explicit estimated parameters (instead of est_scale)")
     f_d: Finite | list[Finite] = Field(
         40.0, description="desired internal force(s) [N]: F12 for two palms, else one per internal-force member"

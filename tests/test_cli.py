@@ -1,0 +1,109 @@
+"""The command line end to end: files, their columns and keys, replay, bad input."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from closedchain.cli import app
+from closedchain.output import read_trajectory
+
+runner = CliRunner()
+
+METRIC_KEYS = {
+    "max_abs_error", "rms_error", "max_abs_internal_force_error", "min_normal_force", "min_friction_margin",
+    "max_tangential_ratio", "contact_range", "max_constraint_residual", "contact_held", "events", "wall_time_s",
+}
+
+
+def test_list_shows_every_builtin():
+    result = runner.invoke(app, ["list"])
+    assert result.exit_code == 0
+    for name in ("paper", "paper-half-model", "paper-passive", "weld-two-arm", "rolling-three-arm"):
+        assert name in result.stdout
+
+
+def test_show_prints_the_resolved_scenario():
+    result = runner.invoke(app, ["show", "paper-half-model", "--set", "object.mass=0.25"])
+    assert result.exit_code == 0
+    data = tomllib.loads(result.stdout)
+    assert data["controller"]["est_scale"] == 0.5 and data["object"]["mass"] == 0.25
+    assert data["simulation"]["h"] == 0.001  # defaults are filled in
+
+
+def test_run_writes_the_documented_files(tmp_path):
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["run", "paper", "--set", "simulation.duration=0.1", "--out", str(out), "--quiet"])
+    assert result.exit_code == 0, result.output
+    for name in ("trajectory.csv", "metrics.json", "scenario.toml", "errors.png", "forces.png", "snapshots.png"):
+        assert (out / name).stat().st_size > 0
+    names, data = read_trajectory(out / "trajectory.csv")
+    expected = ["t", "q_1_1", "qd_2_3", "tau_1_2", "x", "y", "psi", "xd", "yd", "psid", "x_d", "phi_2_d",
+                "e_x", "e_phi_1", "F12", "N_1", "T_2", "margin_1", "d_2", "res_pos", "res_vel"]
+    assert set(expected) <= set(names)
+    assert data.shape == (101, len(names))  # J + 1 rows at 1 ms over 0.1 s
+    # desired minus actual, as documented
+    np.testing.assert_array_equal(data[:, names.index("e_y")], data[:, names.index("y_d")] - data[:, names.index("y")])
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert METRIC_KEYS <= set(metrics)
+    assert set(metrics["max_abs_error"]) == {"x", "y", "psi", "phi_1", "phi_2"}
+    saved = tomllib.loads((out / "scenario.toml").read_text())
+    assert saved["simulation"]["duration"] == 0.1
+
+
+def test_replay_of_a_run_folder_is_exact(tmp_path):
+    out = tmp_path / "run"
+    assert runner.invoke(app, ["run", "paper-half-model", "--set", "simulation.duration=0.2", "-o", str(out), "-q"]).exit_code == 0
+    result = runner.invoke(app, ["replay", str(out), "-q"])
+    assert result.exit_code == 0, result.output
+    assert "difference| in q and object pose = 0" in result.stdout
+    _, a = read_trajectory(out / "trajectory.csv")
+    _, b = read_trajectory(out / "replay" / "trajectory.csv")
+    np.testing.assert_array_equal(a, b)  # full float64 precision in the files makes the replay exact
+
+
+def test_table_runs_several(tmp_path):
+    result = runner.invoke(app, ["table", "paper", "weld-two-arm", "--set", "simulation.duration=0.1",
+                                 "--out", str(tmp_path), "-q"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "paper" / "metrics.json").exists() and (tmp_path / "weld-two-arm" / "metrics.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--set", "object.mas=0.3"], "unknown field"),
+        (["--set", "object.mass=-0.3"], "object.mass"),
+        (["--set", "object.y=5.0"], "out of reach"),
+        (["--set", "arms[1].grasp.phi0=1.610066234964769", "--set", "arms[1].grasp.palm_side=-1"], "singular grasp"),
+        (["--set", "simulation.h"], "expected key=value"),
+    ],
+)
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, args, fragment):
+    out = tmp_path / "never"
+    result = runner.invoke(app, ["run", "paper", *args, "--out", str(out)])
+    assert result.exit_code == 2
+    assert fragment in result.output
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_bad_scenario_file(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text('extends = "paper"\n[controller]\nest_scale = 0.5\ngains = 3\n')
+    result = runner.invoke(app, ["run", str(path), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2
+    assert "controller.gains: unknown field" in result.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_stopped_run_exits_1(tmp_path):
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["run", "paper-half-model", "--set", "simulation.on_event='stop'", "-o", str(out), "-q"])
+    assert result.exit_code == 1
+    assert "friction_cone" in result.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["completed"] is False and metrics["contact_held"] is False
