@@ -43,11 +43,15 @@ def test_run_writes_the_documented_files(tmp_path):
         assert (out / name).stat().st_size > 0
     names, data = read_trajectory(out / "trajectory.csv")
     expected = ["t", "q_1_1", "qd_2_3", "tau_1_2", "x", "y", "psi", "xd", "yd", "psid", "x_d", "phi_2_d",
-                "e_x", "e_phi_1", "F12", "N_1", "T_2", "margin_1", "d_2", "res_pos", "res_vel"]
+                "e_x", "e_phi_1", "F12", "lam_1_x", "lam_2_y", "N_1", "T_2", "margin_1", "d_2", "res_pos", "res_vel"]
     assert set(expected) <= set(names)
     assert data.shape == (101, len(names))  # J + 1 rows at 1 ms over 0.1 s
     # desired minus actual, as documented
     np.testing.assert_array_equal(data[:, names.index("e_y")], data[:, names.index("y_d")] - data[:, names.index("y")])
+    # the normal force is the world-frame force projected on the palm normal
+    phi = data[:-1, names.index("q_2_1")] + data[:-1, names.index("q_2_2")] + data[:-1, names.index("q_2_3")]
+    normal = data[:-1, names.index("lam_2_x")] * -np.sin(phi) + data[:-1, names.index("lam_2_y")] * np.cos(phi)
+    np.testing.assert_allclose(normal, data[:-1, names.index("N_2")], rtol=1e-12)
     metrics = json.loads((out / "metrics.json").read_text())
     assert METRIC_KEYS <= set(metrics)
     assert set(metrics["max_abs_error"]) == {"x", "y", "psi", "phi_1", "phi_2"}

@@ -65,6 +65,12 @@ def trajectory_columns(result: SimResult) -> tuple[list[str], np.ndarray]:
             names.append(f"F_int_{k + 1}")
             cols.append(pad(rec.f_int[:, k]))
     for a in range(m.n_arms):
+        r0 = int(m.grasp_row0[a])
+        parts = ("x", "y") if m.grasp_type[a] == ROLLING else ("x", "y", "m")
+        for c, label in enumerate(parts):
+            names.append(f"lam_{a + 1}_{label}")
+            cols.append(pad(rec.lam[:, r0 + c]))
+    for a in range(m.n_arms):
         if m.grasp_type[a] != ROLLING:
             continue
         N, T, d = rec.contact[:, a, 0], rec.contact[:, a, 1], rec.contact[:, a, 2]
