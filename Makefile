@@ -19,7 +19,7 @@ $(TEST_STAMP): pyproject.toml | $(BIN)/python
 	touch $@ $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/closedchain table paper paper-half-model --out results
+	$(BIN)/closedchain reproduce paper --out results/paper
 
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q

@@ -23,7 +23,7 @@ METRIC_KEYS = {
 def test_list_shows_every_builtin():
     result = runner.invoke(app, ["list"])
     assert result.exit_code == 0
-    for name in ("paper", "paper-half-model", "paper-passive", "weld-two-arm", "rolling-three-arm"):
+    for name in ("paper", "paper-half-model", "paper-nn", "paper-passive", "weld-two-arm", "rolling-three-arm"):
         assert name in result.stdout
 
 
@@ -111,3 +111,47 @@ def test_stopped_run_exits_1(tmp_path):
     assert "friction_cone" in result.output
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["completed"] is False and metrics["contact_held"] is False
+
+
+def test_reproduce_paper_writes_every_file(tmp_path):
+    out = tmp_path / "paper"
+    result = runner.invoke(app, ["reproduce", "paper", "--trials", "2", "--duration", "0.5", "--out", str(out), "-q"])
+    assert result.exit_code == 0, result.output
+    for run in ("ct-perfect", "ct-half", "nn-trial-1", "nn-trial-2"):
+        for name in ("metrics.json", "trajectory.csv", "scenario.toml"):
+            assert (out / run / name).stat().st_size > 0
+    for name in ("nn_weights.npz", "nn_weights_initial.npz"):
+        assert (out / "nn-trial-2" / name).stat().st_size > 0
+    for name in ("report.md", "learning_curve.csv", "fig5_x_error.png", "fig6_y_error.png",
+                 "fig7_force_error_robot1.png", "fig8_force_error_robot2.png", "learning_curve.png",
+                 "friction_margins.png", "object_path.png", "animation.gif"):
+        assert (out / name).stat().st_size > 0, name
+    report = (out / "report.md").read_text()
+    # the report's numbers come from the metrics files beside it
+    half = json.loads((out / "ct-half" / "metrics.json").read_text())
+    assert f"| CT, half model | {half['max_abs_error']['x'] * 1e3:.3f} |" in report
+    assert "0.5 %" in report and "1.2 %" in report
+    assert [ln.split(",")[0] for ln in (out / "learning_curve.csv").read_text().splitlines()] == ["trial", "1", "2"]
+
+
+def test_train_then_reuse_weights(tmp_path):
+    out = tmp_path / "train"
+    result = runner.invoke(app, ["train", "paper-half-model", "--trials", "2", "--set", "simulation.duration=0.3",
+                                 "--out", str(out), "-q"])
+    assert result.exit_code == 0, result.output
+    weights = out / "nn_weights.npz"
+    assert weights.exists() and (out / "trial-2" / "nn_weights.npz").exists()
+    run_dir = tmp_path / "frozen"
+    result = runner.invoke(app, ["run", "paper-half-model", "--nn-weights", str(weights), "--set",
+                                 "controller.nn.train=false", "--set", "simulation.duration=0.3", "-o", str(run_dir), "-q"])
+    assert result.exit_code == 0, result.output
+    saved = tomllib.loads((run_dir / "scenario.toml").read_text())
+    assert saved["controller"]["type"] == "computed_torque_nn" and saved["controller"]["nn"]["train"] is False
+
+
+def test_missing_weights_file_exits_2(tmp_path):
+    out = tmp_path / "never"
+    result = runner.invoke(app, ["run", "paper-half-model", "--nn-weights", str(tmp_path / "none.npz"), "-o", str(out)])
+    assert result.exit_code == 2
+    assert "controller.nn.weights" in result.output and "does not exist" in result.output
+    assert not out.exists()

@@ -6,6 +6,8 @@ Exit codes: 0 success, 1 a run finished but numerical trouble stopped it early, 
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import time
 from pathlib import Path
 from typing import Annotated
@@ -16,8 +18,13 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from .output import load_run_scenario, read_trajectory, resolved_scenario_toml, torque_history, write_run
+from .control.factory import build_controller
+from .learning import run_trials
+from .nn import save_weights
+from .output import load_run_scenario, staged_folder, read_trajectory, resolved_scenario_toml, torque_history, write_run
 from .scenario import ScenarioError, builtin_names, compile_scenario, load_scenario, raw_scenario
+from .report_figures import plot_learning_curve
+from .reproduce import reproduce_paper, write_learning_curve
 from .sim import replay as replay_run
 from .sim import run_system
 
@@ -64,6 +71,18 @@ class _LazyProgress:
             self.bar.stop()
 
 
+NNWeightsOption = Annotated[
+    Path | None,
+    typer.Option("--nn-weights", help="start the neural compensator from these weights (.npz); implies the NN controller"),
+]
+
+
+def _nn_overrides(weights: Path | None) -> list[str]:
+    if weights is None:
+        return []
+    return ["controller.type='computed_torque_nn'", f"controller.nn.weights={json.dumps(str(weights))}"]
+
+
 def _system(scenario: str, overrides: list[str] | None):
     try:
         return compile_scenario(load_scenario(scenario, overrides or []))
@@ -71,13 +90,21 @@ def _system(scenario: str, overrides: list[str] | None):
         _fail(str(exc))
 
 
+def _controller(system):
+    try:
+        return build_controller(system)
+    except ScenarioError as exc:
+        _fail(str(exc))
+
+
 def _run_and_write(system, out: Path, quiet: bool, label: str):
+    controller = _controller(system)
     bar = _LazyProgress(label, quiet)
     try:
-        result = run_system(system, progress=bar)
+        result = run_system(system, controller=controller, progress=bar)
     finally:
         bar.close()
-    metrics = write_run(result, system, out)
+    metrics = write_run(result, system, out, controller=controller)
     return result, metrics
 
 
@@ -122,10 +149,11 @@ def run(
     scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
     set_: SetOption = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="run folder (default results/<name>)")] = None,
+    nn_weights: NNWeightsOption = None,
     quiet: QuietOption = False,
 ) -> None:
     """Simulate a scenario and write trajectory.csv, metrics.json, scenario.toml and figures."""
-    system = _system(scenario, set_)
+    system = _system(scenario, _nn_overrides(nn_weights) + (set_ or []))
     out = out or Path("results") / system.scenario.name
     result, metrics = _run_and_write(system, out, quiet, system.scenario.name)
     _report_events(metrics)
@@ -188,6 +216,82 @@ def table(
         )
     console.print(tab)
     console.print(f"run folders under {out}/", highlight=False)
+
+
+@app.command()
+def train(
+    scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
+    trials: Annotated[int, typer.Option("--trials", "-n", min=1, help="number of trials")] = 10,
+    set_: SetOption = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="folder (default results/<name>-train)")] = None,
+    nn_weights: NNWeightsOption = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Train the neural compensator over repeated trials of a scenario (weights kept between trials)."""
+    system = _system(scenario, ["controller.type='computed_torque_nn'"] + _nn_overrides(nn_weights) + (set_ or []))
+    controller = _controller(system)
+    out = out or Path("results") / f"{system.scenario.name}-train"
+    bar = _LazyProgress("training", quiet)
+    try:
+        learned = run_trials(system, controller, trials, progress=lambda k, f: bar((k - 1 + f) / trials))
+    finally:
+        bar.close()
+    with staged_folder(out) as tmp:
+        for k, result in enumerate(learned.results, start=1):
+            ctrl = dataclasses.replace(controller, initial=learned.start_weights[k - 1])
+            write_run(result, system, tmp / f"trial-{k}", figures=(k == trials), controller=ctrl)
+        write_learning_curve(learned, tmp / "learning_curve.csv")
+        save_weights(tmp / "nn_weights.npz", learned.end_weights[-1], controller.meta)
+        plot_learning_curve(learned.learning_curve()).savefig(tmp / "learning_curve.png", dpi=120)
+    tab = Table(title=f"learning curve of {system.scenario.name}")
+    tab.add_column("trial", justify="right")
+    for col in ("max e_x mm", "max e_y mm", "max F-f_d N", "margin N", "held"):
+        tab.add_column(col, justify="right", no_wrap=True)
+    for k, m in enumerate(learned.metrics, start=1):
+        force = m["max_abs_internal_force_error"]
+        margin = m["min_friction_margin"]
+        tab.add_row(str(k), f"{m['max_abs_error']['x'] * 1e3:.3f}", f"{m['max_abs_error']['y'] * 1e3:.3f}",
+                    "-" if force is None else f"{force:.4f}", "-" if margin is None else f"{margin:.3f}",
+                    "yes" if m["contact_held"] else "no")
+    console.print(tab)
+    console.print(f"trained weights -> {out / 'nn_weights.npz'}", highlight=False)
+
+
+@app.command()
+def reproduce(
+    target: Annotated[str, typer.Argument(help="what to reproduce: paper")],
+    trials: Annotated[int, typer.Option("--trials", "-n", min=1, help="NN trials")] = 10,
+    duration: Annotated[float | None, typer.Option("--duration", help="simulated time per run [s]")] = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="output folder")] = Path("results/paper"),
+    quiet: QuietOption = False,
+) -> None:
+    """Reproduce the paper: CT perfect and half model, then half model + NN over trials, with report.md."""
+    if target != "paper":
+        _fail(f"unknown target {target!r}: only 'paper' can be reproduced")
+    bar = _LazyProgress("reproduction", quiet)
+    stages = ["ct-perfect", "ct-half"] + [f"nn-trial-{k}" for k in range(1, trials + 1)]
+    try:
+        report = reproduce_paper(
+            out, trials=trials, duration=duration,
+            progress=lambda label, f: bar((stages.index(label) + f) / len(stages)),
+        )
+    except ScenarioError as exc:
+        _fail(str(exc))
+    finally:
+        bar.close()
+    rows = [("ct-perfect", "CT, perfect model"), ("ct-half", "CT, half model")]
+    rows += [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
+    tab = Table(title="reproduction of Pajaziti & Kopacek (1998)")
+    tab.add_column("run", no_wrap=True)
+    for col in ("e_x mm", "e_y mm", "F12-40 N", "margin N", "held"):
+        tab.add_column(col, justify="right", no_wrap=True)
+    for key, label in rows:
+        m = json.loads((out / key / "metrics.json").read_text())
+        tab.add_row(label, f"{m['max_abs_error']['x'] * 1e3:.3f}", f"{m['max_abs_error']['y'] * 1e3:.3f}",
+                    f"{m['max_abs_internal_force_error']:.4f}", f"{m['min_friction_margin']:.3f}",
+                    "yes" if m["contact_held"] else "no")
+    console.print(tab)
+    console.print(f"report -> {report}", highlight=False)
 
 
 def main() -> None:  # pragma: no cover

@@ -223,3 +223,20 @@ def contact_quantities(model, z, lam, out):
         out[a, 0] = sg * (-su * lx + cu * ly)
         out[a, 1] = cu * lx + su * ly
         out[a, 2] = model.palm_c[a] + model.obj_radius * sg * (phi - psi)
+
+
+@kernel
+def internal_forces(model, z, lam, out):
+    """Internal forces f_int = C(z)^T lam of contact forces lam (nc,) at configuration z; out: (n_int,) [N]."""
+    nc = model.nc
+    g = np.empty(nc)
+    A = np.empty((nc, model.nz))
+    adzd = np.empty(nc)
+    constraints(model, z, np.zeros(model.nz), g, A, adzd)
+    C = np.empty((model.n_int, nc))
+    internal_force_map(model, z, A, C)
+    for m in range(model.n_int):
+        acc = 0.0
+        for r in range(nc):
+            acc += C[m, r] * lam[r]
+        out[m] = acc

@@ -10,8 +10,36 @@ from typing import Any
 
 import numpy as np
 
-from .model import ROLLING
+from .model import INT_F12, ROLLING
 from .sim import SimResult
+
+
+def squeeze_forces(result: SimResult) -> np.ndarray | None:
+    """For two palms (the paper's case): each palm's squeeze along the line of contacts, (J, 2) [N].
+
+    Column 0 is the paper's critical force F12 = lam_1 . e12; column 1 is F21 = -lam_2 . e12, the same
+    squeeze seen at contact 2. They differ by the part of the force that accelerates the object along e12.
+    None for other grasp sets.
+    """
+    m = result.model
+    if m.int_mode != INT_F12:
+        return None
+    J = result.rec.lam.shape[0]
+    z = result.rec.z[:J]
+    O = z[:, m.nq : m.nq + 2]
+    pts = []
+    for a in range(2):
+        q0, nl = int(m.arm_q0[a]), int(m.arm_nl[a])
+        phi = m.arm_base_angle[a] + z[:, q0 : q0 + nl].sum(axis=1)
+        rs = m.obj_radius * m.palm_sigma[a]
+        pts.append(O + rs * np.column_stack([np.sin(phi), -np.cos(phi)]))
+    e12 = pts[1] - pts[0]
+    e12 /= np.linalg.norm(e12, axis=1, keepdims=True)
+    lam = result.rec.lam
+    r0, r1 = int(m.grasp_row0[0]), int(m.grasp_row0[1])
+    f12 = np.sum(lam[:, r0 : r0 + 2] * e12, axis=1)
+    f21 = -np.sum(lam[:, r1 : r1 + 2] * e12, axis=1)
+    return np.column_stack([f12, f21])
 
 
 def _none_if_empty(values: np.ndarray, fn) -> float | None:
@@ -39,6 +67,11 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         and np.all(np.abs(T) <= m.mu * N)
         and all(np.all((d[:, i] >= 0) & (d[:, i] <= palm[a])) for i, a in enumerate(rolling))
     )
+    squeeze = squeeze_forces(result)
+    extra = {}
+    if squeeze is not None and squeeze.size:
+        err = np.abs(squeeze - result.f_d[0])
+        extra["max_abs_squeeze_error"] = {"1": float(err[:, 0].max()), "2": float(err[:, 1].max())}
     return {
         "max_abs_error": {n: float(np.max(np.abs(e[:, i]))) for i, n in enumerate(names)},
         "rms_error": {n: float(np.sqrt(np.mean(e[:, i] ** 2))) for i, n in enumerate(names)},
@@ -54,4 +87,4 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "t_end": float(result.t[-1]),
         "events": [ev.as_dict() for ev in result.events],
         "wall_time_s": float(result.wall_time_s),
-    }
+    } | extra

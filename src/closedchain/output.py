@@ -9,8 +9,11 @@ half-written results.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +21,7 @@ import numpy as np
 import tomli_w
 
 from .model import INT_F12, ROLLING
+from .nn import save_weights
 from .scenario import Scenario, System, validate
 from .sim import SimResult
 
@@ -114,32 +118,60 @@ def torque_history(folder: Path, system: System) -> np.ndarray:
     return data[:-1:n_sub][:, cols]
 
 
+@contextmanager
+def staged_folder(out_dir: Path, *, replace: bool = False) -> Iterator[Path]:
+    """Yield a temporary folder beside ``out_dir``; on success its entries replace those of ``out_dir``.
+
+    Entries of ``out_dir`` with other names are kept, unless ``replace`` (then the old folder goes as a
+    whole). On an exception nothing of the new content appears and the old folder is untouched.
+    """
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; results are ordinary folders
+    try:
+        yield tmp
+        if replace and out_dir.exists():
+            shutil.rmtree(out_dir)
+        if not out_dir.exists():
+            tmp.rename(out_dir)
+            return
+        for path in sorted(tmp.iterdir()):
+            target = out_dir / path.name
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target)
+            path.replace(target)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def write_run(result: SimResult, system: System, out_dir: Path, *, figures: bool = True,
-              extra: dict[str, Any] | None = None) -> dict[str, Any]:
+              extra: dict[str, Any] | None = None, controller: Any = None) -> dict[str, Any]:
     """Write a run folder; returns the metrics written.
 
-    Everything goes into a temporary folder beside ``out_dir`` and is moved into place at the end.
+    Everything goes into a temporary folder beside ``out_dir`` and is moved into place at the end. For a
+    neural compensator (``controller`` with ``initial`` weights and a final state holding weights) the net is
+    saved too: ``nn_weights_initial.npz`` (what the run started from: reloading it with the same settings
+    repeats the run exactly) and ``nn_weights.npz`` (what it ended with).
     """
     from .figures import save_figures
     from .metrics import compute_metrics
 
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
     metrics = compute_metrics(result)
     if extra:
         metrics.update(extra)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
-    try:
+    with staged_folder(out_dir) as tmp:
         names, table = trajectory_columns(result)
         np.savetxt(tmp / "trajectory.csv", table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         (tmp / "scenario.toml").write_text(resolved_scenario_toml(system.scenario))
+        final = getattr(result.ctrl_state, "weights", None)
+        if controller is not None and final is not None:
+            save_weights(tmp / "nn_weights_initial.npz", controller.initial, controller.meta)
+            save_weights(tmp / "nn_weights.npz", final, controller.meta)
         if figures:
             size = system.scenario.object.size
             save_figures(result, tmp, object_size=tuple(size) if size else None)
-        out_dir.mkdir(exist_ok=True)
-        for path in sorted(tmp.iterdir()):
-            path.replace(out_dir / path.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return metrics

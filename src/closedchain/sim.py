@@ -10,11 +10,13 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from .contact import constraints
 from .control.base import Controller, Measurement
+from .control.factory import build_controller
 from .model import ROLLING, Model, task_names
 from .plant import Records, RigidPlant
 from .scenario.compile import SimSettings, System
@@ -47,6 +49,7 @@ class SimResult:
         p, p_d, e: (J+1, n_task) task coordinates, desired, and error p_d - p [m, rad].
         events: first occurrence of each (kind, arm); completed: False if the run stopped early.
         wall_time_s: wall-clock time of the loop [s].
+        ctrl_state: the controller's state at the end (e.g. the trained weights of a neural compensator).
     """
 
     model: Model
@@ -60,6 +63,7 @@ class SimResult:
     events: list[Event] = field(default_factory=list)
     completed: bool = True
     wall_time_s: float = 0.0
+    ctrl_state: Any = None
 
     @property
     def task_names(self) -> list[str]:
@@ -200,19 +204,8 @@ def simulate(
         events=sorted(events, key=lambda ev: (ev.step, ev.kind, ev.arm)),
         completed=completed,
         wall_time_s=wall,
+        ctrl_state=state,
     )
-
-
-def make_controller(system: System) -> Controller:
-    """The controller the scenario names, on the scenario's estimated model."""
-    from .control import ComputedTorque, ZeroTorque
-
-    kind = system.scenario.controller.type
-    if kind == "computed_torque":
-        return ComputedTorque(system.est_model, system.trajectory, system.kp, system.kd, system.f_d)
-    if kind == "zero_torque":
-        return ZeroTorque(system.model.nq)
-    raise ValueError(f"controller.type {kind!r} is not known")
 
 
 def run_system(system: System, *, controller: Controller | None = None, plant: RigidPlant | None = None,
@@ -220,7 +213,7 @@ def run_system(system: System, *, controller: Controller | None = None, plant: R
     """Run a compiled scenario with its own controller (or the one given)."""
     return simulate(
         system.model,
-        controller or make_controller(system),
+        controller or build_controller(system),
         system.z0,
         system.zd0,
         system.settings,

@@ -26,20 +26,8 @@ from .base import Measurement
 
 
 @kernel
-def computed_torque(model, z, zd, u, f_d, tau, lam, zdd):
-    """The computed-torque law of the model ``model`` at state (z, zd).
-
-    Args:
-        model: the controller's model.
-        z, zd: (nz,) measured state.
-        u: (n_task,) commanded task acceleration [m/s^2, rad/s^2].
-        f_d: (n_int,) desired internal forces [N].
-        tau: (nq,) output torques [N m]; lam: (nc,) output model contact forces [N, N m];
-        zdd: (nz,) output model accelerations.
-
-    Returns:
-        the smaller of the two solves' smallest pivots (0 = singular).
-    """
+def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd):
+    """The two solves of the computed-torque law; without bias terms (Adot zd, h) when ``with_bias`` is False."""
     nz = model.nz
     nc = model.nc
     nq = model.nq
@@ -52,7 +40,7 @@ def computed_torque(model, z, zd, u, f_d, tau, lam, zdd):
     for r in range(nc):
         for j in range(nz):
             K1[r, j] = A[r, j]
-        zdd[r] = -adzd[r]
+        zdd[r] = -adzd[r] if with_bias else 0.0
     for r in range(model.n_task):
         for j in range(nz):
             K1[nc + r, j] = model.task_P[r, j]
@@ -71,7 +59,7 @@ def computed_torque(model, z, zd, u, f_d, tau, lam, zdd):
             K2[i, i] = 1.0
         for r in range(nc):
             K2[i, nq + r] = A[r, i]
-        acc = hv[i]
+        acc = hv[i] if with_bias else 0.0
         for j in range(nz):
             acc += M[i, j] * zdd[j]
         rhs[i] = acc
@@ -85,6 +73,41 @@ def computed_torque(model, z, zd, u, f_d, tau, lam, zdd):
     for r in range(nc):
         lam[r] = rhs[nq + r]
     return min(piv1, piv2)
+
+
+@kernel
+def computed_torque(model, z, zd, u, f_d, tau, lam, zdd):
+    """The computed-torque law of the model ``model`` at state (z, zd).
+
+    Args:
+        model: the controller's model.
+        z, zd: (nz,) measured state.
+        u: (n_task,) commanded task acceleration [m/s^2, rad/s^2].
+        f_d: (n_int,) desired internal forces [N].
+        tau: (nq,) output torques [N m]; lam: (nc,) output model contact forces [N, N m];
+        zdd: (nz,) output model accelerations.
+
+    Returns:
+        the smaller of the two solves' smallest pivots (0 = singular).
+    """
+    return _ct_solve(model, z, zd, u, f_d, True, tau, lam, zdd)
+
+
+@kernel
+def computed_torque_linear(model, z, v, e_f, tau):
+    """The linear part G^ of the computed-torque law at z: tau = G^ [v; e_f] (MODEL.md section 7).
+
+    Solves [A; P] zdd = [0; v], then [[S, A^T], [0, C^T]] [tau; lam] = [M^ zdd; e_f]: the law without
+    Adot zd and h^. It depends on z only. D tau = U^ v holds exactly.
+
+    Args:
+        v: (n_task,) task acceleration error [m/s^2, rad/s^2]; e_f: (n_int,) internal-force error [N].
+        tau: (nq,) output [N m].
+    """
+    zd = np.zeros(model.nz)
+    lam = np.empty(model.nc)
+    zdd = np.empty(model.nz)
+    return _ct_solve(model, z, zd, v, e_f, False, tau, lam, zdd)
 
 
 @dataclass(frozen=True)

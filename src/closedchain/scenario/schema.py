@@ -187,11 +187,48 @@ class EstimatedModel(_Strict):
     joint_damping: list[list[NonNegFloat]] | None = Field(None, description="estimated joint friction per arm [N m s/rad]")
 
 
+class NeuralNet(_Strict):
+    """The online back-propagation compensator added to the computed torque (MODEL.md section 7, paper Fig. 2).
+
+    Inputs: for every coordinate in ``inputs`` its desired offset, velocity and acceleration, each scaled to
+    [-1, 1] and multiplied by ``input_gain``; then, with ``force_input``, every desired internal force over
+    ``force_scale``. One hidden layer of bipolar sigmoids limited to +-0.9; linear outputs, one per joint torque.
+    """
+
+    hidden: int = Field(20, ge=1, le=10000, description="hidden units n_H [-]")
+    eta: float = Field(0.05, gt=0.0, lt=1.0, description="learning rate eta, in (0, 1) [-]")
+    tau_scale: PositiveFloat = Field(10.0, description="output scale tau_s: tau_NN = tau_s W2 [S; 1] [N m]")
+    seed: int = Field(0, ge=0, description="seed of numpy.random.default_rng for the hidden weights [-]")
+    init_range: NonNegFloat = Field(1.0, description="hidden weights drawn uniformly from [-init_range, init_range] [-]")
+    inputs: list[str] = Field(
+        default_factory=lambda: ["x", "y"],
+        description="task coordinates whose desired offset, velocity and acceleration feed the net",
+    )
+    input_scale: tuple[PositiveFloat, PositiveFloat, PositiveFloat] | None = Field(
+        None,
+        description="scales of offset, velocity and acceleration inputs [m, m/s, m/s^2]; default (A, A w, A w^2) "
+        "of an shm trajectory, else the largest value along the trajectory",
+    )
+    input_gain: PositiveFloat = Field(0.9, description="inputs are scaled into [-input_gain, input_gain] [-]")
+    force_input: bool = Field(True, description="feed the desired internal force(s) to the net")
+    force_scale: PositiveFloat | None = Field(
+        None, description="scale of the internal-force inputs [N]; default the largest |f_d| (40 N in the paper)"
+    )
+    train: bool = Field(True, description="update the weights online (false: a fixed, e.g. loaded, net)")
+    training_error: Literal["feedback", "motion", "force"] = Field(
+        "feedback",
+        description="what trains the net: feedback = the motion error v and the force error e_F (MODEL.md), "
+        "motion = v only, force = e_F only",
+    )
+    weights: str | None = Field(None, description="file of initial weights (.npz written by closedchain)")
+
+
 class Controller(_Strict):
     """Computed-torque position + internal-force control in object space (MODEL.md section 5)."""
 
-    type: Literal["computed_torque", "zero_torque"] = Field(
-        "computed_torque", description="computed_torque, or zero_torque (passive runs)"
+    type: Literal["computed_torque", "computed_torque_nn", "zero_torque"] = Field(
+        "computed_torque",
+        description="computed_torque, computed_torque_nn (with the neural compensator), or zero_torque (passive runs)",
     )
     kp: Finite | list[Finite] = Field(100.0, description="position gain per task coordinate [1/s^2]")
     kd: Finite | list[Finite] = Field(20.0, description="velocity gain per task coordinate [1/s]")
@@ -204,6 +241,7 @@ class Controller(_Strict):
     f_d: Finite | list[Finite] = Field(
         40.0, description="desired internal force(s) [N]: F12 for two palms, else one per internal-force member"
     )
+    nn: NeuralNet = Field(default_factory=NeuralNet, description="the neural compensator (type computed_torque_nn)")
 
 
 class Scenario(_Strict):

@@ -1,0 +1,72 @@
+"""Learning over trials: the same motion repeated from the same start, the net's weights kept between trials."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .control.neural import NNComputedTorque
+from .metrics import compute_metrics
+from .nn import Weights
+from .scenario.compile import System
+from .sim import SimResult, run_system
+
+
+@dataclass
+class TrialsResult:
+    """Runs of a learning controller over trials.
+
+    Attributes:
+        results: one SimResult per trial (trial k is results[k - 1]).
+        start_weights: the weights each trial started from; end_weights: those it ended with.
+        metrics: compute_metrics of each trial.
+    """
+
+    results: list[SimResult]
+    start_weights: list[Weights]
+    end_weights: list[Weights]
+    metrics: list[dict]
+
+    def learning_curve(self) -> dict[str, np.ndarray]:
+        """Per trial (rows) the max and RMS error of every task coordinate: keys ``max_<name>``, ``rms_<name>``."""
+        names = self.results[0].task_names
+        curve = {"trial": np.arange(1, len(self.results) + 1)}
+        for kind, key in (("max", "max_abs_error"), ("rms", "rms_error")):
+            for n in names:
+                curve[f"{kind}_{n}"] = np.array([m[key][n] for m in self.metrics])
+        return curve
+
+
+def run_trials(
+    system: System,
+    controller: NNComputedTorque,
+    n_trials: int,
+    *,
+    progress: Callable[[int, float], None] | None = None,
+) -> TrialsResult:
+    """Run ``n_trials`` trials of the scenario, each from its initial state, carrying the weights over.
+
+    Args:
+        system: the compiled scenario (its duration is one trial).
+        controller: a learning controller; its ``initial`` weights start trial 1.
+        n_trials: number of trials (>= 1).
+        progress: called with (trial, fraction of that trial done).
+    """
+    if n_trials < 1:
+        raise ValueError(f"--trials must be at least 1 (got {n_trials})")
+    results: list[SimResult] = []
+    starts: list[Weights] = []
+    ends: list[Weights] = []
+    weights = controller.initial
+    for k in range(1, n_trials + 1):
+        ctrl = dataclasses.replace(controller, initial=weights)
+        report = (lambda f, k=k: progress(k, f)) if progress else None
+        result = run_system(system, controller=ctrl, progress=report)
+        starts.append(weights)
+        weights = result.ctrl_state.weights
+        ends.append(weights)
+        results.append(result)
+    return TrialsResult(results, starts, ends, [compute_metrics(r) for r in results])

@@ -1,0 +1,174 @@
+"""The reproduction report (``report.md``): what was run, a table of every run's metrics next to the
+paper's claims, and the figures. Every number is read from the metrics.json files in the same folder."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+PAPER_POSITION_CLAIM = 0.005  # position errors about 0.5 % of the 0.3 m amplitude (paper, section 5)
+PAPER_FORCE_CLAIM = 0.012  # contact-force errors about 1.2 % of 40 N (paper, section 5)
+AMPLITUDE = 0.3  # m, the paper's trajectory amplitude
+FORCE = 40.0  # N, the paper's desired critical force
+
+FIGURES = [
+    ("fig5_x_error.png", "Fig. 5: object position error in x"),
+    ("fig6_y_error.png", "Fig. 6: object position error in y"),
+    ("fig7_force_error_robot1.png", "Fig. 7: contact-force error of robot 1 (F12)"),
+    ("fig8_force_error_robot2.png", "Fig. 8: contact-force error of robot 2 (F21)"),
+    ("learning_curve.png", "learning curve of the neural compensator"),
+    ("friction_margins.png", "friction margins of both contacts"),
+    ("object_path.png", "object path"),
+]
+
+
+def _mm(value: float) -> str:
+    return f"{value * 1e3:.3f}"
+
+
+def _runs(folder: Path, trials: int) -> list[tuple[str, str]]:
+    runs = [("ct-perfect", "CT, perfect model"), ("ct-half", "CT, half model")]
+    runs += [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
+    return [(key, label) for key, label in runs if (folder / key / "metrics.json").is_file()]
+
+
+def _scenario_line(folder: Path, key: str) -> str:
+    sc = tomllib.loads((folder / key / "scenario.toml").read_text())
+    ctrl = sc["controller"]
+    sim = sc["simulation"]
+    text = (
+        f"`{key}/scenario.toml`: scenario `{sc['name']}`, controller `{ctrl['type']}`, est_scale {ctrl['est_scale']}, "
+        f"Kp {ctrl['kp']}, Kd {ctrl['kd']}, f_d {ctrl['f_d']} N, {sim['duration']} s at h = {sim['h']} s, "
+        f"control every {sim['dt_ctrl']} s (zero-order hold), mu = {sc['contact']['mu']}"
+    )
+    if ctrl["type"] == "computed_torque_nn":
+        nn = ctrl["nn"]
+        text += (
+            f"; net {len(nn['inputs']) * 3 + int(nn['force_input'])} inputs + bias, {nn['hidden']} hidden, "
+            f"eta {nn['eta']}, tau_s {nn['tau_scale']} N m, seed {nn['seed']}, training error `{nn['training_error']}`"
+        )
+    return text
+
+
+def write_report(folder: Path, *, trials: int) -> Path:
+    """Write ``folder/report.md`` from the run folders and figures already in ``folder``."""
+    folder = Path(folder)
+    runs = _runs(folder, trials)
+    metrics = {key: json.loads((folder / key / "metrics.json").read_text()) for key, _ in runs}
+    lines = ["# Reproduction of Pajaziti & Kopacek (IFAC 1998)", ""]
+    lines += [
+        "Two planar 3-R arms hold a disc between their flat palms (MODEL.md). The object follows a straight-line",
+        "simple harmonic motion of 0.3 m amplitude at 1 Hz while the squeeze F12 is held at 40 N. Three controllers",
+        "are compared: computed torque (CT) with a perfect model; CT with every inertial parameter at half its",
+        f"true value; and the same half-model CT with the online back-propagation compensator, over {trials} trials",
+        "from the same start with the weights kept between trials.",
+        "",
+        "## What was run",
+        "",
+    ]
+    shown = {"ct-perfect", "ct-half", "nn-trial-1"}
+    lines += [f"* {_scenario_line(folder, key)}" for key, _ in runs if key in shown]
+    if trials > 1:
+        lines.append(f"* `nn-trial-2` ... `nn-trial-{trials}`: the same as `nn-trial-1`, each starting from the weights the previous trial ended with (`nn_weights_initial.npz` in each folder).")
+    lines += ["", "## Results", ""]
+    lines += [
+        "| run | max abs e_x [mm] | max abs e_y [mm] | max abs e_psi [mrad] | max abs e_phi1 [mrad] | max abs e_phi2 [mrad] "
+        "| RMS e_x [mm] | RMS e_y [mm] | max abs(F12 - 40) robot 1 [N] | max abs(F21 - 40) robot 2 [N] | min N [N] "
+        "| min friction margin [N] | contact held |",
+        "|---|" + "---:|" * 11 + "---|",
+    ]
+    for key, label in runs:
+        m = metrics[key]
+        e, r = m["max_abs_error"], m["rms_error"]
+        sq = m.get("max_abs_squeeze_error", {})
+        lines.append(
+            f"| {label} | {_mm(e['x'])} | {_mm(e['y'])} | {_mm(e['psi'])} | {_mm(e['phi_1'])} | {_mm(e['phi_2'])} "
+            f"| {_mm(r['x'])} | {_mm(r['y'])} | {sq.get('1', float('nan')):.3f} | {sq.get('2', float('nan')):.3f} "
+            f"| {m['min_normal_force']:.2f} | {m['min_friction_margin']:.3f} | {'yes' if m['contact_held'] else 'no'} |"
+        )
+    claim_pos = PAPER_POSITION_CLAIM * AMPLITUDE
+    claim_force = PAPER_FORCE_CLAIM * FORCE
+    lines += [
+        "",
+        f"The paper's claims: position errors about {PAPER_POSITION_CLAIM * 100:.1f} % of the {AMPLITUDE} m amplitude "
+        f"({claim_pos * 1e3:.1f} mm) and contact-force errors about {PAPER_FORCE_CLAIM * 100:.1f} % of {FORCE:.0f} N "
+        f"({claim_force:.2f} N), with both arms keeping their contacts.",
+        "",
+        "## Where this reproduction stands",
+        "",
+    ]
+    lines += _assessment(runs, metrics, claim_pos, claim_force)
+    lines += ["", "## Figures", ""]
+    for name, caption in FIGURES:
+        if (folder / name).is_file():
+            lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
+    if (folder / "animation.gif").is_file():
+        lines += [f"![the arms and the object over one cycle, final NN trial](animation.gif)", ""]
+    lines += [
+        "Data: every run folder holds `trajectory.csv` (every 1 ms step), `metrics.json` and the resolved",
+        "`scenario.toml`; `learning_curve.csv` lists the max and RMS errors of each trial.",
+        "",
+    ]
+    path = folder / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _pos(m: dict) -> float:
+    return max(m["max_abs_error"]["x"], m["max_abs_error"]["y"])
+
+
+def _assessment(runs: list[tuple[str, str]], metrics: dict, claim_pos: float, claim_force: float) -> list[str]:
+    keys = [k for k, _ in runs]
+    out = []
+    perfect, half = metrics.get("ct-perfect"), metrics.get("ct-half")
+    nn_keys = [k for k in keys if k.startswith("nn-trial-")]
+    if perfect:
+        out.append(
+            f"* **Perfect model.** The largest position error is {_mm(_pos(perfect))} mm "
+            f"({_pos(perfect) / AMPLITUDE * 100:.2f} % of the amplitude): with the 10 ms zero-order hold even the exact "
+            "model lags the fast trajectory, so the hold, not the model, sets this floor (MODEL.md section 9)."
+        )
+    if half:
+        held = "keep" if half["contact_held"] else "do not keep"
+        out.append(
+            f"* **Half model.** The error grows to {_mm(_pos(half))} mm; the palms {held} their contacts inside the "
+            f"friction cone (smallest margin {half['min_friction_margin']:.3f} N)."
+        )
+    if nn_keys:
+        first, last = metrics[nn_keys[0]], metrics[nn_keys[-1]]
+        all_held = all(metrics[k]["contact_held"] for k in nn_keys)
+        line = (
+            f"* **Neural compensator.** Trial 1 reaches {_mm(_pos(first))} mm, the last trial {_mm(_pos(last))} mm "
+            f"({_pos(last) / AMPLITUDE * 100:.2f} % of the amplitude)"
+        )
+        if half:
+            line += f", {_pos(half) / _pos(last):.1f} times smaller than the half-model CT"
+        if perfect:
+            rel = _pos(last) / _pos(perfect)
+            line += f" and {rel:.2f} times the perfect-model CT's error"
+        line += ". " + ("Every NN trial keeps both contacts inside the friction cone." if all_held else
+                        "Not every NN trial keeps both contacts inside the friction cone (see the table).")
+        out.append(line)
+        reached = _pos(last) <= claim_pos
+        out.append(
+            f"* **Against the paper.** The paper's {claim_pos * 1e3:.1f} mm is "
+            + ("reached" if reached else "not reached")
+            + f" by the last trial ({_mm(_pos(last))} mm). "
+            + (
+                "The paper does not say how it sampled or integrated; with a 10 ms hold on this trajectory a "
+                "floor of a few mm is expected for any controller that ignores the hold."
+                if not reached else ""
+            )
+        )
+        f1 = last.get("max_abs_squeeze_error", {}).get("1")
+        f2 = last.get("max_abs_squeeze_error", {}).get("2")
+        if f1 is not None:
+            out.append(
+                f"* **Contact forces.** Robot 1's critical force stays within {f1:.3f} N of 40 N in the last trial "
+                f"(paper: about {claim_force:.2f} N). Robot 2's squeeze F21 = -lam_2 . e12 differs from F12 by the "
+                f"force that accelerates the 0.3 kg object along e12 (up to 0.3 kg x 11.8 m/s^2 = 3.6 N), so its "
+                f"error ({f2:.3f} N) cannot be small for any controller: F12, as MODEL.md defines it, is what is controlled."
+            )
+    return out

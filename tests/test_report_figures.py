@@ -1,0 +1,221 @@
+"""Reproduction figures: every curve is the run's own number in the stated unit, and the animation is a GIF."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+from PIL import Image
+
+from closedchain import compile_scenario, load_scenario, run_system
+from closedchain.control.factory import build_controller
+from closedchain.learning import run_trials
+from closedchain.metrics import squeeze_forces
+from closedchain.report_figures import (
+    REPRODUCTION_FILES,
+    plot_force_error,
+    plot_friction_margins,
+    plot_learning_curve,
+    plot_object_path,
+    plot_position_error,
+    save_animation,
+    save_reproduction_figures,
+)
+
+SHORT = ["simulation.duration=0.2"]
+N_TRIALS = 3
+
+
+@pytest.fixture(scope="module")
+def trials():
+    nn_sys = compile_scenario(load_scenario("paper-nn", SHORT))
+    return run_trials(nn_sys, build_controller(nn_sys), N_TRIALS)
+
+
+@pytest.fixture(scope="module")
+def runs(trials):
+    return {
+        "CT, perfect model": run_system(compile_scenario(load_scenario("paper", SHORT))),
+        "CT, half model": run_system(compile_scenario(load_scenario("paper-half-model", SHORT))),
+        "CT + NN, trial 1": trials.results[0],
+        f"CT + NN, trial {N_TRIALS}": trials.results[-1],
+    }
+
+
+def _run_lines(ax, runs):
+    """The line of each run in ax, found by its legend label (which starts with the run's label)."""
+    out = {}
+    for label in runs:
+        found = [ln for ln in ax.lines if ln.get_label().startswith(label)]
+        assert len(found) == 1, f"expected one line for {label!r}, found {len(found)}"
+        out[label] = found[0]
+    return out
+
+
+def _band_half_width(ax) -> float:
+    """Half-width of the paper's band (the only axhspan patch labelled 'paper')."""
+    bands = [p for p in ax.patches if p.get_label().startswith("paper")]
+    assert len(bands) == 1
+    y0, y1 = bands[0].get_y(), bands[0].get_y() + bands[0].get_height()
+    assert y0 == pytest.approx(-y1)
+    return y1
+
+
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_position_error_lines_are_the_errors_in_mm(runs, axis):
+    fig = plot_position_error(runs, axis)
+    assert isinstance(fig, Figure)
+    assert len(fig.axes) in (1, 2)  # a zoom panel only when one run is far worse than the rest
+    for ax in fig.axes:
+        assert "[mm]" in ax.get_ylabel()
+        # 0.5 % of the paper's 0.3 m amplitude = 1.5 mm
+        assert _band_half_width(ax) == pytest.approx(1.5)
+        for label, line in _run_lines(ax, runs).items():
+            r = runs[label]
+            i = r.task_names.index(axis)
+            np.testing.assert_array_equal(line.get_xdata(), r.t)
+            np.testing.assert_array_equal(line.get_ydata(), 1e3 * r.e[:, i])
+            assert f"{np.max(np.abs(1e3 * r.e[:, i])):.3g} mm" in line.get_label()
+
+
+def test_position_error_zoom_panel(runs):
+    assert len(plot_position_error(runs, "x", zoom=False).axes) == 1
+    fig = plot_position_error(runs, "x", zoom=2.0)
+    assert len(fig.axes) == 2
+    assert fig.axes[1].get_ylim() == pytest.approx((-2.0, 2.0))
+    with pytest.raises(ValueError, match="axis"):
+        plot_position_error(runs, "psi")
+
+
+@pytest.mark.parametrize("robot", [1, 2])
+def test_force_error_lines_are_desired_minus_squeeze(runs, robot):
+    fig = plot_force_error(runs, robot)
+    assert len(fig.axes) in (1, 2)
+    for ax in fig.axes:
+        assert "[N]" in ax.get_ylabel()
+        # 1.2 % of the paper's 40 N = 0.48 N
+        assert _band_half_width(ax) == pytest.approx(0.48)
+        for label, line in _run_lines(ax, runs).items():
+            r = runs[label]
+            F = squeeze_forces(r)[:, robot - 1]
+            np.testing.assert_array_equal(line.get_xdata(), r.t[: F.shape[0]])
+            np.testing.assert_array_equal(line.get_ydata(), r.f_d[0] - F)
+    with pytest.raises(ValueError, match="robot"):
+        plot_force_error(runs, 3)
+
+
+def test_robot1_force_is_the_controlled_internal_force(runs):
+    # F12 of squeeze_forces is the model's own internal force f_int (two palms): robot 1's error is the
+    # internal-force error of the single-run figures
+    fig = plot_force_error(runs, 1, zoom=False)
+    for label, line in _run_lines(fig.axes[0], runs).items():
+        r = runs[label]
+        np.testing.assert_allclose(line.get_ydata(), r.f_d[0] - r.rec.f_int[:, 0], rtol=0, atol=1e-9)
+
+
+def test_robot2_force_error_holds_the_object_inertia(runs):
+    # object balance m_o (a_O - g) = lam_1 + lam_2, so F12 - F21 = m_o (a_O - g) . e12 (the title's claim).
+    # Central differences of the recorded velocities stand in for a_O, except across the torque jumps at
+    # the control instants (rows j = k n_sub); 2e-3 N covers their O(h^2) error at 0.3 kg and h = 1 ms.
+    r = runs["CT, perfect model"]
+    m = r.model
+    F = squeeze_forces(r)
+    h = r.settings.h
+    rows = np.array([j for j in range(1, F.shape[0] - 1) if j % r.settings.steps_per_ctrl != 0])
+    v = r.rec.zd[:, m.nq : m.nq + 2]
+    a = (v[rows + 1] - v[rows - 1]) / (2.0 * h)
+    lam = r.rec.lam[rows]
+    r1 = int(m.grasp_row0[1])
+    total = lam[:, 0:2] + lam[:, r1 : r1 + 2]
+    g = np.array([0.0, -9.81])  # the paper scenario's gravity
+    np.testing.assert_allclose(total, m.obj_mass * (a - g), rtol=0, atol=2e-3)
+    # so the gap F12 - F21 follows the object's acceleration, ten times the controlled F12's error
+    gap = F[rows, 0] - F[rows, 1]
+    assert np.max(np.abs(gap)) > 10.0 * np.max(np.abs(F[rows, 0] - r.f_d[0]))
+
+
+def test_learning_curve_max_and_rms_per_trial(trials):
+    curve = trials.learning_curve()
+    fig = plot_learning_curve(curve)
+    assert len(fig.axes) == 2
+    ax_len, ax_ang = fig.axes
+    assert "[mm]" in ax_len.get_ylabel() and "[mrad]" in ax_ang.get_ylabel()
+    for ax, names in ((ax_len, ["x", "y"]), (ax_ang, ["psi", "phi_1", "phi_2"])):
+        assert ax.get_yscale() == "log"
+        for name in names:
+            for kind, word in (("max", "max |e|"), ("rms", "RMS e")):
+                lines = [ln for ln in ax.lines if ln.get_label().startswith(word) and
+                         ln.get_label().endswith(f"{_symbol(name)}")]
+                assert len(lines) == 1
+                np.testing.assert_array_equal(lines[0].get_xdata(), np.arange(1, N_TRIALS + 1))
+                # m -> mm and rad -> mrad are both a factor 1e3
+                np.testing.assert_array_equal(lines[0].get_ydata(), 1e3 * curve[f"{kind}_{name}"])
+                assert lines[0].get_marker() not in ("", "None", None)
+
+
+def _symbol(name: str) -> str:
+    return {"x": "$x$", "y": "$y$", "psi": r"$\psi$", "phi_1": r"$\varphi_{1}$", "phi_2": r"$\varphi_{2}$"}[name]
+
+
+def test_friction_margins_one_panel_per_contact(runs):
+    fig = plot_friction_margins(runs)
+    assert len(fig.axes) == 2
+    for a, ax in enumerate(fig.axes):
+        for label, line in _run_lines(ax, runs).items():
+            r = runs[label]
+            N, T = r.rec.contact[:, a, 0], r.rec.contact[:, a, 1]
+            np.testing.assert_array_equal(line.get_ydata(), r.model.mu * N - np.abs(T))
+        assert any(np.all(np.asarray(ln.get_ydata()) == 0.0) for ln in ax.lines)  # the zero line
+        shade = [p for p in ax.patches if "friction cone" in p.get_label()]
+        assert len(shade) == 1
+        assert shade[0].get_y() + shade[0].get_height() == pytest.approx(0.0)
+        assert shade[0].get_y() <= ax.get_ylim()[0]
+
+
+def test_object_path_and_deviation(runs):
+    fig = plot_object_path(runs)
+    ax_path, ax_dev = fig.axes[:2]
+    for label, line in _run_lines(ax_path, runs).items():
+        r = runs[label]
+        np.testing.assert_array_equal(line.get_xdata(), r.p[:, 0])
+        np.testing.assert_array_equal(line.get_ydata(), r.p[:, 1])
+    desired = [ln for ln in ax_path.lines if ln.get_label() == "desired path"]
+    assert len(desired) == 1 and desired[0].get_linestyle() == "--"
+    np.testing.assert_array_equal(desired[0].get_ydata(), runs["CT, perfect model"].p_d[:, 1])
+    for label, line in _run_lines(ax_dev, runs).items():
+        r = runs[label]
+        # deviation p - p_d = -e, in mm
+        np.testing.assert_array_equal(line.get_xdata(), -1e3 * r.e[:, 0])
+        np.testing.assert_array_equal(line.get_ydata(), -1e3 * r.e[:, 1])
+    assert ax_path.get_aspect() == 1.0 and ax_dev.get_aspect() == 1.0
+    circles = [p for p in ax_dev.patches if isinstance(p, Circle)]
+    assert len(circles) == 1 and circles[0].get_radius() == pytest.approx(1.5)
+
+
+def test_animation_is_a_gif_with_one_frame_per_interval(runs, tmp_path):
+    r = runs["CT + NN, trial 1"]
+    path = save_animation(r, tmp_path / "a.gif", t_end=0.1, fps=20)
+    assert path.exists() and path.stat().st_size < 3_000_000
+    with Image.open(path) as im:
+        assert im.format == "GIF"
+        # t = 0, 0.05, 0.1 s
+        assert im.n_frames == 3
+        assert im.size == (600, 600)
+    with pytest.raises(ValueError, match="t_end"):
+        save_animation(r, tmp_path / "b.gif", t_end=5.0)
+
+
+def test_save_reproduction_figures_writes_every_file(runs, trials, tmp_path):
+    label = f"CT + NN, trial {N_TRIALS}"
+    paths = save_reproduction_figures(runs, trials.learning_curve(), label, tmp_path / "repro")
+    assert set(paths) == set(REPRODUCTION_FILES)
+    for name, path in paths.items():
+        assert path.name == REPRODUCTION_FILES[name] and path.exists()
+        with Image.open(path) as im:
+            assert im.format == ("GIF" if name == "animation" else "PNG")
+    with Image.open(paths["animation"]) as im:
+        # default: the run's whole 0.2 s (shorter than one 1 s cycle) at 25 frames per second
+        assert im.n_frames == 6
+    with pytest.raises(KeyError, match="final_nn_label"):
+        save_reproduction_figures(runs, trials.learning_curve(), "no such run", tmp_path / "x")
