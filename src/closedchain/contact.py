@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import kernel
-from .kinematics import arm_frames, link_point, point_bias_acc, point_jacobian
+from .kinematics import arm_frames, arm_workspace, link_point, point_bias_acc, point_jacobian
 from .model import INT_F12, INT_LINKAGE, ROLLING
 
 
@@ -37,15 +37,7 @@ def constraints(model, z, zd, g, A, adzd):
     """
     nq = model.nq
     A[:, :] = 0.0
-    nmax = 0
-    for a in range(model.n_arms):
-        nmax = max(nmax, model.arm_nl[a])
-    theta = np.empty(nmax)
-    omega = np.empty(nmax)
-    P = np.empty((nmax + 1, 2))
-    J = np.empty((2, nmax))
-    r = np.empty(2)
-    acc = np.empty(2)
+    theta, omega, P, J, r, acc = arm_workspace(model)
     ox = z[nq]
     oy = z[nq + 1]
     psi = z[nq + 2]

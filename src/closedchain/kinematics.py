@@ -55,6 +55,15 @@ def arm_frames(model, z, zd, a, theta, omega, P):
 
 
 @kernel
+def arm_workspace(model):
+    """Scratch arrays sized for the longest arm: theta, omega (n,), P (n+1, 2), J (2, n), r (2,), acc (2,)."""
+    nmax = 0
+    for a in range(model.n_arms):
+        nmax = max(nmax, model.arm_nl[a])
+    return np.empty(nmax), np.empty(nmax), np.empty((nmax + 1, 2)), np.empty((2, nmax)), np.empty(2), np.empty(2)
+
+
+@kernel
 def link_point(model, a, k, s, w, theta, P, out):
     """World position of the point (s, w) in link k's frame (along, lateral) [m]."""
     c = np.cos(theta[k])
@@ -99,15 +108,7 @@ def mass_and_bias(model, z, zd, M, hv):
     """
     M[:, :] = 0.0
     hv[:] = 0.0
-    nmax = 0
-    for a in range(model.n_arms):
-        nmax = max(nmax, model.arm_nl[a])
-    theta = np.empty(nmax)
-    omega = np.empty(nmax)
-    P = np.empty((nmax + 1, 2))
-    J = np.empty((2, nmax))
-    r = np.empty(2)
-    acc = np.empty(2)
+    theta, omega, P, J, r, acc = arm_workspace(model)
     gx = model.gravity[0]
     gy = model.gravity[1]
     for a in range(model.n_arms):
@@ -137,13 +138,7 @@ def mass_and_bias(model, z, zd, M, hv):
 @kernel
 def potential_energy(model, z):
     """Gravitational potential energy of arms and object [J] (zero at the world origin)."""
-    nmax = 0
-    for a in range(model.n_arms):
-        nmax = max(nmax, model.arm_nl[a])
-    theta = np.empty(nmax)
-    omega = np.empty(nmax)
-    P = np.empty((nmax + 1, 2))
-    r = np.empty(2)
+    theta, omega, P, _, r, _ = arm_workspace(model)
     zd = np.zeros(model.nz)
     gx = model.gravity[0]
     gy = model.gravity[1]
