@@ -18,8 +18,10 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from .compare import compare_plants, write_comparison
 from .control.factory import build_controller
 from .learning import run_trials
+from .mjcf import export_mjcf
 from .nn import save_weights
 from .output import load_run_scenario, staged_folder, read_trajectory, resolved_scenario_toml, torque_history, write_run
 from .scenario import ScenarioError, builtin_names, compile_scenario, load_scenario, raw_scenario
@@ -69,6 +71,19 @@ class _LazyProgress:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.stop()
+
+
+PlantOption = Annotated[
+    str | None, typer.Option("--plant", help="rigid (our constrained model) or mujoco (the exported MJCF model)")
+]
+
+
+def _plant_overrides(plant: str | None) -> list[str]:
+    if plant is None:
+        return []
+    if plant not in ("rigid", "mujoco"):
+        _fail(f"--plant {plant!r}: allowed are rigid and mujoco")
+    return [f"simulation.plant='{plant}'"]
 
 
 NNWeightsOption = Annotated[
@@ -150,10 +165,11 @@ def run(
     set_: SetOption = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="run folder (default results/<name>)")] = None,
     nn_weights: NNWeightsOption = None,
+    plant: PlantOption = None,
     quiet: QuietOption = False,
 ) -> None:
     """Simulate a scenario and write trajectory.csv, metrics.json, scenario.toml and figures."""
-    system = _system(scenario, _nn_overrides(nn_weights) + (set_ or []))
+    system = _system(scenario, _nn_overrides(nn_weights) + _plant_overrides(plant) + (set_ or []))
     out = out or Path("results") / system.scenario.name
     result, metrics = _run_and_write(system, out, quiet, system.scenario.name)
     _report_events(metrics)
@@ -263,16 +279,23 @@ def reproduce(
     trials: Annotated[int, typer.Option("--trials", "-n", min=1, help="NN trials")] = 10,
     duration: Annotated[float | None, typer.Option("--duration", help="simulated time per run [s]")] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="output folder")] = Path("results/paper"),
+    plant: PlantOption = None,
+    mujoco_check: Annotated[
+        bool, typer.Option("--mujoco/--no-mujoco", help="also run the half-model CT and the NN trials on MuJoCo")
+    ] = True,
     quiet: QuietOption = False,
 ) -> None:
     """Reproduce the paper: CT perfect and half model, then half model + NN over trials, with report.md."""
     if target != "paper":
         _fail(f"unknown target {target!r}: only 'paper' can be reproduced")
+    overrides = _plant_overrides(plant)
     bar = _LazyProgress("reproduction", quiet)
     stages = ["ct-perfect", "ct-half"] + [f"nn-trial-{k}" for k in range(1, trials + 1)]
+    if mujoco_check:
+        stages += ["mujoco/ct-half"] + [f"mujoco/nn-trial-{k}" for k in range(1, trials + 1)]
     try:
         report = reproduce_paper(
-            out, trials=trials, duration=duration,
+            out, trials=trials, duration=duration, overrides=overrides, mujoco_check=mujoco_check,
             progress=lambda label, f: bar((stages.index(label) + f) / len(stages)),
         )
     except ScenarioError as exc:
@@ -292,6 +315,60 @@ def reproduce(
                     "yes" if m["contact_held"] else "no")
     console.print(tab)
     console.print(f"report -> {report}", highlight=False)
+
+
+@app.command("export-mjcf")
+def export_mjcf_command(
+    scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
+    set_: SetOption = None,
+    output: Annotated[Path | None, typer.Option("--output", "-o", help="file to write (default: standard output)")] = None,
+) -> None:
+    """Write the scenario as a MuJoCo MJCF model (joints arm<i>_joint<j>, then object_x, object_y, object_rot)."""
+    xml = export_mjcf(_system(scenario, set_))
+    if output is None:
+        print(xml, end="")
+        return
+    output.parent.mkdir(parents=True, exist_ok=True)
+    tmp = output.with_name(f".{output.name}.tmp")
+    tmp.write_text(xml)
+    tmp.replace(output)
+    console.print(f"MJCF -> {output}", highlight=False)
+
+
+@app.command("compare-plants")
+def compare_plants_command(
+    scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
+    set_: SetOption = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="folder (default results/<name>-plants)")] = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Our plant against MuJoCo: the same torques open loop, and closed loop on both."""
+    _system(scenario, set_)  # validate before running anything
+    try:
+        cmp, systems = compare_plants(scenario, set_ or [])
+    except ScenarioError as exc:
+        _fail(str(exc))
+    out = out or Path("results") / f"{systems['rigid'].scenario.name}-plants"
+    summary = write_comparison(cmp, systems, out)
+    for key, title in (("open_loop", "same torque history on both plants (open loop)"),
+                       ("closed_loop", "each plant in closed loop with the same controller")):
+        part = summary[key]
+        tab = Table(title=title)
+        tab.add_column("t s", justify="right")
+        tab.add_column("|dx, dy| mm", justify="right")
+        tab.add_column("|dpsi| mrad", justify="right")
+        for row in part["pose_difference"]:
+            tab.add_row(f"{row['t']:.2f}", f"{row['position'] * 1e3:.4f}", f"{row['angle'] * 1e3:.4f}")
+        console.print(tab)
+        slip = part["slip"][0]["t"] if part["slip"] else None
+        lost = part["contact_lost"][0]["t"] if part["contact_lost"] else None
+        console.print(
+            f"  max contact-force difference {part['max_force_difference']:.4f} N; MuJoCo max slip speed "
+            f"{part['max_slip_speed'] * 1e3:.3f} mm/s; slip first at "
+            f"{'-' if slip is None else f'{slip:.3f} s'}; contact lost first at {'-' if lost is None else f'{lost:.3f} s'}",
+            highlight=False,
+        )
+    console.print(f"comparison -> {out}", highlight=False)
 
 
 def main() -> None:  # pragma: no cover

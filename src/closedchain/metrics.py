@@ -46,6 +46,15 @@ def _none_if_empty(values: np.ndarray, fn) -> float | None:
     return float(fn(values)) if values.size else None
 
 
+def _longest_run(mask: np.ndarray) -> int:
+    """Length of the longest run of True in a 1-D mask."""
+    best = run = 0
+    for value in mask:
+        run = run + 1 if value else 0
+        best = max(best, run)
+    return best
+
+
 def compute_metrics(result: SimResult) -> dict[str, Any]:
     """The metrics of a run as a JSON-ready dict (keys documented in the README)."""
     m = result.model
@@ -68,7 +77,12 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         and all(np.all((d[:, i] >= 0) & (d[:, i] <= palm[a])) for i, a in enumerate(rolling))
     )
     squeeze = squeeze_forces(result)
-    extra = {}
+    h = result.settings.h
+    slip = rec.slip[:, rolling]
+    extra: dict[str, Any] = {
+        "slip_distance": {str(a + 1): float(np.nansum(np.abs(slip[:, i])) * h) for i, a in enumerate(rolling)},
+        "longest_contact_loss": {str(a + 1): _longest_run(~(N[:, i] > 0)) * h for i, a in enumerate(rolling)},
+    }
     if squeeze is not None and squeeze.size:
         err = np.abs(squeeze - result.f_d[0])
         extra["max_abs_squeeze_error"] = {"1": float(err[:, 0].max()), "2": float(err[:, 1].max())}

@@ -78,7 +78,7 @@ def trajectory_columns(result: SimResult) -> tuple[list[str], np.ndarray]:
         if m.grasp_type[a] != ROLLING:
             continue
         N, T, d = rec.contact[:, a, 0], rec.contact[:, a, 1], rec.contact[:, a, 2]
-        for label, values in (("N", N), ("T", T), ("margin", m.mu * N - np.abs(T)), ("d", d)):
+        for label, values in (("N", N), ("T", T), ("margin", m.mu * N - np.abs(T)), ("d", d), ("slip", rec.slip[:, a])):
             names.append(f"{label}_{a + 1}")
             cols.append(pad(values))
     names += ["res_pos", "res_vel"]

@@ -7,12 +7,13 @@ integrated with RK4. Another engine (MuJoCo) plugs in behind the same three meth
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from .dynamics import forward_dynamics
 from .integrator import project_state, rk4_hold
-from .model import Model
+from .model import ROLLING, Model
 
 
 @dataclass(frozen=True)
@@ -27,6 +28,8 @@ class Records:
         contact: (J, n_arms, 3) N_i [N], T_i [N], d_i [m] (NaN for welds).
         cond: (J, n_arms) arm conditioning [-].
         tau: (J, nq) applied torques [N m].
+        slip: (J, n_arms) tangential velocity of palm against object at each rolling contact [m/s]
+            (0 for the rigid plant, whose rolling is ideal; NaN for welds).
     """
 
     z: np.ndarray
@@ -37,6 +40,7 @@ class Records:
     contact: np.ndarray
     cond: np.ndarray
     tau: np.ndarray
+    slip: np.ndarray
 
     @classmethod
     def allocate(cls, model: Model, n_steps: int) -> Records:
@@ -50,6 +54,7 @@ class Records:
             contact=np.full((J, model.n_arms, 3), np.nan),
             cond=np.full((J, model.n_arms), np.nan),
             tau=np.full((J, model.nq), np.nan),
+            slip=np.full((J, model.n_arms), np.nan),
         )
 
     def truncated(self, n_steps: int) -> Records:
@@ -57,8 +62,21 @@ class Records:
         J = n_steps
         return Records(
             self.z[: J + 1], self.zd[: J + 1], self.lam[:J], self.res[: J + 1], self.f_int[:J],
-            self.contact[:J], self.cond[:J], self.tau[:J],
+            self.contact[:J], self.cond[:J], self.tau[:J], self.slip[:J],
         )
+
+
+class Plant(Protocol):
+    """What the loop drives: a plant advances the state under a held torque and records every step."""
+
+    model: Model
+
+    def advance(self, z: np.ndarray, zd: np.ndarray, tau: np.ndarray, h: float, n_steps: int,
+                rec: Records, j0: int) -> int: ...
+
+    def contact_forces(self, z: np.ndarray, zd: np.ndarray, tau: np.ndarray) -> np.ndarray: ...
+
+    def project(self, z: np.ndarray, zd: np.ndarray) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -76,6 +94,7 @@ class RigidPlant:
         """
         sl = slice(j0, j0 + n_steps)
         rec.tau[sl] = tau
+        rec.slip[sl] = np.where(self.model.grasp_type == ROLLING, 0.0, np.nan)
         return int(
             rk4_hold(self.model, z, zd, tau, h, n_steps, rec.z[sl], rec.zd[sl], rec.lam[sl], rec.res[sl],
                      rec.f_int[sl], rec.contact[sl], rec.cond[sl])
@@ -88,3 +107,12 @@ class RigidPlant:
     def project(self, z: np.ndarray, zd: np.ndarray) -> None:
         """Project (z, zd) onto the constraint manifold in place."""
         project_state(self.model, z, zd, 10, 1e-14)
+
+
+def make_plant(system) -> Plant:
+    """The plant a compiled scenario names (``simulation.plant``)."""
+    if system.scenario.simulation.plant == "mujoco":
+        from .mujoco_plant import MujocoPlant
+
+        return MujocoPlant(system)
+    return RigidPlant(system.model)

@@ -23,6 +23,12 @@ FIGURES = [
 ]
 
 
+def _g(value: float) -> str:
+    """Four significant digits, without a negative zero."""
+    text = f"{value:.4g}"
+    return text[1:] if text.startswith("-") and float(text) == 0.0 else text
+
+
 def _mm(value: float) -> str:
     return f"{value * 1e3:.3f}"
 
@@ -99,6 +105,7 @@ def write_report(folder: Path, *, trials: int) -> Path:
         "",
     ]
     lines += _assessment(runs, metrics, claim_pos, claim_force)
+    lines += _mujoco_lines(folder, trials)
     lines += ["", "## Figures", ""]
     for name, caption in FIGURES:
         if (folder / name).is_file():
@@ -113,6 +120,52 @@ def write_report(folder: Path, *, trials: int) -> Path:
     path = folder / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+SLIP_LIMIT = 0.1  # a grasp "holds" if the total slip stays below this fraction of the palm length
+PALM = 0.5  # m, the paper scenario's palm length (MODEL.md section 2)
+
+
+def _mujoco_lines(folder: Path, trials: int) -> list[str]:
+    runs = [("ct-half", "CT, half model")] + [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
+    runs = [(k, label) for k, label in runs if (folder / "mujoco" / k / "metrics.json").is_file()]
+    if not runs:
+        return []
+    out = [
+        "",
+        "## The same controllers on MuJoCo",
+        "",
+        "The half-model CT and the NN trials again, with MuJoCo as the plant (`mujoco/`): the scenario exported to",
+        "MJCF, palms as boxes in real contact with the disc, Coulomb friction mu = 0.1, soft contacts (see",
+        "`docs/mujoco.md`). Our plant only *checks* the friction cone; here the palms can really slip or lose",
+        f"contact. A grasp is counted as held when no contact is lost for longer than one control interval and the",
+        f"total slip at each palm stays below {SLIP_LIMIT * 100:.0f} % of the {PALM} m palm.",
+        "",
+        "| run (MuJoCo) | max abs e_x [mm] | max abs e_y [mm] | min friction margin [N] | slip palm 1 [mm] | slip palm 2 [mm] "
+        "| longest contact loss [ms] | grasp held |",
+        "|---|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    verdicts = []
+    for key, label in runs:
+        m = json.loads((folder / "mujoco" / key / "metrics.json").read_text())
+        slip = m["slip_distance"]
+        loss = max(m["longest_contact_loss"].values())
+        dt = tomllib.loads((folder / "mujoco" / key / "scenario.toml").read_text())["simulation"]["dt_ctrl"]
+        held = loss < dt and max(slip.values()) < SLIP_LIMIT * PALM
+        verdicts.append((label, held))
+        out.append(
+            f"| {label} | {_g(m['max_abs_error']['x'] * 1e3)} | {_g(m['max_abs_error']['y'] * 1e3)} "
+            f"| {_g(m['min_friction_margin'])} | {_g(slip['1'] * 1e3)} | {_g(slip['2'] * 1e3)} | {loss * 1e3:.0f} "
+            f"| {'yes' if held else 'no'} |"
+        )
+    held_runs = [label for label, held in verdicts if held]
+    lost_runs = [label for label, held in verdicts if not held]
+    out.append("")
+    if lost_runs:
+        out.append(f"With mu = 0.1 the grasp does not hold in: {', '.join(lost_runs)}.")
+    if held_runs:
+        out.append(f"It holds in: {', '.join(held_runs)}.")
+    return out
 
 
 def _pos(m: dict) -> float:

@@ -48,6 +48,7 @@ def reproduce_paper(
     trials: int = 10,
     duration: float | None = None,
     overrides: list[str] | None = None,
+    mujoco_check: bool = True,
     progress: Callable[[str, float], None] | None = None,
 ) -> Path:
     """Run the reproduction and write its folder (replaced as a whole at the end); returns the report path.
@@ -57,6 +58,8 @@ def reproduce_paper(
         trials: number of NN trials (>= 1).
         duration: simulated time per run [s] (default the scenario's 2 s).
         overrides: extra ``key=value`` settings applied to all three scenarios.
+        mujoco_check: also run the half-model CT and the NN trials with MuJoCo as the plant (real Coulomb
+            friction, soft contacts), in ``mujoco/``.
         progress: called with (label, fraction done) while running.
     """
     if trials < 1:
@@ -84,8 +87,24 @@ def reproduce_paper(
         final_label = f"CT + NN, trial {trials}"
         labels[final_label] = learned.results[-1]
         save_reproduction_figures(labels, learned.learning_curve(), final_label, tmp)
+        if mujoco_check:
+            _mujoco_section(tmp / "mujoco", duration, overrides or [], trials, progress)
         report_path = write_report(tmp, trials=trials)
     return out_dir / report_path.name
+
+
+def _mujoco_section(folder: Path, duration: float | None, overrides: list[str], trials: int,
+                    progress: Callable[[str, float], None] | None) -> None:
+    """The half-model CT and the NN trials again, with MuJoCo as the plant."""
+    systems = _systems(duration, [*overrides, "simulation.plant='mujoco'"])
+    report = (lambda f: progress("mujoco/ct-half", f)) if progress else None
+    write_run(run_system(systems["ct-half"], progress=report), systems["ct-half"], folder / "ct-half", figures=False)
+    controller = build_controller(systems["nn"])
+    report = (lambda k, f: progress(f"mujoco/nn-trial-{k}", f)) if progress else None
+    learned = run_trials(systems["nn"], controller, trials, progress=report)
+    for k, result in enumerate(learned.results, start=1):
+        ctrl = dataclasses.replace(controller, initial=learned.start_weights[k - 1])
+        write_run(result, systems["nn"], folder / f"nn-trial-{k}", figures=False, controller=ctrl)
 
 
 def load_metrics(folder: Path) -> dict:

@@ -18,11 +18,11 @@ from .contact import constraints
 from .control.base import Controller, Measurement
 from .control.factory import build_controller
 from .model import ROLLING, Model, task_names
-from .plant import Records, RigidPlant
+from .plant import Plant, Records, RigidPlant, make_plant
 from .scenario.compile import SimSettings, System
 from .trajectory import TaskTrajectory
 
-EVENT_KINDS = ("nan", "contact_lost", "friction_cone", "off_palm", "constraint_drift", "singular_arm")
+EVENT_KINDS = ("nan", "contact_lost", "friction_cone", "off_palm", "slip", "constraint_drift", "singular_arm")
 
 
 @dataclass(frozen=True)
@@ -103,6 +103,8 @@ def detect_events(model: Model, settings: SimSettings, rec: Records, j0: int, j1
         first("friction_cone", a + 1, np.abs(T) > model.mu * N, np.abs(T) - model.mu * N)
         palm = model.link_len[model.arm_q0[a] + model.arm_nl[a] - 1]
         first("off_palm", a + 1, (d < 0.0) | (d > palm), d)
+        slip = rec.slip[j0:j1, a]
+        first("slip", a + 1, np.abs(slip) > settings.slip_tol, slip)
     return sorted(out, key=lambda ev: (ev.step, ev.kind, ev.arm))
 
 
@@ -123,7 +125,7 @@ def simulate(
     trajectory: TaskTrajectory,
     *,
     f_d: np.ndarray | None = None,
-    plant: RigidPlant | None = None,
+    plant: Plant | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> SimResult:
     """Run the closed loop from (z0, zd0) for settings.duration.
@@ -138,7 +140,8 @@ def simulate(
         plant: the plant to drive; default the rigid KKT plant of ``model``.
         progress: called with the fraction done after every control interval.
     """
-    plant = plant or RigidPlant(model)
+    if plant is None:
+        plant = RigidPlant(model)
     n_sub = settings.steps_per_ctrl
     K = settings.n_ctrl
     J = K * n_sub
@@ -208,9 +211,9 @@ def simulate(
     )
 
 
-def run_system(system: System, *, controller: Controller | None = None, plant: RigidPlant | None = None,
+def run_system(system: System, *, controller: Controller | None = None, plant: Plant | None = None,
                progress: Callable[[float], None] | None = None) -> SimResult:
-    """Run a compiled scenario with its own controller (or the one given)."""
+    """Run a compiled scenario with its own controller and plant (or the ones given)."""
     return simulate(
         system.model,
         controller or build_controller(system),
@@ -219,7 +222,7 @@ def run_system(system: System, *, controller: Controller | None = None, plant: R
         system.settings,
         system.trajectory,
         f_d=system.f_d,
-        plant=plant,
+        plant=plant if plant is not None else make_plant(system),
         progress=progress,
     )
 

@@ -25,7 +25,8 @@ class SimSettings:
         duration: simulated time [s]; h: plant step [s]; dt_ctrl: control interval [s].
         project: project onto the constraint manifold after every control interval.
         on_event: "continue" or "stop".
-        residual_tol: constraint residual counted as drift [m]; singular_tol: arm conditioning limit [-].
+        residual_tol: constraint residual counted as drift [m]; singular_tol: arm conditioning limit [-];
+        slip_tol: tangential palm velocity counted as slip [m/s].
     """
 
     duration: float
@@ -35,6 +36,7 @@ class SimSettings:
     on_event: str = "continue"
     residual_tol: float = 1e-6
     singular_tol: float = 1e-3
+    slip_tol: float = 1e-3
 
     @property
     def steps_per_ctrl(self) -> int:
@@ -379,5 +381,6 @@ def compile_scenario(sc: Scenario) -> System:
         on_event=sim.on_event,
         residual_tol=sim.residual_tol,
         singular_tol=sim.singular_tol,
+        slip_tol=sc.mujoco.slip_tol,
     )
     return System(sc, model, est, z0, zd0, p0, traj, settings, kp, kd, f_d)

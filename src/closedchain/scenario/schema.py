@@ -116,6 +116,9 @@ class Simulation(_Strict):
     initial_task_velocity: list[Finite] = Field(
         default_factory=list, description="initial task velocity p_dot(0) for start = 'velocity' [m/s, rad/s]"
     )
+    plant: Literal["rigid", "mujoco"] = Field(
+        "rigid", description="what is simulated: our constrained rigid-body model, or MuJoCo on the exported model"
+    )
     on_event: Literal["continue", "stop"] = Field(
         "continue", description="what a detected event (lost contact, NaN, drift, ...) does to the run"
     )
@@ -244,6 +247,30 @@ class Controller(_Strict):
     nn: NeuralNet = Field(default_factory=NeuralNet, description="the neural compensator (type computed_torque_nn)")
 
 
+class MujocoSettings(_Strict):
+    """How a scenario is exported to MuJoCo (the independent plant; see docs/mujoco.md)."""
+
+    contact_solref: tuple[PositiveFloat, PositiveFloat] = Field(
+        (0.002, 1.0), description="palm-disc contact solref (time constant [s], damping ratio [-])"
+    )
+    contact_solimp: tuple[float, float, float] = Field(
+        (0.99, 0.999, 0.001), description="palm-disc contact solimp (d0 [-], d_width [-], width [m])"
+    )
+    weld_solref: tuple[PositiveFloat, PositiveFloat] = Field(
+        (0.002, 1.0), description="weld solref (time constant [s], damping ratio [-])"
+    )
+    weld_solimp: tuple[float, float, float] = Field(
+        (0.9999, 0.9999, 0.001), description="weld solimp (d0 [-], d_width [-], width [m])"
+    )
+    cone: Literal["elliptic", "pyramidal"] = Field("elliptic", description="MuJoCo friction cone")
+    noslip_iterations: int = Field(20, ge=0, le=1000, description="MuJoCo noslip iterations (removes contact creep)")
+    impratio: PositiveFloat = Field(
+        1.0, description="ratio of frictional to normal constraint impedance (elliptic cones; > 1 makes friction harder) [-]"
+    )
+    palm_thickness: PositiveFloat = Field(0.02, description="thickness of the palm box behind the palm surface [m]")
+    slip_tol: PositiveFloat = Field(1e-3, description="tangential velocity at a palm counted as slip [m/s]")
+
+
 class Scenario(_Strict):
     """A whole closed-chain scenario."""
 
@@ -256,6 +283,7 @@ class Scenario(_Strict):
     arms: list[Arm] = Field(min_length=1, description="the arms, each holding the object")
     controller: Controller = Field(default_factory=Controller)
     trajectory: Trajectory = Field(default_factory=Trajectory)
+    mujoco: MujocoSettings = Field(default_factory=MujocoSettings, description="export to MuJoCo")
 
     @model_validator(mode="after")
     def _grasps_fit_object(self):

@@ -1,0 +1,130 @@
+"""Our plant against MuJoCo on the same scenario: open-loop replay of one torque history on both, and
+closed-loop runs on both, with a table of differences over time and an overlay figure."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .mjcf import export_mjcf
+from .model import ROLLING
+from .output import staged_folder, write_run
+from .scenario import System, compile_scenario, load_scenario
+from .sim import SimResult, replay, run_system
+
+
+@dataclass
+class PlantComparison:
+    """Runs of one scenario on both plants.
+
+    Attributes:
+        rigid: closed loop on our plant; mujoco_replay: the rigid run's torques replayed open loop on MuJoCo;
+        mujoco: closed loop on MuJoCo (same controller, same control rate).
+    """
+
+    rigid: SimResult
+    mujoco_replay: SimResult
+    mujoco: SimResult
+
+
+def compare_plants(scenario: str, overrides: list[str] | None = None) -> tuple[PlantComparison, dict[str, System]]:
+    """Run the comparison; returns the runs and the two compiled systems (keys "rigid", "mujoco")."""
+    sets = list(overrides or [])
+    systems = {
+        "rigid": compile_scenario(load_scenario(scenario, [*sets, "simulation.plant='rigid'"])),
+        "mujoco": compile_scenario(load_scenario(scenario, [*sets, "simulation.plant='mujoco'"])),
+    }
+    rigid = run_system(systems["rigid"])
+    opened = replay(systems["mujoco"], rigid.tau_history)
+    closed = run_system(systems["mujoco"])
+    return PlantComparison(rigid, opened, closed), systems
+
+
+def _pose_difference(a: SimResult, b: SimResult) -> np.ndarray:
+    n = min(a.rec.z.shape[0], b.rec.z.shape[0])
+    nq = a.model.nq
+    diff = b.rec.z[:n, nq : nq + 3] - a.rec.z[:n, nq : nq + 3]
+    return np.column_stack([np.hypot(diff[:, 0], diff[:, 1]), np.abs(diff[:, 2])])
+
+
+def _force_difference(a: SimResult, b: SimResult) -> np.ndarray:
+    n = min(a.rec.lam.shape[0], b.rec.lam.shape[0])
+    return np.max(np.abs(b.rec.lam[:n] - a.rec.lam[:n]), axis=1)
+
+
+def summarize(cmp: PlantComparison, times: tuple[float, ...] = (0.1, 0.2, 0.5, 1.0, 2.0)) -> dict:
+    """Differences of MuJoCo against our plant: object position [m] and angle [rad] at given times, largest
+    contact-force difference [N], slip and contact loss seen in MuJoCo."""
+    m = cmp.rigid.model
+    h = cmp.rigid.settings.h
+    out: dict = {"times": [], "open_loop": {}, "closed_loop": {}}
+    for key, other in (("open_loop", cmp.mujoco_replay), ("closed_loop", cmp.mujoco)):
+        pose = _pose_difference(cmp.rigid, other)
+        force = _force_difference(cmp.rigid, other)
+        rows = []
+        for t in times:
+            j = int(round(t / h))
+            if j < pose.shape[0]:
+                rows.append({"t": t, "position": float(pose[j, 0]), "angle": float(pose[j, 1])})
+        rolling = [a for a in range(m.n_arms) if m.grasp_type[a] == ROLLING]
+        slip = other.rec.slip[:, rolling] if rolling else np.zeros((0, 0))
+        events = [ev.as_dict() for ev in other.events]
+        out[key] = {
+            "pose_difference": rows,
+            "max_position_difference": float(pose[:, 0].max()),
+            "max_force_difference": float(force.max()) if force.size else 0.0,
+            "max_slip_speed": float(np.nanmax(np.abs(slip))) if slip.size and np.any(np.isfinite(slip)) else 0.0,
+            "slip": [ev for ev in events if ev["kind"] == "slip"],
+            "contact_lost": [ev for ev in events if ev["kind"] == "contact_lost"],
+            "friction_cone": [ev for ev in events if ev["kind"] == "friction_cone"],
+        }
+    out["times"] = [t for t in times if int(round(t / h)) < cmp.rigid.rec.z.shape[0]]
+    out["rigid_events"] = [ev.as_dict() for ev in cmp.rigid.events]
+    return out
+
+
+def plot_comparison(cmp: PlantComparison) -> Figure:
+    """Object position, contact forces and slip on both plants, overlaid."""
+    m = cmp.rigid.model
+    nq = m.nq
+    runs = (("ours (rigid, KKT)", cmp.rigid, "k", "-"), ("MuJoCo, same torques", cmp.mujoco_replay, "tab:red", "--"),
+            ("MuJoCo, closed loop", cmp.mujoco, "tab:blue", "-"))
+    rolling = [a for a in range(m.n_arms) if m.grasp_type[a] == ROLLING]
+    n_rows = 3 + (1 if rolling else 0)
+    fig = Figure(figsize=(10, 2.6 * n_rows), layout="constrained")
+    axes = fig.subplots(n_rows, 1, sharex=True)
+    for label, r, color, style in runs:
+        axes[0].plot(r.t, r.rec.z[:, nq], color=color, ls=style, label=label)
+        axes[1].plot(r.t, r.rec.z[:, nq + 1], color=color, ls=style, label=label)
+        n = r.rec.lam.shape[0]
+        axes[2].plot(r.t[:n], np.linalg.norm(r.rec.lam[:, :2], axis=1), color=color, ls=style, label=label)
+        if rolling:
+            axes[3].plot(r.t[:n], r.rec.slip[:, rolling[0]] * 1e3, color=color, ls=style, label=label)
+    axes[0].set_ylabel("x [m]")
+    axes[1].set_ylabel("y [m]")
+    axes[2].set_ylabel("|force of arm 1| [N]")
+    if rolling:
+        axes[3].set_ylabel(f"slip at arm {rolling[0] + 1} [mm/s]")
+    axes[-1].set_xlabel("t [s]")
+    axes[0].legend(loc="best", fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle("our plant against MuJoCo")
+    return fig
+
+
+def write_comparison(cmp: PlantComparison, systems: dict[str, System], out_dir: Path) -> dict:
+    """Run folders for the three runs, ``comparison.json`` and ``comparison.png``."""
+    summary = summarize(cmp)
+    with staged_folder(Path(out_dir), replace=True) as tmp:
+        write_run(cmp.rigid, systems["rigid"], tmp / "rigid", figures=False)
+        write_run(cmp.mujoco_replay, systems["mujoco"], tmp / "mujoco-replay", figures=False)
+        write_run(cmp.mujoco, systems["mujoco"], tmp / "mujoco", figures=False)
+        (tmp / "comparison.json").write_text(json.dumps(summary, indent=2) + "\n")
+        (tmp / "model.xml").write_text(export_mjcf(systems["mujoco"]))
+        plot_comparison(cmp).savefig(tmp / "comparison.png", dpi=120)
+    return summary
