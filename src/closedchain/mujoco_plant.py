@@ -26,6 +26,25 @@ _CONTACT_TYPES = (int(mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS),
                   int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL),
                   int(mujoco.mjtConstraint.mjCNSTR_CONTACT_ELLIPTIC))
 _EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+# MuJoCo answers a diverging simulation with a warning and a silent reset to qpos0; we stop there instead
+_DIVERGENCE = (int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQVEL),
+               int(mujoco.mjtWarning.mjWARN_BADQPOS))
+
+
+class _QuietWarnings:
+    """Collect MuJoCo's warnings instead of printing them and writing MUJOCO_LOG.TXT."""
+
+    def __init__(self):
+        self.messages: list[str] = []
+
+    def __enter__(self):
+        self._previous = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(self.messages.append)
+        return self
+
+    def __exit__(self, *exc):
+        mujoco.set_mju_user_warning(self._previous)
+        return False
 
 
 class MujocoPlant:
@@ -52,6 +71,7 @@ class MujocoPlant:
         self._object_body = mujoco.mj_name2id(self.mj, mujoco.mjtObj.mjOBJ_BODY, "object")
         self._jacp = np.zeros((3, self.mj.nv))
         self._jacp2 = np.zeros((3, self.mj.nv))
+        self.warnings: list[str] = []
 
     # --- what the loop calls -------------------------------------------------------------------------
 
@@ -67,20 +87,25 @@ class MujocoPlant:
         d.qvel[:] = zd
         d.qfrc_applied[:] = 0.0
         d.qfrc_applied[:nq] = tau
-        for k in range(n_steps):
-            j = j0 + k
-            mujoco.mj_forward(self.mj, d)
-            rec.z[j] = d.qpos
-            rec.zd[j] = d.qvel
-            rec.tau[j] = tau
-            lam, points = self._grasp_forces(d)
-            rec.lam[j] = lam
-            self._derived(d, lam, points, rec, j)
-            mujoco.mj_step(self.mj, d)
-            if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
-                z[:] = rec.z[j]
-                zd[:] = rec.zd[j]
-                return k
+        with _QuietWarnings() as quiet:
+            for k in range(n_steps):
+                j = j0 + k
+                mujoco.mj_forward(self.mj, d)
+                rec.z[j] = d.qpos
+                rec.zd[j] = d.qvel
+                rec.tau[j] = tau
+                lam, points = self._grasp_forces(d)
+                rec.lam[j] = lam
+                self._derived(d, lam, points, rec, j)
+                diverged = sum(d.warning[w].number for w in _DIVERGENCE)
+                mujoco.mj_step(self.mj, d)
+                diverged = sum(d.warning[w].number for w in _DIVERGENCE) > diverged
+                if diverged or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+                    self.warnings.extend(quiet.messages)
+                    z[:] = rec.z[j]
+                    zd[:] = rec.zd[j]
+                    return k
+        self.warnings.extend(quiet.messages)
         z[:] = d.qpos
         zd[:] = d.qvel
         return n_steps
@@ -93,7 +118,8 @@ class MujocoPlant:
         p.qacc_warmstart[:] = self.data.qacc_warmstart
         p.qfrc_applied[:] = 0.0
         p.qfrc_applied[: self.model.nq] = tau
-        mujoco.mj_forward(self.mj, p)
+        with _QuietWarnings():
+            mujoco.mj_forward(self.mj, p)
         return self._grasp_forces(p)[0]
 
     def project(self, z: np.ndarray, zd: np.ndarray) -> None:

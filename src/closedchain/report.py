@@ -146,13 +146,17 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
         "|---|---:|---:|---:|---:|---:|---:|---|",
     ]
     verdicts = []
+    notes: list[str] = []
     for key, label in runs:
         m = json.loads((folder / "mujoco" / key / "metrics.json").read_text())
         slip = m["slip_distance"]
         loss = max(m["longest_contact_loss"].values())
         dt = tomllib.loads((folder / "mujoco" / key / "scenario.toml").read_text())["simulation"]["dt_ctrl"]
-        held = loss < dt and max(slip.values()) < SLIP_LIMIT * PALM
+        held = m["completed"] and loss < dt and max(slip.values()) < SLIP_LIMIT * PALM
         verdicts.append((label, held))
+        if not m["completed"]:
+            notes.append(f"{label}: the run stopped at t = {m['t_end']:.3f} s, where MuJoCo's state diverged "
+                         "(the disc had left the palms).")
         out.append(
             f"| {label} | {_g(m['max_abs_error']['x'] * 1e3)} | {_g(m['max_abs_error']['y'] * 1e3)} "
             f"| {_g(m['min_friction_margin'])} | {_g(slip['1'] * 1e3)} | {_g(slip['2'] * 1e3)} | {loss * 1e3:.0f} "
@@ -161,6 +165,7 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
     held_runs = [label for label, held in verdicts if held]
     lost_runs = [label for label, held in verdicts if not held]
     out.append("")
+    out += [f"* {note}" for note in notes] + ([""] if notes else [])
     if lost_runs:
         out.append(f"With mu = 0.1 the grasp does not hold in: {', '.join(lost_runs)}.")
     if held_runs:
