@@ -29,6 +29,7 @@ from .report_figures import plot_learning_curve
 from .reproduce import reproduce_paper, write_learning_curve
 from .sim import replay as replay_run
 from .sim import run_system
+from .sweep import parse_vary, run_sweep
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
 console = Console()
@@ -369,6 +370,72 @@ def compare_plants_command(
             highlight=False,
         )
     console.print(f"comparison -> {out}", highlight=False)
+
+
+@app.command()
+def sweep(
+    scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
+    vary: Annotated[
+        list[str] | None,
+        typer.Option("--vary", help="KEY=SPEC: [a, b, ...], linspace(a,b,k), range(a,b,step), uniform(a,b), "
+                     "normal(mean,std), loguniform(a,b) (repeatable)"),
+    ] = None,
+    n: Annotated[int, typer.Option("--n", help="runs per grid point for sampled keys")] = 100,
+    seed: Annotated[int, typer.Option("--seed", help="seed of the sampled values")] = 0,
+    set_: SetOption = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="folder (default results/<name>-sweep)")] = None,
+    backend: Annotated[str, typer.Option("--backend", help="local (all cores) or ray")] = "local",
+    address: Annotated[str | None, typer.Option("--address", help="Ray cluster address (default: a local Ray)")] = None,
+    chunk: Annotated[int, typer.Option("--chunk", min=1, help="runs per chunk (unit of resuming and of Ray tasks)")] = 64,
+    keep_trajectories: Annotated[
+        str | None, typer.Option("--keep-trajectories", help="run numbers whose full run folders are kept, e.g. 0,5,17")
+    ] = None,
+    fresh: Annotated[bool, typer.Option("--fresh", help="discard an earlier sweep in --out instead of resuming")] = False,
+    quiet: QuietOption = False,
+) -> None:
+    """Run a scenario many times with values varied: one row per run, a summary and figures."""
+    try:
+        varies = [parse_vary(v) for v in vary or []]
+        if not varies:
+            _fail("sweep: give at least one --vary KEY=SPEC")
+        name = load_scenario(scenario, set_ or []).name
+        keep = [int(x) for x in keep_trajectories.split(",")] if keep_trajectories else []
+    except ScenarioError as exc:
+        _fail(str(exc))
+    except ValueError:
+        _fail(f"--keep-trajectories {keep_trajectories!r}: expected run numbers separated by commas")
+    out = out or Path("results") / f"{name}-sweep"
+    bar = None if quiet else Progress(TextColumn("sweep"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
+                                       TextColumn("{task.fields[rate]:.1f} runs/s"), TimeRemainingColumn(),
+                                       console=err_console, transient=True)
+    task = None
+
+    def report(done: int, total: int, rate: float) -> None:
+        nonlocal task
+        if bar is None:
+            return
+        if task is None:
+            bar.start()
+            task = bar.add_task("sweep", total=total, rate=0.0)
+        bar.update(task, completed=done, rate=rate)
+
+    try:
+        summary = run_sweep(scenario, varies, out, n=n, seed=seed, overrides=set_ or [], backend=backend,
+                            address=address, chunk_size=chunk, keep_trajectories=keep, fresh=fresh, progress=report)
+    except ScenarioError as exc:
+        _fail(str(exc))
+    finally:
+        if bar is not None:
+            bar.stop()
+    rate = summary.get("grasp_kept_rate")
+    pos = summary.get("max_position_error_percentiles", {})
+    console.print(
+        f"{summary['runs']} runs ({summary['invalid_runs']} invalid): grasp kept in "
+        f"{'-' if rate is None else f'{rate * 100:.1f} %'}; max position error median "
+        f"{pos.get('p50', float('nan')) * 1e3:.3f} mm, 95th percentile {pos.get('p95', float('nan')) * 1e3:.3f} mm "
+        f"-> {out}",
+        highlight=False,
+    )
 
 
 def main() -> None:  # pragma: no cover

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._jit import kernel
+
 
 @dataclass(frozen=True)
 class TaskTrajectory:
@@ -39,28 +41,49 @@ class TaskTrajectory:
         Returns:
             (p_d, pd_d, pdd_d), each (n_task,) for a scalar t or (len(t), n_task) for an array.
         """
-        tt = np.atleast_1d(np.asarray(t, dtype=float))[:, None, None]
-        amp, omega, phase = self.sines[None, :, :, 0], self.sines[None, :, :, 1], self.sines[None, :, :, 2]
-        arg = omega * tt + phase
-        p = self.offset[None, :] + np.sum(amp * np.sin(arg), axis=2)
-        pd = np.sum(amp * omega * np.cos(arg), axis=2)
-        pdd = -np.sum(amp * omega**2 * np.sin(arg), axis=2)
-        if np.any(self.is_minjerk):
-            goal, t0, dur = self.minjerk[:, 0], self.minjerk[:, 1], self.minjerk[:, 2]
-            safe = np.where(dur > 0, dur, 1.0)
-            tau = np.clip((tt[:, :, 0] - t0) / safe, 0.0, 1.0)
-            inside = (tau > 0.0) & (tau < 1.0)
-            delta = goal - self.offset
-            s = tau**3 * (10 - 15 * tau + 6 * tau**2)
-            ds = np.where(inside, 30 * tau**2 * (1 - tau) ** 2, 0.0) / safe
-            dds = np.where(inside, 60 * tau * (1 - tau) * (1 - 2 * tau), 0.0) / safe**2
-            m = self.is_minjerk[None, :]
-            p = np.where(m, self.offset + delta * s, p)
-            pd = np.where(m, delta * ds, pd)
-            pdd = np.where(m, delta * dds, pdd)
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        n = self.n_task
+        p = np.empty((len(tt), n))
+        pd = np.empty((len(tt), n))
+        pdd = np.empty((len(tt), n))
+        for i in range(len(tt)):
+            desired_at(self.offset, self.sines, self.minjerk, self.is_minjerk, tt[i], p[i], pd[i], pdd[i])
         if np.ndim(t) == 0:
             return p[0], pd[0], pdd[0]
         return p, pd, pdd
+
+
+@kernel
+def desired_at(offset, sines, minjerk, is_minjerk, t, p, pd, pdd):
+    """Desired task position, velocity and acceleration at time t [s] (see :class:`TaskTrajectory`)."""
+    for k in range(offset.shape[0]):
+        if is_minjerk[k]:
+            goal = minjerk[k, 0]
+            t0 = minjerk[k, 1]
+            dur = minjerk[k, 2]
+            tau = min(max((t - t0) / dur, 0.0), 1.0)
+            delta = goal - offset[k]
+            p[k] = offset[k] + delta * tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+            if 0.0 < tau < 1.0:
+                pd[k] = delta * 30.0 * tau * tau * (1.0 - tau) ** 2 / dur
+                pdd[k] = delta * 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (dur * dur)
+            else:
+                pd[k] = 0.0
+                pdd[k] = 0.0
+            continue
+        acc_p = offset[k]
+        acc_v = 0.0
+        acc_a = 0.0
+        for j in range(sines.shape[1]):
+            amp = sines[k, j, 0]
+            w = sines[k, j, 1]
+            arg = w * t + sines[k, j, 2]
+            acc_p += amp * np.sin(arg)
+            acc_v += amp * w * np.cos(arg)
+            acc_a -= amp * w * w * np.sin(arg)
+        p[k] = acc_p
+        pd[k] = acc_v
+        pdd[k] = acc_a
 
 
 def hold(p0: np.ndarray) -> TaskTrajectory:

@@ -21,7 +21,7 @@ from ..contact import constraints, internal_force_map
 from ..dynamics import solve_inplace
 from ..kinematics import mass_and_bias
 from ..model import Model
-from ..trajectory import TaskTrajectory
+from ..trajectory import TaskTrajectory, desired_at
 from .base import Measurement
 
 
@@ -73,6 +73,23 @@ def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd):
     for r in range(nc):
         lam[r] = rhs[nq + r]
     return min(piv1, piv2)
+
+
+@kernel
+def task_command(model, offset, sines, minjerk, is_minjerk, kp, kd, t, z, zd, u):
+    """u = pdd_d + Kd (pd_d - P zd) + Kp (p_d - P z) at time t (paper eq. 12); u: (n_task,) output."""
+    n = model.n_task
+    p_d = np.empty(n)
+    pd_d = np.empty(n)
+    pdd_d = np.empty(n)
+    desired_at(offset, sines, minjerk, is_minjerk, t, p_d, pd_d, pdd_d)
+    for r in range(n):
+        p = 0.0
+        pd = 0.0
+        for j in range(model.nz):
+            p += model.task_P[r, j] * z[j]
+            pd += model.task_P[r, j] * zd[j]
+        u[r] = pdd_d[r] + kd[r] * (pd_d[r] - pd) + kp[r] * (p_d[r] - p)
 
 
 @kernel
@@ -133,9 +150,11 @@ class ComputedTorque:
 
     def command(self, meas: Measurement) -> np.ndarray:
         """Commanded task acceleration u at the measurement (paper eq. 12)."""
-        P = self.model.task_P
-        p_d, pd_d, pdd_d = self.trajectory.evaluate(meas.t)
-        return pdd_d + self.kd * (pd_d - P @ meas.zd) + self.kp * (p_d - P @ meas.z)
+        u = np.empty(self.model.n_task)
+        tr = self.trajectory
+        task_command(self.model, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, self.kp, self.kd, meas.t,
+                     meas.z, meas.zd, u)
+        return u
 
     def step(self, state: Any, meas: Measurement) -> tuple[np.ndarray, Any, dict[str, Any]]:
         m = self.model

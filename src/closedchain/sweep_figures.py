@@ -1,0 +1,76 @@
+"""Figures of a sweep: histograms of the outcome, and the outcome against each varied key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+_DPI = 120
+OUTCOMES = (
+    ("max position error [mm]", lambda r: 1e3 * max(r.get("max_abs_error_x", 0.0), r.get("max_abs_error_y", 0.0))),
+    ("max internal-force error [N]", lambda r: r.get("max_abs_internal_force_error")),
+    ("min friction margin [N]", lambda r: r.get("min_friction_margin")),
+)
+
+
+def _values(records: list[dict], fn) -> np.ndarray:
+    return np.array([np.nan if fn(r) is None else fn(r) for r in records], dtype=float)
+
+
+def plot_histograms(records: list[dict]) -> Figure:
+    """Histogram of each outcome over the valid runs; runs that lost the grasp in red."""
+    ok = [r for r in records if r["status"] == "ok"]
+    fig = Figure(figsize=(12, 3.6), layout="constrained")
+    axes = fig.subplots(1, len(OUTCOMES))
+    held = np.array([bool(r["contact_held"]) for r in ok])
+    for ax, (label, fn) in zip(axes, OUTCOMES, strict=True):
+        vals = _values(ok, fn)
+        finite = np.isfinite(vals)
+        if not finite.any():
+            ax.text(0.5, 0.5, "not defined for this scenario", ha="center", va="center", transform=ax.transAxes)
+            ax.set_xlabel(label)
+            continue
+        bins = np.histogram_bin_edges(vals[finite], bins=min(30, max(5, finite.sum() // 5)))
+        ax.hist(vals[finite & held], bins=bins, color="tab:blue", alpha=0.8, label="grasp kept")
+        ax.hist(vals[finite & ~held], bins=bins, color="tab:red", alpha=0.7, label="grasp lost")
+        ax.set_xlabel(label)
+        ax.set_ylabel("runs")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{len(ok)} runs: grasp kept in {held.sum()} ({held.mean() * 100 if len(ok) else 0:.1f} %)")
+    return fig
+
+
+def plot_against(records: list[dict], key: str) -> Figure:
+    """Each outcome against the varied key ``key``; grasp kept in blue, lost in red."""
+    ok = [r for r in records if r["status"] == "ok"]
+    x = np.array([float(r[key]) for r in ok])
+    held = np.array([bool(r["contact_held"]) for r in ok])
+    fig = Figure(figsize=(12, 3.6), layout="constrained")
+    axes = fig.subplots(1, len(OUTCOMES), sharex=True)
+    for ax, (label, fn) in zip(axes, OUTCOMES, strict=True):
+        y = _values(ok, fn)
+        ax.scatter(x[held], y[held], s=10, color="tab:blue", label="grasp kept")
+        ax.scatter(x[~held], y[~held], s=10, color="tab:red", label="grasp lost")
+        ax.set_xlabel(key)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"outcome against {key}")
+    return fig
+
+
+def save_sweep_figures(records: list[dict], keys: list[str], out_dir: Path) -> list[Path]:
+    """histograms.png and vs_<key>.png for every numeric varied key."""
+    out_dir = Path(out_dir)
+    paths = [out_dir / "histograms.png"]
+    plot_histograms(records).savefig(paths[0], dpi=_DPI)
+    ok = [r for r in records if r["status"] == "ok"]
+    for key in keys:
+        if ok and all(isinstance(r[key], int | float) and not isinstance(r[key], bool) for r in ok):
+            path = out_dir / f"vs_{key}.png"
+            plot_against(records, key).savefig(path, dpi=_DPI)
+            paths.append(path)
+    return paths
