@@ -26,3 +26,6 @@ test: $(TEST_STAMP)
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/run.py

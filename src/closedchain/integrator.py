@@ -11,9 +11,9 @@ import numpy as np
 
 from ._jit import kernel
 from .contact import contact_quantities, internal_force_map
-from .dynamics import kkt_accel, solve_inplace
-from .kinematics import arm_conditioning, mass_and_bias
+from .dynamics import kkt_accel
 from .contact import constraints
+from .kinematics import arm_conditioning, mass_and_bias
 
 
 @kernel
@@ -84,32 +84,72 @@ def rk4_hold(model, z, zd, tau, h, n_steps, rec_z, rec_zd, rec_lam, rec_res, rec
             for c in range(3):
                 rec_contact[k, a, c] = cq[a, c]
             rec_cond[k, a] = arm_conditioning(model, z, a)
-        # stages 2-4
-        for i in range(nz):
-            zt[i] = z[i] + 0.5 * h * zd[i]
-            zdt[i] = zd[i] + 0.5 * h * a1[i]
-        kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a2, scratch)
-        for i in range(nz):
-            zt[i] = z[i] + 0.5 * h * (zd[i] + 0.5 * h * a1[i])
-            zdt[i] = zd[i] + 0.5 * h * a2[i]
-        kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a3, scratch)
-        for i in range(nz):
-            zt[i] = z[i] + h * (zd[i] + 0.5 * h * a2[i])
-            zdt[i] = zd[i] + h * a3[i]
-        kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a4, scratch)
-        finite = True
-        for i in range(nz):
-            zn = z[i] + h * zd[i] + h * h / 6.0 * (a1[i] + a2[i] + a3[i])
-            zdn = zd[i] + h / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
-            if not (np.isfinite(zn) and np.isfinite(zdn)):
-                finite = False
-            zt[i] = zn
-            zdt[i] = zdn
-        if not finite:
+        if not _rk4_finish(model, z, zd, tau, h, a1, M, hv, g, A, adzd, K, rhs, a2, a3, a4, zt, zdt, scratch):
             return k
-        for i in range(nz):
-            z[i] = zt[i]
-            zd[i] = zdt[i]
+    return n_steps
+
+
+@kernel
+def _rk4_finish(model, z, zd, tau, h, a1, M, hv, g, A, adzd, K, rhs, a2, a3, a4, zt, zdt, scratch):
+    """RK4 stages 2-4 and the update of (z, zd) in place, given the first stage's acceleration a1.
+
+    Returns False (and leaves (z, zd) unchanged) if the new state is not finite.
+    """
+    nz = model.nz
+    for i in range(nz):
+        zt[i] = z[i] + 0.5 * h * zd[i]
+        zdt[i] = zd[i] + 0.5 * h * a1[i]
+    kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a2, scratch)
+    for i in range(nz):
+        zt[i] = z[i] + 0.5 * h * (zd[i] + 0.5 * h * a1[i])
+        zdt[i] = zd[i] + 0.5 * h * a2[i]
+    kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a3, scratch)
+    for i in range(nz):
+        zt[i] = z[i] + h * (zd[i] + 0.5 * h * a2[i])
+        zdt[i] = zd[i] + h * a3[i]
+    kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a4, scratch)
+    finite = True
+    for i in range(nz):
+        zn = z[i] + h * zd[i] + h * h / 6.0 * (a1[i] + a2[i] + a3[i])
+        zdn = zd[i] + h / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
+        if not (np.isfinite(zn) and np.isfinite(zdn)):
+            finite = False
+        zt[i] = zn
+        zdt[i] = zdn
+    if not finite:
+        return False
+    for i in range(nz):
+        z[i] = zt[i]
+        zd[i] = zdt[i]
+    return True
+
+
+@kernel
+def rk4_steps(model, z, zd, tau, h, n_steps):
+    """Advance (z, zd) in place by n_steps RK4 steps under tau, recording nothing (the bare plant step).
+
+    Returns the number of steps completed (fewer if a state became non-finite).
+    """
+    nz = model.nz
+    nc = model.nc
+    M = np.empty((nz, nz))
+    hv = np.empty(nz)
+    g = np.empty(nc)
+    A = np.empty((nc, nz))
+    adzd = np.empty(nc)
+    K = np.empty((nz + nc, nz + nc))
+    rhs = np.empty(nz + nc)
+    lam = np.empty(nc)
+    a1 = np.empty(nz)
+    a2 = np.empty(nz)
+    a3 = np.empty(nz)
+    a4 = np.empty(nz)
+    zt = np.empty(nz)
+    zdt = np.empty(nz)
+    for k in range(n_steps):
+        kkt_accel(model, z, zd, tau, M, hv, g, A, adzd, K, rhs, a1, lam)
+        if not _rk4_finish(model, z, zd, tau, h, a1, M, hv, g, A, adzd, K, rhs, a2, a3, a4, zt, zdt, lam):
+            return k
     return n_steps
 
 
