@@ -39,23 +39,12 @@ def rk4_hold(model, z, zd, tau, h, n_steps, rec_z, rec_zd, rec_lam, rec_res, rec
     """
     nz = model.nz
     nc = model.nc
-    M = np.empty((nz, nz))
-    hv = np.empty(nz)
-    g = np.empty(nc)
-    A = np.empty((nc, nz))
-    adzd = np.empty(nc)
-    K = np.empty((nz + nc, nz + nc))
-    rhs = np.empty(nz + nc)
+    ws = _rk4_workspace(model)
+    M, hv, g, A, adzd, K, rhs = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6]
     lam = np.empty(nc)
+    a1 = np.empty(nz)
     Cmap = np.empty((model.n_int, nc))
     cq = np.empty((model.n_arms, 3))
-    a1 = np.empty(nz)
-    a2 = np.empty(nz)
-    a3 = np.empty(nz)
-    a4 = np.empty(nz)
-    zt = np.empty(nz)
-    zdt = np.empty(nz)
-    scratch = np.empty(nc)
     for k in range(n_steps):
         for i in range(nz):
             rec_z[k, i] = z[i]
@@ -84,17 +73,30 @@ def rk4_hold(model, z, zd, tau, h, n_steps, rec_z, rec_zd, rec_lam, rec_res, rec
             for c in range(3):
                 rec_contact[k, a, c] = cq[a, c]
             rec_cond[k, a] = arm_conditioning(model, z, a)
-        if not _rk4_finish(model, z, zd, tau, h, a1, M, hv, g, A, adzd, K, rhs, a2, a3, a4, zt, zdt, scratch):
+        if not _rk4_finish(model, z, zd, tau, h, a1, ws):
             return k
     return n_steps
 
 
 @kernel
-def _rk4_finish(model, z, zd, tau, h, a1, M, hv, g, A, adzd, K, rhs, a2, a3, a4, zt, zdt, scratch):
+def _rk4_workspace(model):
+    """Work arrays of one RK4 step: M, h, g, A, Adot zd, the KKT matrix and right-hand side, stage accelerations,
+    the stage state, and a spare force vector."""
+    nz = model.nz
+    nc = model.nc
+    return (np.empty((nz, nz)), np.empty(nz), np.empty(nc), np.empty((nc, nz)), np.empty(nc),
+            np.empty((nz + nc, nz + nc)), np.empty(nz + nc), np.empty(nz), np.empty(nz), np.empty(nz),
+            np.empty(nz), np.empty(nz), np.empty(nc))
+
+
+@kernel
+def _rk4_finish(model, z, zd, tau, h, a1, ws):
     """RK4 stages 2-4 and the update of (z, zd) in place, given the first stage's acceleration a1.
 
     Returns False (and leaves (z, zd) unchanged) if the new state is not finite.
     """
+    M, hv, g, A, adzd, K, rhs = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6]
+    a2, a3, a4, zt, zdt, scratch = ws[7], ws[8], ws[9], ws[10], ws[11], ws[12]
     nz = model.nz
     for i in range(nz):
         zt[i] = z[i] + 0.5 * h * zd[i]
@@ -130,25 +132,12 @@ def rk4_steps(model, z, zd, tau, h, n_steps):
 
     Returns the number of steps completed (fewer if a state became non-finite).
     """
-    nz = model.nz
-    nc = model.nc
-    M = np.empty((nz, nz))
-    hv = np.empty(nz)
-    g = np.empty(nc)
-    A = np.empty((nc, nz))
-    adzd = np.empty(nc)
-    K = np.empty((nz + nc, nz + nc))
-    rhs = np.empty(nz + nc)
-    lam = np.empty(nc)
-    a1 = np.empty(nz)
-    a2 = np.empty(nz)
-    a3 = np.empty(nz)
-    a4 = np.empty(nz)
-    zt = np.empty(nz)
-    zdt = np.empty(nz)
+    ws = _rk4_workspace(model)
+    lam = np.empty(model.nc)
+    a1 = np.empty(model.nz)
     for k in range(n_steps):
-        kkt_accel(model, z, zd, tau, M, hv, g, A, adzd, K, rhs, a1, lam)
-        if not _rk4_finish(model, z, zd, tau, h, a1, M, hv, g, A, adzd, K, rhs, a2, a3, a4, zt, zdt, lam):
+        kkt_accel(model, z, zd, tau, ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], a1, lam)
+        if not _rk4_finish(model, z, zd, tau, h, a1, ws):
             return k
     return n_steps
 
