@@ -48,9 +48,20 @@ def test_batch_matches_the_ordinary_loop(extra):
 
 def test_batch_runs_weld_and_three_palm_scenarios():
     for name in ("weld-two-arm", "rolling-three-arm"):
-        systems = [compile_scenario(load_scenario(name, ["simulation.duration=0.2", f"controller.kp={kp}"])) for kp in (80.0, 120.0)]
+        systems = [compile_scenario(load_scenario(name, ["simulation.duration=0.2", f"controller.kp={kp}"]))
+                   for kp in (80.0, 120.0)]
         for system, batched in zip(systems, run_batch(systems), strict=True):
             assert batched["max_abs_error"] == compute_metrics(run_system(system))["max_abs_error"]
+
+
+def test_batch_runs_the_neural_compensator_like_the_loop():
+    systems = [compile_scenario(load_scenario("paper-nn", [f"object.mass={m}", "simulation.duration=0.3",
+                                                           f"controller.nn.eta={eta}"]))
+               for m, eta in ((0.25, 0.05), (0.33, 0.1))]
+    for system, batched in zip(systems, run_batch(systems), strict=True):
+        single = compute_metrics(run_system(system))
+        assert batched["max_abs_error"] == single["max_abs_error"]  # online learning included, bit for bit
+        assert batched["min_friction_margin"] == single["min_friction_margin"]
 
 
 def test_batch_refuses_mixed_structures():

@@ -15,13 +15,17 @@ from numba import prange, typed
 from ._jit import JIT_DISABLED
 from .contact import constraints
 from .control.computed_torque import computed_torque, task_command
+from .control.factory import build_controller
+from .control.neural import TRAINING_ERRORS, net_features, task_rates, training_signal
+from .dynamics import forward_dynamics
+from .nn import backprop_step, forward
 from .integrator import project_state, rk4_hold
 from .model import ROLLING
 from .scenario.compile import System
 from .sim import EVENT_KINDS
 from .trajectory import desired_at
 
-CT, ZERO = 0, 1
+CT, ZERO, NN = 0, 1, 2
 _KIND = {name: i for i, name in enumerate(EVENT_KINDS)}
 _NAN, _LOST, _CONE, _PALM, _SLIP, _DRIFT, _SING = (_KIND[k] for k in EVENT_KINDS)
 
@@ -88,7 +92,8 @@ def _residuals(model, z, zd):
 
 @numba.njit(cache=True)
 def _run_one(model, est, offset, sines, minjerk, is_mj, kp, kd, f_d, z0, zd0, h, n_sub, n_ctrl, ctrl_kind,
-             project, stop_on_event, residual_tol, singular_tol, out, o_max, o_rms, o_sc, o_dmin, o_dmax, o_evs, o_evv):
+             project, stop_on_event, residual_tol, singular_tol, W1_0, W2_0, nn_idx, nn_offset, nn_scale, nn_par,
+             out, o_max, o_rms, o_sc, o_dmin, o_dmax, o_evs, o_evv):
     nz = model.nz
     nc = model.nc
     nq = model.nq
@@ -106,6 +111,25 @@ def _run_one(model, est, offset, sines, minjerk, is_mj, kp, kd, f_d, z0, zd0, h,
     rcond = np.empty((n_sub, n_arms))
     u = np.empty(n_task)
     tau = np.zeros(nq)
+    tau_prev = np.zeros(nq)
+    # the neural compensator (ctrl_kind NN): weights, inputs, and the pending sample of MODEL.md section 7
+    W1 = W1_0.copy()
+    W2 = W2_0.copy()
+    force_scale, gain, force_input, eta = nn_par[0], nn_par[1], nn_par[2] > 0.5, nn_par[3]
+    tau_scale, train, error_mode = nn_par[4], nn_par[5] > 0.5, int(nn_par[6])
+    n_h = W1.shape[0]
+    X = np.empty(W1.shape[1] - 1)
+    pend_X = np.empty(W1.shape[1] - 1)
+    pend_u = np.empty(n_task)
+    pend_pd = np.empty(n_task)
+    pend_z = np.empty(nz)
+    has_pending = False
+    delta = np.empty(nq)
+    eps = np.empty(nq)
+    a_h = np.empty(n_h)
+    S_h = np.empty(n_h)
+    y_out = np.empty(W2.shape[0])
+    dt_ctrl = n_sub * h
     lam_m = np.empty(nc)
     zdd_m = np.empty(nz)
     p_d = np.empty(n_task)
@@ -132,9 +156,30 @@ def _run_one(model, est, offset, sines, minjerk, is_mj, kp, kd, f_d, z0, zd0, h,
     done = n_sub
     for k in range(n_ctrl):
         t_k = k * n_sub * h
-        if ctrl_kind == 0:
+        if ctrl_kind != ZERO:
             task_command(est, offset, sines, minjerk, is_mj, kp, kd, t_k, z, zd, u)
             computed_torque(est, z, zd, u, f_d, tau, lam_m, zdd_m)
+        if ctrl_kind == NN:
+            net_features(offset, sines, minjerk, is_mj, t_k, nn_idx, nn_offset, nn_scale, f_d, force_scale, gain,
+                         force_input, X)
+            if train and has_pending:
+                if error_mode != 1:
+                    lam_prev = forward_dynamics(model, z, zd, tau_prev)[1]  # the force sensor, at t_k^-
+                else:
+                    lam_prev = np.zeros(nc)
+                training_signal(est, f_d, error_mode, dt_ctrl, pend_u, pend_pd, pend_z, z, zd, lam_prev, delta)
+                for i in range(nq):
+                    eps[i] = delta[i] / tau_scale
+                backprop_step(W1, W2, pend_X, eps, eta)
+            forward(W1, W2, X, a_h, S_h, y_out)
+            for i in range(nq):
+                tau[i] = tau[i] + tau_scale * y_out[i]
+            pend_X[:] = X
+            pend_u[:] = u
+            task_rates(est, zd, pend_pd)
+            pend_z[:] = z
+            has_pending = True
+        tau_prev[:] = tau
         done = rk4_hold(model, z, zd, tau, h, n_sub, rz, rzd, rlam, rres, rfint, rcon, rcond)
         if project and done == n_sub:
             project_state(model, z, zd, 10, 1e-14)
@@ -221,12 +266,14 @@ def _run_one(model, est, offset, sines, minjerk, is_mj, kp, kd, f_d, z0, zd0, h,
 
 
 def _batch_kernel(models, ests, offsets, sines, minjerks, is_mjs, kps, kds, f_ds, z0s, zd0s, h, n_sub, n_ctrl,
-                  ctrl_kind, project, stop_on_event, residual_tol, singular_tol, out, lay):
+                  ctrl_kind, project, stop_on_event, residual_tol, singular_tol, W1s, W2s, nn_idxs, nn_offsets,
+                  nn_scales, nn_pars, out, lay):
     o_max, o_rms, o_sc, o_dmin, o_dmax, o_evs, o_evv = lay
     for p in prange(out.shape[0]):
         r = np.int64(p)  # parfor indices are unsigned; typed lists want a signed index
         _run_one(models[r], ests[r], offsets[r], sines[r], minjerks[r], is_mjs[r], kps[r], kds[r], f_ds[r], z0s[r],
-                 zd0s[r], h, n_sub, n_ctrl, ctrl_kind, project, stop_on_event, residual_tol, singular_tol, out[r],
+                 zd0s[r], h, n_sub, n_ctrl, ctrl_kind, project, stop_on_event, residual_tol, singular_tol, W1s[r],
+                 W2s[r], nn_idxs[r], nn_offsets[r], nn_scales[r], nn_pars[r], out[r],
                  o_max, o_rms, o_sc, o_dmin, o_dmax, o_evs, o_evv)
 
 
@@ -236,24 +283,41 @@ _batch = _njit_parallel(_batch_kernel)
 def _signature(system: System) -> tuple:
     m = system.model
     s = system.settings
+    nn = system.scenario.controller.nn
+    net = (nn.hidden, tuple(nn.inputs), nn.force_input, nn.train, nn.training_error)
     return (
+        net if system.scenario.controller.type == "computed_torque_nn" else None,
         tuple(m.arm_nl), tuple(m.grasp_type), m.int_mode, tuple(map(tuple, m.int_probe)), system.trajectory.sines.shape,
         s.h, s.steps_per_ctrl, s.n_ctrl, s.project, s.on_event, s.residual_tol, s.singular_tol,
         system.scenario.controller.type, system.scenario.simulation.plant,
     )
 
 
+_CONTROLLERS = {"computed_torque": CT, "zero_torque": ZERO, "computed_torque_nn": NN}
+
+
 def batchable(system: System) -> bool:
-    """Whether the compiled batch loop can run this scenario (rigid plant, computed or zero torque)."""
-    return system.scenario.simulation.plant == "rigid" and system.scenario.controller.type in ("computed_torque", "zero_torque")
+    """Whether the compiled batch loop can run this scenario (our rigid plant; any of the scenario controllers)."""
+    return system.scenario.simulation.plant == "rigid" and system.scenario.controller.type in _CONTROLLERS
+
+
+def _net_arrays(system: System) -> tuple:
+    """Initial weights, input construction and settings of a run's neural compensator (dummies without one)."""
+    if system.scenario.controller.type != "computed_torque_nn":
+        return (np.zeros((1, 1)), np.zeros((1, 2)), np.zeros(0, dtype=np.int64), np.zeros(0), np.ones(3), np.zeros(7))
+    ctrl = build_controller(system)
+    inp = ctrl.inputs
+    par = np.array([inp.force_scale, inp.gain, float(inp.force_input), ctrl.eta, ctrl.tau_scale, float(ctrl.train),
+                    float(TRAINING_ERRORS[ctrl.training_error])])
+    return (ctrl.initial.W1, ctrl.initial.W2, inp.idx, inp.offset, inp.scale, par)
 
 
 def run_batch(systems: list[System]) -> list[dict]:
     """Run many scenarios of one structure in one compiled, parallel call; returns their metrics.
 
     The scenarios must share arms, joints, grasps, internal-force members, trajectory form, time steps,
-    settings and controller type; their parameters (masses, inertias, friction, gains, model error,
-    trajectory values, start pose) may all differ. Each dict has the keys of
+    settings, controller type and net layout; their parameters (masses, inertias, friction, gains, model
+    error, trajectory values, start pose, NN settings and weights) may all differ. Each dict has the keys of
     :func:`closedchain.metrics.compute_metrics` that do not need the trajectory.
     """
     if not systems:
@@ -261,8 +325,7 @@ def run_batch(systems: list[System]) -> list[dict]:
     for s in systems:
         if not batchable(s):
             raise ValueError(
-                f"scenario {s.scenario.name!r}: the batch loop runs the rigid plant with computed_torque or zero_torque "
-                f"controllers (got plant {s.scenario.simulation.plant!r}, controller {s.scenario.controller.type!r})"
+                f"scenario {s.scenario.name!r}: the batch loop runs our rigid plant (got {s.scenario.simulation.plant!r})"
             )
     sig = _signature(systems[0])
     for i, s in enumerate(systems):
@@ -280,8 +343,9 @@ def run_batch(systems: list[System]) -> list[dict]:
         L([s.trajectory.minjerk for s in systems]), L([s.trajectory.is_minjerk for s in systems]),
         L([s.kp for s in systems]), L([s.kd for s in systems]), L([s.f_d if s.f_d.size else np.zeros(0) for s in systems]),
         L([s.z0 for s in systems]), L([s.zd0 for s in systems]),
-        st.h, st.steps_per_ctrl, st.n_ctrl, CT if first.scenario.controller.type == "computed_torque" else ZERO,
-        st.project, st.on_event == "stop", st.residual_tol, st.singular_tol, out,
+        st.h, st.steps_per_ctrl, st.n_ctrl, _CONTROLLERS[first.scenario.controller.type],
+        st.project, st.on_event == "stop", st.residual_tol, st.singular_tol,
+        *(L(list(column)) for column in zip(*(_net_arrays(s) for s in systems), strict=True)), out,
         tuple(lay[k].start for k in ("max_e", "rms_e", "scalars", "d_min", "d_max", "ev_step", "ev_value")),
     )
     return [_metrics(first, row, lay) for row in out]

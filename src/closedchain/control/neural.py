@@ -20,9 +20,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .._jit import kernel
 from ..contact import internal_forces
 from ..nn import Weights, backprop_step, forward
-from ..trajectory import TaskTrajectory
+from ..trajectory import TaskTrajectory, desired_at
 from .base import Measurement
 from .computed_torque import ComputedTorque, computed_torque_linear
 
@@ -50,15 +51,65 @@ class NetInputs:
         return 3 * len(self.idx) + (n_int if self.force_input else 0)
 
     def features(self, trajectory: TaskTrajectory, t: float, f_d: np.ndarray) -> np.ndarray:
-        p_d, pd_d, pdd_d = trajectory.evaluate(t)
-        parts = [
-            (p_d[self.idx] - self.offset) / self.scale[0],
-            pd_d[self.idx] / self.scale[1],
-            pdd_d[self.idx] / self.scale[2],
-        ]
-        if self.force_input:
-            parts.append(f_d / self.force_scale)
-        return self.gain * np.concatenate(parts)
+        X = np.empty(self.size(len(f_d)))
+        tr = trajectory
+        net_features(tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, t, self.idx, self.offset, self.scale, f_d,
+                     self.force_scale, self.gain, self.force_input, X)
+        return X
+
+
+@kernel
+def net_features(offset, sines, minjerk, is_minjerk, t, idx, in_offset, in_scale, f_d, force_scale, gain,
+                 force_input, X):
+    """The net's inputs X at time t (see :class:`NetInputs`); X: (n_in,) output."""
+    n = offset.shape[0]
+    p_d = np.empty(n)
+    pd_d = np.empty(n)
+    pdd_d = np.empty(n)
+    desired_at(offset, sines, minjerk, is_minjerk, t, p_d, pd_d, pdd_d)
+    n_sel = idx.shape[0]
+    for i in range(n_sel):
+        X[i] = gain * ((p_d[idx[i]] - in_offset[i]) / in_scale[0])
+        X[n_sel + i] = gain * (pd_d[idx[i]] / in_scale[1])
+        X[2 * n_sel + i] = gain * (pdd_d[idx[i]] / in_scale[2])
+    if force_input:
+        for m in range(f_d.shape[0]):
+            X[3 * n_sel + m] = gain * (f_d[m] / force_scale)
+
+
+@kernel
+def task_rates(model, zd, out):
+    """Task velocity P zd (n_task,) [m/s, rad/s]."""
+    for r in range(model.n_task):
+        acc = 0.0
+        for j in range(model.nz):
+            acc += model.task_P[r, j] * zd[j]
+        out[r] = acc
+
+
+TRAINING_ERRORS = {"feedback": 0, "motion": 1, "force": 2}
+
+
+@kernel
+def training_signal(model, f_d, error_mode, dt, pend_u, pend_pd, pend_z, z, zd, lam_prev, delta):
+    """delta_tau = G^(z_{k-1}) [v_k; e_F] (MODEL.md section 7); delta: (nq,) output [N m].
+
+    v_k = u_{k-1} - (P zd_k - P zd_{k-1}) / dt and e_F = f_d - C(z_k)^T lam(t_k^-); error_mode 1 drops e_F,
+    2 drops v.
+    """
+    n = model.n_task
+    pd = np.empty(n)
+    task_rates(model, zd, pd)
+    v = np.empty(n)
+    for r in range(n):
+        v[r] = 0.0 if error_mode == 2 else pend_u[r] - (pd[r] - pend_pd[r]) / dt
+    e_f = np.zeros(model.n_int)
+    if model.n_int > 0 and error_mode != 1:
+        f_meas = np.empty(model.n_int)
+        internal_forces(model, z, lam_prev, f_meas)
+        for m in range(model.n_int):
+            e_f[m] = f_d[m] - f_meas[m]
+    computed_torque_linear(model, pend_z, v, e_f, delta)
 
 
 class _Pending(NamedTuple):
@@ -112,17 +163,9 @@ class NNComputedTorque:
     def training_signal(self, pending: _Pending, meas: Measurement) -> np.ndarray:
         """delta_tau (nq,) [N m] for the interval that ended at this measurement (MODEL.md section 7)."""
         m = self.ct.model
-        pd = m.task_P @ meas.zd
-        v = pending.u - (pd - pending.pd) / self.dt_ctrl
-        e_f = np.zeros(m.n_int)
-        if m.n_int and self.training_error != "motion":
-            f_meas = np.empty(m.n_int)
-            internal_forces(m, meas.z, meas.lam_prev, f_meas)
-            e_f = self.ct.f_d - f_meas
-        if self.training_error == "force":
-            v = np.zeros_like(v)
         delta = np.empty(m.nq)
-        computed_torque_linear(m, pending.z, v, e_f, delta)
+        training_signal(m, self.ct.f_d, TRAINING_ERRORS[self.training_error], self.dt_ctrl, pending.u, pending.pd,
+                        pending.z, meas.z, meas.zd, meas.lam_prev, delta)
         return delta
 
     def step(self, state: NNState, meas: Measurement) -> tuple[np.ndarray, NNState, dict[str, Any]]:
@@ -143,5 +186,7 @@ class NNComputedTorque:
         forward(weights.W1, weights.W2, X, a, S, y)
         tau_nn = self.tau_scale * y
         info["tau_nn"] = tau_nn
-        pending = _Pending(X, info["u"], m.task_P @ meas.zd, meas.z.copy())
+        pd = np.empty(m.n_task)
+        task_rates(m, meas.zd, pd)
+        pending = _Pending(X, info["u"], pd, meas.z.copy())
         return tau_ct + tau_nn, NNState(weights, pending, n_updates), info
