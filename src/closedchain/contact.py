@@ -35,15 +35,9 @@ def constraints(model, z, zd, g, A, adzd):
         A: (nc, nz) output, constraint Jacobian.
         adzd: (nc,) output, Adot zd, so that the acceleration constraint reads A zdd + Adot zd = 0 [m/s^2].
     """
-    constraints_ws(model, z, zd, g, A, adzd, arm_workspace(model))
-
-
-@kernel
-def constraints_ws(model, z, zd, g, A, adzd, ws):
-    """:func:`constraints` with the scratch arrays ``ws`` of :func:`closedchain.kinematics.arm_workspace`."""
     nq = model.nq
     A[:, :] = 0.0
-    theta, omega, P, J, r, acc = ws
+    theta, omega, P, J, r, acc = arm_workspace(model)
     ox = z[nq]
     oy = z[nq + 1]
     psi = z[nq + 2]

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import kernel
-from .contact import constraints_ws
-from .kinematics import arm_workspace, mass_and_bias, mass_and_bias_ws, potential_energy
+from .contact import constraints
+from .kinematics import mass_and_bias, potential_energy
 
 
 @kernel
@@ -75,18 +75,12 @@ def kkt_accel(model, z, zd, tau, M, hv, g, A, adzd, K, rhs, zdd, lam):
     Returns:
         the smallest pivot of the KKT elimination.
     """
-    return kkt_accel_ws(model, z, zd, tau, M, hv, g, A, adzd, K, rhs, zdd, lam, arm_workspace(model))
-
-
-@kernel
-def kkt_accel_ws(model, z, zd, tau, M, hv, g, A, adzd, K, rhs, zdd, lam, aws):
-    """:func:`kkt_accel` with the arm scratch arrays ``aws`` (:func:`closedchain.kinematics.arm_workspace`)."""
     nz = model.nz
     nc = model.nc
     nq = model.nq
     wb = model.baumgarte
-    mass_and_bias_ws(model, z, zd, M, hv, aws)
-    constraints_ws(model, z, zd, g, A, adzd, aws)
+    mass_and_bias(model, z, zd, M, hv)
+    constraints(model, z, zd, g, A, adzd)
     K[:, :] = 0.0
     for i in range(nz):
         for j in range(nz):

@@ -11,9 +11,9 @@ import numpy as np
 
 from ._jit import kernel
 from .contact import contact_quantities, internal_force_map
-from .dynamics import kkt_accel_ws
+from .dynamics import kkt_accel
 from .contact import constraints
-from .kinematics import arm_conditioning, arm_workspace, mass_and_bias
+from .kinematics import arm_conditioning, mass_and_bias
 
 
 @kernel
@@ -49,7 +49,7 @@ def rk4_hold(model, z, zd, tau, h, n_steps, rec_z, rec_zd, rec_lam, rec_res, rec
         for i in range(nz):
             rec_z[k, i] = z[i]
             rec_zd[k, i] = zd[i]
-        piv = kkt_accel_ws(model, z, zd, tau, M, hv, g, A, adzd, K, rhs, a1, lam, ws[13])
+        piv = kkt_accel(model, z, zd, tau, M, hv, g, A, adzd, K, rhs, a1, lam)
         res_pos = 0.0
         res_vel = 0.0
         for r in range(nc):
@@ -81,12 +81,12 @@ def rk4_hold(model, z, zd, tau, h, n_steps, rec_z, rec_zd, rec_lam, rec_res, rec
 @kernel
 def _rk4_workspace(model):
     """Work arrays of one RK4 step: M, h, g, A, Adot zd, the KKT matrix and right-hand side, stage accelerations,
-    the stage state, a spare force vector, and the arms' scratch arrays."""
+    the stage state, and a spare force vector."""
     nz = model.nz
     nc = model.nc
     return (np.empty((nz, nz)), np.empty(nz), np.empty(nc), np.empty((nc, nz)), np.empty(nc),
             np.empty((nz + nc, nz + nc)), np.empty(nz + nc), np.empty(nz), np.empty(nz), np.empty(nz),
-            np.empty(nz), np.empty(nz), np.empty(nc), arm_workspace(model))
+            np.empty(nz), np.empty(nz), np.empty(nc))
 
 
 @kernel
@@ -96,20 +96,20 @@ def _rk4_finish(model, z, zd, tau, h, a1, ws):
     Returns False (and leaves (z, zd) unchanged) if the new state is not finite.
     """
     M, hv, g, A, adzd, K, rhs = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6]
-    a2, a3, a4, zt, zdt, scratch, aws = ws[7], ws[8], ws[9], ws[10], ws[11], ws[12], ws[13]
+    a2, a3, a4, zt, zdt, scratch = ws[7], ws[8], ws[9], ws[10], ws[11], ws[12]
     nz = model.nz
     for i in range(nz):
         zt[i] = z[i] + 0.5 * h * zd[i]
         zdt[i] = zd[i] + 0.5 * h * a1[i]
-    kkt_accel_ws(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a2, scratch, aws)
+    kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a2, scratch)
     for i in range(nz):
         zt[i] = z[i] + 0.5 * h * (zd[i] + 0.5 * h * a1[i])
         zdt[i] = zd[i] + 0.5 * h * a2[i]
-    kkt_accel_ws(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a3, scratch, aws)
+    kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a3, scratch)
     for i in range(nz):
         zt[i] = z[i] + h * (zd[i] + 0.5 * h * a2[i])
         zdt[i] = zd[i] + h * a3[i]
-    kkt_accel_ws(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a4, scratch, aws)
+    kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a4, scratch)
     finite = True
     for i in range(nz):
         zn = z[i] + h * zd[i] + h * h / 6.0 * (a1[i] + a2[i] + a3[i])
@@ -136,7 +136,7 @@ def rk4_steps(model, z, zd, tau, h, n_steps):
     lam = np.empty(model.nc)
     a1 = np.empty(model.nz)
     for k in range(n_steps):
-        kkt_accel_ws(model, z, zd, tau, ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], a1, lam, ws[13])
+        kkt_accel(model, z, zd, tau, ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], a1, lam)
         if not _rk4_finish(model, z, zd, tau, h, a1, ws):
             return k
     return n_steps

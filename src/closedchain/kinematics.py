@@ -106,15 +106,9 @@ def mass_and_bias(model, z, zd, M, hv):
         M: (nz, nz) output, symmetric positive-definite mass matrix [kg, kg m, kg m^2].
         hv: (nz,) output, Coriolis, centrifugal, gravity and joint-friction terms [N m, N].
     """
-    mass_and_bias_ws(model, z, zd, M, hv, arm_workspace(model))
-
-
-@kernel
-def mass_and_bias_ws(model, z, zd, M, hv, ws):
-    """:func:`mass_and_bias` with the scratch arrays ``ws`` of :func:`arm_workspace` passed in."""
     M[:, :] = 0.0
     hv[:] = 0.0
-    theta, omega, P, J, r, acc = ws
+    theta, omega, P, J, r, acc = arm_workspace(model)
     gx = model.gravity[0]
     gy = model.gravity[1]
     for a in range(model.n_arms):
