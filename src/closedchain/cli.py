@@ -14,6 +14,7 @@ from typing import Annotated
 
 import numpy as np
 import typer
+from rich import box
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
@@ -32,7 +33,9 @@ from .sim import run_system
 from .sweep import parse_vary, run_sweep
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
-console = Console()
+console = Console(soft_wrap=True)
+if not console.is_terminal:  # piped or captured output: do not squeeze tables to 80 columns
+    console = Console(width=120, soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
 
 SetOption = Annotated[
@@ -142,6 +145,24 @@ def _report_events(metrics: dict) -> None:
         err_console.print(f"[yellow]event[/] {ev['kind']}{arm} first at t = {ev['t']:.3f} s", highlight=False)
 
 
+def _metrics_table(title: str, first_column: str, rows: list[tuple[str, dict]]) -> Table:
+    """The key metrics of several runs: max |e_x|, |e_y|, |e_psi|, max internal-force error, margin, held."""
+    tab = Table(title=title, box=box.SIMPLE_HEAD)
+    tab.add_column(first_column, no_wrap=True)
+    for col in ("e_x mm", "e_y mm", "e_psi mrad", "F-f_d N", "margin N", "held"):
+        tab.add_column(col, justify="right", no_wrap=True)
+    for label, m in rows:
+        err = m["max_abs_error"]
+        force = m["max_abs_internal_force_error"]
+        margin = m["min_friction_margin"]
+        tab.add_row(
+            label, f"{err['x'] * 1e3:.3f}", f"{err['y'] * 1e3:.3f}", f"{err['psi'] * 1e3:.3f}",
+            "-" if force is None else f"{force:.4f}", "-" if margin is None else f"{margin:.3f}",
+            "yes" if m["contact_held"] else "no",
+        )
+    return tab
+
+
 @app.command("list")
 def list_scenarios() -> None:
     """List the built-in scenarios."""
@@ -216,22 +237,11 @@ def table(
 ) -> None:
     """Run several scenarios and print a table of their key metrics."""
     systems = [_system(name, set_) for name in scenarios]
-    tab = Table(title="maximum errors and smallest friction margin over each run")
-    tab.add_column("scenario", no_wrap=True)
-    for col in ("e_x mm", "e_y mm", "e_psi mrad", "F-f_d N", "margin N", "held"):
-        tab.add_column(col, justify="right", no_wrap=True)
+    rows = []
     for system in systems:
         name = system.scenario.name
-        _, m = _run_and_write(system, out / name, quiet, name)
-        err = m["max_abs_error"]
-        force = m["max_abs_internal_force_error"]
-        margin = m["min_friction_margin"]
-        tab.add_row(
-            name, f"{err['x'] * 1e3:.3f}", f"{err['y'] * 1e3:.3f}", f"{err['psi'] * 1e3:.3f}",
-            "-" if force is None else f"{force:.4f}", "-" if margin is None else f"{margin:.3f}",
-            "yes" if m["contact_held"] else "no",
-        )
-    console.print(tab)
+        rows.append((name, _run_and_write(system, out / name, quiet, name)[1]))
+    console.print(_metrics_table("maximum errors and smallest friction margin over each run", "scenario", rows))
     console.print(f"run folders under {out}/", highlight=False)
 
 
@@ -260,17 +270,8 @@ def train(
         write_learning_curve(learned, tmp / "learning_curve.csv")
         save_weights(tmp / "nn_weights.npz", learned.end_weights[-1], controller.meta)
         plot_learning_curve(learned.learning_curve()).savefig(tmp / "learning_curve.png", dpi=120)
-    tab = Table(title=f"learning curve of {system.scenario.name}")
-    tab.add_column("trial", justify="right")
-    for col in ("max e_x mm", "max e_y mm", "max F-f_d N", "margin N", "held"):
-        tab.add_column(col, justify="right", no_wrap=True)
-    for k, m in enumerate(learned.metrics, start=1):
-        force = m["max_abs_internal_force_error"]
-        margin = m["min_friction_margin"]
-        tab.add_row(str(k), f"{m['max_abs_error']['x'] * 1e3:.3f}", f"{m['max_abs_error']['y'] * 1e3:.3f}",
-                    "-" if force is None else f"{force:.4f}", "-" if margin is None else f"{margin:.3f}",
-                    "yes" if m["contact_held"] else "no")
-    console.print(tab)
+    rows = [(str(k), m) for k, m in enumerate(learned.metrics, start=1)]
+    console.print(_metrics_table(f"learning curve of {system.scenario.name} (maxima over each trial)", "trial", rows))
     console.print(f"trained weights -> {out / 'nn_weights.npz'}", highlight=False)
 
 
@@ -303,18 +304,10 @@ def reproduce(
         _fail(str(exc))
     finally:
         bar.close()
-    rows = [("ct-perfect", "CT, perfect model"), ("ct-half", "CT, half model")]
-    rows += [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
-    tab = Table(title="reproduction of Pajaziti & Kopacek (1998)")
-    tab.add_column("run", no_wrap=True)
-    for col in ("e_x mm", "e_y mm", "F12-40 N", "margin N", "held"):
-        tab.add_column(col, justify="right", no_wrap=True)
-    for key, label in rows:
-        m = json.loads((out / key / "metrics.json").read_text())
-        tab.add_row(label, f"{m['max_abs_error']['x'] * 1e3:.3f}", f"{m['max_abs_error']['y'] * 1e3:.3f}",
-                    f"{m['max_abs_internal_force_error']:.4f}", f"{m['min_friction_margin']:.3f}",
-                    "yes" if m["contact_held"] else "no")
-    console.print(tab)
+    runs = [("ct-perfect", "CT, perfect model"), ("ct-half", "CT, half model")]
+    runs += [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
+    rows = [(label, json.loads((out / key / "metrics.json").read_text())) for key, label in runs]
+    console.print(_metrics_table("reproduction of Pajaziti & Kopacek (1998): maxima over each run", "run", rows))
     console.print(f"report -> {report}", highlight=False)
 
 
