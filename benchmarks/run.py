@@ -157,8 +157,7 @@ def mujoco_side_by_side(n: int = 5000) -> dict:
 
     def theirs():
         data.qpos[:], data.qvel[:] = system.z0, system.zd0
-        for _ in range(n):
-            mujoco.mj_step(model, data)
+        mujoco.mj_step(model, data, nstep=n)  # the loop in C, like ours
 
     ours_rate = n / _best(ours)
     mujoco_rate = n / _best(theirs)
