@@ -143,3 +143,12 @@ def test_run_and_compare_on_mujoco_cli(tmp_path):
 def test_unknown_plant_is_refused(tmp_path):
     result = runner.invoke(app, ["run", "paper", "--plant", "bullet", "-o", str(tmp_path / "x")])
     assert result.exit_code == 2 and "rigid and mujoco" in result.output
+
+
+@pytest.mark.parametrize("name", ["paper", "paper-nn", "paper-passive", "weld-two-arm", "rolling-three-arm"])
+def test_every_builtin_runs_on_mujoco(system_of, name):
+    result = run_system(system_of(name, "simulation.duration=0.1", "simulation.plant='mujoco'"))
+    assert result.completed and np.all(np.isfinite(result.rec.z))
+    if name != "paper-passive":
+        # the same controllers hold the object on MuJoCo's soft contacts and welds within a few cm in 0.1 s
+        assert max(compute_metrics(result)["max_abs_error"].values()) < 0.05
