@@ -66,8 +66,10 @@ def arm_workspace(model):
 @kernel
 def link_point(model, a, k, s, w, theta, P, out):
     """World position of the point (s, w) in link k's frame (along, lateral) [m]."""
-    c = np.cos(theta[k])
-    sn = np.sin(theta[k])
+    # the link's direction u(theta_k) from its end points (P_{k+1} - P_k) / l_k saves two trigonometric calls
+    length = model.link_len[model.arm_q0[a] + k]
+    c = (P[k + 1, 0] - P[k, 0]) / length
+    sn = (P[k + 1, 1] - P[k, 1]) / length
     out[0] = P[k, 0] + s * c - w * sn
     out[1] = P[k, 1] + s * sn + w * c
 
@@ -84,13 +86,12 @@ def point_jacobian(k, r, P, J):
 @kernel
 def point_bias_acc(model, a, k, r, theta, omega, P, out):
     """Velocity-product acceleration Jdot qd of a point r on link k [m/s^2]."""
-    q0 = model.arm_q0[a]
     ax = 0.0
     ay = 0.0
-    for j in range(k):
-        lw2 = model.link_len[q0 + j] * omega[j] * omega[j]
-        ax -= lw2 * np.cos(theta[j])
-        ay -= lw2 * np.sin(theta[j])
+    for j in range(k):  # l_j u(theta_j) is the link vector P_{j+1} - P_j
+        w2j = omega[j] * omega[j]
+        ax -= w2j * (P[j + 1, 0] - P[j, 0])
+        ay -= w2j * (P[j + 1, 1] - P[j, 1])
     w2 = omega[k] * omega[k]
     out[0] = ax - w2 * (r[0] - P[k, 0])
     out[1] = ay - w2 * (r[1] - P[k, 1])
