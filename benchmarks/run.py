@@ -20,7 +20,7 @@ import mujoco
 import numba
 import numpy as np
 
-from closedchain import compile_scenario, load_scenario, run_system
+from closedchain import compile_scenario, load_scenario
 from closedchain.batch import run_batch
 from closedchain.integrator import rk4_hold, rk4_steps
 from closedchain.mjcf import export_mjcf

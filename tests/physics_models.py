@@ -265,3 +265,21 @@ def random_state(rng: np.random.Generator, model: Model) -> tuple[np.ndarray, np
     """
     z = np.concatenate([rng.uniform(-np.pi, np.pi, model.nq), rng.uniform(-1.0, 1.0, 2), rng.uniform(-np.pi, np.pi, 1)])
     return z, rng.uniform(-2.0, 2.0, model.nz)
+
+
+def constraint_terms(model: Model, z: np.ndarray, zd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """g (nc,), A (nc, nz) and Adot zd (nc,) from :func:`closedchain.contact.constraints`."""
+    from closedchain import contact
+
+    g, A, adzd = np.empty(model.nc), np.empty((model.nc, model.nz)), np.empty(model.nc)
+    contact.constraints(model, z, zd, g, A, adzd)
+    return g, A, adzd
+
+
+def assert_close(actual, expected, rtol: float, scale: float | None = None) -> None:
+    """|actual - expected|_max <= rtol * scale, scale defaulting to max(1, |expected|_max)."""
+    actual, expected = np.asarray(actual), np.asarray(expected)
+    if scale is None:
+        scale = max(1.0, float(np.max(np.abs(expected))))
+    err = float(np.max(np.abs(actual - expected)))
+    assert err <= rtol * scale, f"max error {err:.3e} > {rtol:.1e} * {scale:.3e}"

@@ -17,9 +17,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from physics_models import paper_initial_state, paper_model, random_general_model, random_state
+from physics_models import (
+    assert_close,
+    constraint_terms,
+    paper_initial_state,
+    paper_model,
+    random_general_model,
+    random_state,
+)
 
-from closedchain import contact, kinematics
+from closedchain import kinematics
 from closedchain.taskspace import arm_mass_bias, rnea
 
 EPS = 1e-4
@@ -72,24 +79,9 @@ def _point_jacobian(model, z, a, k, s, w):
     return J
 
 
-def _constraints(model, z, zd):
-    g, A, adzd = np.empty(model.nc), np.empty((model.nc, model.nz)), np.empty(model.nc)
-    contact.constraints(model, z, zd, g, A, adzd)
-    return g, A, adzd
-
-
 def _derivative(fn):
     """d/dt fn(t) at t = 0 by the fourth-order central stencil with step EPS."""
     return (-fn(2 * EPS) + 8 * fn(EPS) - 8 * fn(-EPS) + fn(-2 * EPS)) / (12 * EPS)
-
-
-def _close(actual, expected, rtol, scale=None):
-    """|actual - expected|_max <= rtol * scale, scale defaulting to max(1, |expected|_max)."""
-    actual, expected = np.asarray(actual), np.asarray(expected)
-    if scale is None:
-        scale = max(1.0, float(np.max(np.abs(expected))))
-    err = float(np.max(np.abs(actual - expected)))
-    assert err <= rtol * scale, f"max error {err:.3e} > {rtol:.1e} * {scale:.3e}"
 
 
 @pytest.mark.parametrize(("model", "z", "zd"), ALL_CASES)
@@ -101,7 +93,7 @@ def test_point_jacobian_matches_finite_differences(model, z, zd):
             s, w = rng.uniform(-0.5, 1.5) * model.link_len[q0 + k], rng.uniform(-0.3, 0.3)
             unit = np.eye(model.nz)[q0 : q0 + nl]
             fd = np.column_stack([_derivative(lambda t, e=e: _point(model, z + t * e, a, k, s, w)) for e in unit])
-            _close(_point_jacobian(model, z, a, k, s, w), fd, FD_RTOL)
+            assert_close(_point_jacobian(model, z, a, k, s, w), fd, FD_RTOL)
 
 
 @pytest.mark.parametrize(("model", "z", "zd"), ALL_CASES)
@@ -119,28 +111,28 @@ def test_point_velocity_product_matches_finite_differences(model, z, zd):
             kinematics.point_bias_acc(model, a, k, _point(model, z, a, k, s, w), theta, omega, P, acc)
             dJ = _derivative(lambda t, s=s, w=w, k=k: _point_jacobian(model, z + t * zd, a, k, s, w))
             # scale: |Jdot qd| ~ reach |qd|^2, so compare relative to that product
-            _close(acc, dJ @ qd, FD_RTOL, scale=max(1.0, np.max(np.abs(qd))) ** 2 * 8.0)
+            assert_close(acc, dJ @ qd, FD_RTOL, scale=max(1.0, np.max(np.abs(qd))) ** 2 * 8.0)
 
 
 @pytest.mark.parametrize(("model", "z", "zd"), ALL_CASES)
 def test_constraint_jacobian_matches_finite_differences(model, z, zd):
-    _, A, _ = _constraints(model, z, zd)
-    fd = np.column_stack([_derivative(lambda t, e=e: _constraints(model, z + t * e, zd)[0]) for e in np.eye(model.nz)])
-    _close(A, fd, FD_RTOL)
+    _, A, _ = constraint_terms(model, z, zd)
+    fd = np.column_stack([_derivative(lambda t, e=e: constraint_terms(model, z + t * e, zd)[0]) for e in np.eye(model.nz)])
+    assert_close(A, fd, FD_RTOL)
 
 
 @pytest.mark.parametrize(("model", "z", "zd"), ALL_CASES)
 def test_constraint_velocity_product_matches_finite_differences(model, z, zd):
     """Adot zd = d/dt [A(z + t zd)] zd at t = 0."""
-    _, _, adzd = _constraints(model, z, zd)
-    dA = _derivative(lambda t: _constraints(model, z + t * zd, zd)[1])
-    _close(adzd, dA @ zd, FD_RTOL, scale=max(1.0, np.max(np.abs(zd))) ** 2 * 8.0)
+    _, _, adzd = constraint_terms(model, z, zd)
+    dA = _derivative(lambda t: constraint_terms(model, z + t * zd, zd)[1])
+    assert_close(adzd, dA @ zd, FD_RTOL, scale=max(1.0, np.max(np.abs(zd))) ** 2 * 8.0)
 
 
-def test_paper_start_satisfies_constraints():
+def test_paper_start_satisfiesconstraint_terms():
     model = paper_model()
     z, zd = paper_initial_state()
-    g, A, _ = _constraints(model, z, zd)
+    g, A, _ = constraint_terms(model, z, zd)
     # closed-form z: a few roundings of O(1 m) quantities, i.e. a few 1e-16 m
     assert np.max(np.abs(g)) < 1e-14
     assert np.max(np.abs(A @ zd)) < 1e-14
@@ -156,7 +148,7 @@ def _mass_and_bias(model, z, zd):
 def test_mass_matrix_symmetric_positive_definite(model, z, zd):
     M, _ = _mass_and_bias(model, z, zd)
     # built from symmetric products, so symmetric up to the order of a few additions
-    _close(M, M.T, 1e-14)
+    assert_close(M, M.T, 1e-14)
     eig = np.linalg.eigvalsh(M)
     assert eig[0] > 0.0
     # every link has m l^2 / 12 x (0.5 ... 1.5) >= 1e-3 kg m^2 of its own inertia: M is far from singular
@@ -177,14 +169,14 @@ def test_mass_matrix_and_bias_equal_newton_euler(model, z, zd):
         q0, nl = int(model.arm_q0[a]), int(model.arm_nl[a])
         idx = slice(q0, q0 + nl)
         A_i, b_i = arm_mass_bias(model, a, z[idx], zd[idx])
-        _close(M[idx, idx], A_i, 1e-12)
-        _close(hv[idx], b_i, 1e-12)
+        assert_close(M[idx, idx], A_i, 1e-12)
+        assert_close(hv[idx], b_i, 1e-12)
         qdd = rng.uniform(-3.0, 3.0, nl)
-        _close(rnea(model, a, z[idx], zd[idx], qdd), M[idx, idx] @ qdd + hv[idx], 1e-12)
+        assert_close(rnea(model, a, z[idx], zd[idx], qdd), M[idx, idx] @ qdd + hv[idx], 1e-12)
         # arms are coupled only through the constraints, never through M
         off = np.ones(model.nz, dtype=bool)
         off[idx] = False
         assert np.all(M[idx][:, off] == 0.0)
     mo, io = model.obj_mass, model.obj_inertia
-    _close(M[nq:, nq:], np.diag([mo, mo, io]), 1e-15)
-    _close(hv[nq:], np.concatenate([-mo * model.gravity, [0.0]]), 1e-15)
+    assert_close(M[nq:, nq:], np.diag([mo, mo, io]), 1e-15)
+    assert_close(hv[nq:], np.concatenate([-mo * model.gravity, [0.0]]), 1e-15)

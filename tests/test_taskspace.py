@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from physics_models import (
+    assert_close,
+    constraint_terms,
     PAPER_ELBOW,
     PAPER_P0,
     PAPER_Q0,
@@ -27,7 +29,7 @@ from physics_models import (
     random_palm_pair_model,
 )
 
-from closedchain import contact, dynamics, kinematics
+from closedchain import dynamics, kinematics
 from closedchain.taskspace import (
     arm_mass_bias,
     closed_form_z,
@@ -59,28 +61,13 @@ def _random_task_state(rng):
     return p, pd, tau
 
 
-def _constraints(model, z, zd):
-    g, A, adzd = np.empty(model.nc), np.empty((model.nc, model.nz)), np.empty(model.nc)
-    contact.constraints(model, z, zd, g, A, adzd)
-    return g, A, adzd
-
-
-def _close(actual, expected, rtol, scale=None):
-    """|actual - expected|_max <= rtol * scale, scale defaulting to max(1, |expected|_max)."""
-    actual, expected = np.asarray(actual), np.asarray(expected)
-    if scale is None:
-        scale = max(1.0, float(np.max(np.abs(expected))))
-    err = float(np.max(np.abs(actual - expected)))
-    assert err <= rtol * scale, f"max error {err:.3e} > {rtol:.1e} * {scale:.3e}"
-
-
 def test_paper_start_pose_matches_model_md():
     z, zd = paper_initial_state()
     # MODEL.md prints q0 to 8 decimals: rounding error at most 5e-9 rad
     assert np.max(np.abs(z[0:6] - PAPER_Q0)) <= 5e-9
     assert np.array_equal(z[6:9], [0.0, 1.7033, 0.0])
     model = paper_model()
-    _close(model.task_P @ z, PAPER_P0, 1e-15)
+    assert_close(model.task_P @ z, PAPER_P0, 1e-15)
     # at rest start: zero velocity
     assert np.all(paper_initial_state(start_on_traj=False)[1] == 0.0)
 
@@ -92,24 +79,24 @@ def test_closed_form_lies_on_constraint_manifold(model):
     for _ in range(5):
         p, _, _ = _random_task_state(rng)
         z = closed_form_z(model, p, PAPER_ELBOW)
-        g, _, _ = _constraints(model, z, np.zeros(9))
+        g, _, _ = constraint_terms(model, z, np.zeros(9))
         # a few roundings of O(1 m) quantities through acos/atan2: ~1e-15 m
         assert np.max(np.abs(g)) < 1e-13
-        _close(model.task_P @ z + offset, p, 1e-14)
+        assert_close(model.task_P @ z + offset, p, 1e-14)
         assert np.all(np.sign(z[[1, 4]]) == PAPER_ELBOW)
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_velocity_map_is_null_space_of_constraints(model):
+def test_velocity_map_is_null_space_ofconstraint_terms(model):
     rng = np.random.default_rng(32)
     for _ in range(5):
         p, _, _ = _random_task_state(rng)
         z = closed_form_z(model, p, PAPER_ELBOW)
         T = task_velocity_map(model, p, PAPER_ELBOW)
-        _, A, _ = _constraints(model, z, np.zeros(9))
+        _, A, _ = constraint_terms(model, z, np.zeros(9))
         # machine precision: a few ulps of the products |A| |T| = O(1)
         assert np.max(np.abs(A @ T)) < 1e-14 * np.max(np.abs(A)) * np.max(np.abs(T)) * 9
-        _close(model.task_P @ T, np.eye(5), 1e-14)
+        assert_close(model.task_P @ T, np.eye(5), 1e-14)
         # T = dZ/dp by central differences (step 1e-6: truncation ~1e-12, rounding ~1e-10)
         eps = 1e-6
         fd = np.column_stack(
@@ -119,7 +106,7 @@ def test_velocity_map_is_null_space_of_constraints(model):
                 for e in np.eye(5)
             ]
         )
-        _close(T, fd, 1e-8)
+        assert_close(T, fd, 1e-8)
 
 
 @pytest.mark.parametrize("seed", [41, 42, 43])
@@ -163,14 +150,14 @@ def test_task_space_matrices_are_projections(model):
         zd = T @ pd
         M, hv = np.empty((9, 9)), np.empty(9)
         kinematics.mass_and_bias(model, z, zd, M, hv)
-        _, A, adzd = _constraints(model, z, zd)
+        _, A, adzd = constraint_terms(model, z, zd)
         # Tdot pd: the acceleration with p'' = 0 on the manifold, [A; P] w = [-Adot zd; 0]
         w = np.linalg.solve(np.vstack([A, model.task_P]), np.concatenate([-adzd, np.zeros(5)]))
         ts = task_space_dynamics(model, z, zd, tau)
-        _close(ts.U, T.T @ M @ T, AGREE_RTOL)
-        _close(ts.D, T.T @ S, AGREE_RTOL)
-        _close(ts.b, T.T @ (M @ w + hv), AGREE_RTOL)
-        _close(ts.U, ts.U.T, 1e-14)
+        assert_close(ts.U, T.T @ M @ T, AGREE_RTOL)
+        assert_close(ts.D, T.T @ S, AGREE_RTOL)
+        assert_close(ts.b, T.T @ (M @ w + hv), AGREE_RTOL)
+        assert_close(ts.U, ts.U.T, 1e-14)
         assert np.linalg.eigvalsh(ts.U)[0] > 0.0
 
 
@@ -195,9 +182,9 @@ def test_kkt_agrees_with_task_space(model):
 
         pdd = model.task_P @ zdd
         # object and palm accelerations differ by orders of magnitude (light palms): compare each on its own scale
-        _close(ts.pdd[0:3], pdd[0:3], AGREE_RTOL)
-        _close(ts.pdd[3:5], pdd[3:5], AGREE_RTOL)
-        _close(ts.lam, lam, AGREE_RTOL)
+        assert_close(ts.pdd[0:3], pdd[0:3], AGREE_RTOL)
+        assert_close(ts.pdd[3:5], pdd[3:5], AGREE_RTOL)
+        assert_close(ts.lam, lam, AGREE_RTOL)
 
         lam_i = ts.lam.reshape(2, 2)
         force_scale = max(1.0, float(np.max(np.abs(ts.F))))
@@ -205,12 +192,12 @@ def test_kkt_agrees_with_task_space(model):
         for a in range(2):
             rs, d, v = _palm_terms(model, z, a)
             # point contact: the moment about the wrist is the contact force's, d v(phi) . lam
-            _close(ts.F[a, 2], d * v @ lam_i[a], AGREE_RTOL, scale=force_scale)
+            assert_close(ts.F[a, 2], d * v @ lam_i[a], AGREE_RTOL, scale=force_scale)
             lever[a] = -rs * v  # C_i - O
         # the object's own Newton-Euler equations, with the task-space forces
-        _close(mo * ts.pdd[0:2], lam_i.sum(axis=0) + mo * model.gravity, AGREE_RTOL, scale=force_scale)
+        assert_close(mo * ts.pdd[0:2], lam_i.sum(axis=0) + mo * model.gravity, AGREE_RTOL, scale=force_scale)
         moment = sum(lever[a, 0] * lam_i[a, 1] - lever[a, 1] * lam_i[a, 0] for a in range(2))
-        _close(io * ts.pdd[2], moment, AGREE_RTOL, scale=force_scale * model.obj_radius)
+        assert_close(io * ts.pdd[2], moment, AGREE_RTOL, scale=force_scale * model.obj_radius)
 
 
 def test_task_space_rejects_other_structures():

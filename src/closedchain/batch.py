@@ -191,12 +191,12 @@ def _run_one(model, est, offset, sines, minjerk, is_mj, kp, kd, f_d, z0, zd0, h,
             max_rv = max(max_rv, rres[i, 1])
             any_event = False
             if rres[i, 0] > residual_tol:
-                any_event |= _event(out, o_evs, o_evv, n_arms, 5, 0, j, rres[i, 0])
+                any_event |= _event(out, o_evs, o_evv, n_arms, _DRIFT, 0, j, rres[i, 0])
             for m in range(n_int):
                 max_f = max(max_f, abs(rfint[i, m] - f_d[m]))
             for a in range(n_arms):
                 if rcond[i, a] < singular_tol:
-                    any_event |= _event(out, o_evs, o_evv, n_arms, 6, a + 1, j, rcond[i, a])
+                    any_event |= _event(out, o_evs, o_evv, n_arms, _SING, a + 1, j, rcond[i, a])
                 if model.grasp_type[a] != 0:
                     continue
                 N = rcon[i, a, 0]
@@ -210,13 +210,13 @@ def _run_one(model, est, offset, sines, minjerk, is_mj, kp, kd, f_d, z0, zd0, h,
                 dmax[a] = max(dmax[a], d)
                 if not N > 0.0:
                     held = False
-                    any_event |= _event(out, o_evs, o_evv, n_arms, 1, a + 1, j, N)
+                    any_event |= _event(out, o_evs, o_evv, n_arms, _LOST, a + 1, j, N)
                 if abs(T) > model.mu * N:
                     held = False
-                    any_event |= _event(out, o_evs, o_evv, n_arms, 2, a + 1, j, abs(T) - model.mu * N)
+                    any_event |= _event(out, o_evs, o_evv, n_arms, _CONE, a + 1, j, abs(T) - model.mu * N)
                 if d < 0.0 or d > palm:
                     held = False
-                    any_event |= _event(out, o_evs, o_evv, n_arms, 3, a + 1, j, d)
+                    any_event |= _event(out, o_evs, o_evv, n_arms, _PALM, a + 1, j, d)
             if any_event and stop_on_event:
                 # keep this force row and the kinematic row after it, as the loop does
                 last = i + 1 < n_sub
@@ -239,7 +239,7 @@ def _run_one(model, est, offset, sines, minjerk, is_mj, kp, kd, f_d, z0, zd0, h,
             rp, rv = _residuals(model, rz[done], rzd[done])
             max_rp = max(max_rp, rp)
             max_rv = max(max_rv, rv)
-            _event(out, o_evs, o_evv, n_arms, 0, 0, j_bad, np.nan)
+            _event(out, o_evs, o_evv, n_arms, _NAN, 0, j_bad, np.nan)
             last_step = j_bad
             stopped = True
             break

@@ -21,7 +21,7 @@ import numpy as np
 
 from ._jit import kernel
 from .kinematics import arm_frames, arm_workspace, link_point, point_bias_acc, point_jacobian
-from .model import INT_F12, INT_LINKAGE, ROLLING
+from .model import INT_F12, ROLLING
 
 
 @kernel

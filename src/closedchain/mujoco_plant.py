@@ -150,7 +150,6 @@ class MujocoPlant:
                 if arm >= 0:
                     wrench[arm] += gen[i]
         lam = np.zeros(m.nc)
-        O = d.qpos[nq : nq + 2]
         psi = d.qpos[nq + 2]
         for a in range(m.n_arms):
             r0 = int(m.grasp_row0[a])
@@ -160,7 +159,6 @@ class MujocoPlant:
                 arm_r = np.array([c * m.weld_r[a, 0] - s * m.weld_r[a, 1], s * m.weld_r[a, 0] + c * m.weld_r[a, 1]])
                 # moment about the grasp point = moment about O minus that of the force at the grasp point
                 lam[r0 + 2] = wrench[a, 2] - (arm_r[0] * wrench[a, 1] - arm_r[1] * wrench[a, 0])
-        del O
         return lam, points
 
     def _derived(self, d, lam: np.ndarray, points: np.ndarray, rec: Records, j: int) -> None:

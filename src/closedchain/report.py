@@ -111,7 +111,7 @@ def write_report(folder: Path, *, trials: int) -> Path:
         if (folder / name).is_file():
             lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
     if (folder / "animation.gif").is_file():
-        lines += [f"![the arms and the object over one cycle, final NN trial](animation.gif)", ""]
+        lines += ["![the arms and the object over one cycle, final NN trial](animation.gif)", ""]
     lines += [
         "Data: every run folder holds `trajectory.csv` (every 1 ms step), `metrics.json` and the resolved",
         "`scenario.toml`; `learning_curve.csv` lists the max and RMS errors of each trial.",
@@ -138,7 +138,7 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
         "The half-model CT and the NN trials again, with MuJoCo as the plant (`mujoco/`): the scenario exported to",
         "MJCF, palms as boxes in real contact with the disc, Coulomb friction mu = 0.1, soft contacts (see",
         "`docs/mujoco.md`). Our plant only *checks* the friction cone; here the palms can really slip or lose",
-        f"contact. A grasp is counted as held when no contact is lost for longer than one control interval and the",
+        "contact. A grasp is counted as held when no contact is lost for longer than one control interval and the",
         f"total slip at each palm stays below {SLIP_LIMIT * 100:.0f} % of the {PALM} m palm.",
         "",
         "| run (MuJoCo) | max abs e_x [mm] | max abs e_y [mm] | min friction margin [N] | slip palm 1 [mm] | slip palm 2 [mm] "

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 from collections.abc import Callable
 from pathlib import Path
 
@@ -105,8 +104,3 @@ def _mujoco_section(folder: Path, duration: float | None, overrides: list[str], 
     for k, result in enumerate(learned.results, start=1):
         ctrl = dataclasses.replace(controller, initial=learned.start_weights[k - 1])
         write_run(result, systems["nn"], folder / f"nn-trial-{k}", figures=False, controller=ctrl)
-
-
-def load_metrics(folder: Path) -> dict:
-    """metrics.json of a run folder."""
-    return json.loads((Path(folder) / "metrics.json").read_text())

@@ -116,12 +116,8 @@ def run_table(varies: list[Vary], n: int, seed: int) -> list[dict[str, Any]]:
     return rows
 
 
-def _value_text(value: Any) -> str:
-    return json.dumps(value)
-
-
 def _overrides(values: dict[str, Any]) -> list[str]:
-    return [f"{key}={_value_text(value)}" for key, value in values.items()]
+    return [f"{key}={json.dumps(value)}" for key, value in values.items()]
 
 
 def flatten_metrics(metrics: dict) -> dict[str, Any]:

@@ -365,12 +365,12 @@ def compile_scenario(sc: Scenario) -> System:
     elif sim.start == "rest":
         pd0 = np.zeros(model.n_task)
     else:
-        pd0 = _vector(sim.initial_task_velocity or [0.0], model.n_task, "simulation.initial_task_velocity", "m/s, rad/s")
         if len(sim.initial_task_velocity) != model.n_task:
             raise ScenarioError(
                 f"simulation.initial_task_velocity: needs {model.n_task} values ({', '.join(names)}), "
                 f"got {len(sim.initial_task_velocity)}"
             )
+        pd0 = np.array(sim.initial_task_velocity, dtype=float)
     zd0 = np.linalg.solve(AP, np.concatenate([np.zeros(model.nc), pd0]))
     est = _estimated_model(sc, model)
     settings = SimSettings(
