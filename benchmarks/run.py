@@ -1,7 +1,9 @@
-"""closedchain benchmarks: plant step rate, the paper run, batch throughput, and MuJoCo side by side.
+"""closedchain benchmarks: cold start as users meet it, where the compile time goes, the closed loop against
+MuJoCo, plant step rates, batch throughput.
 
 Run with `make bench`. Writes benchmarks/results.json and prints a table. Nothing here is asserted: the
-numbers describe this machine (see "machine" in the JSON).
+numbers describe this machine (see "machine" in the JSON). Cold numbers run the installed `closedchain` command
+in a fresh process with an empty numba cache (a fresh XDG_CACHE_HOME), as a new user meets it.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import dataclasses
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -21,10 +24,12 @@ import numba
 import numpy as np
 
 from closedchain import compile_scenario, load_scenario
-from closedchain.batch import run_batch
-from closedchain.integrator import rk4_hold, rk4_steps
-from closedchain.mjcf import export_mjcf
-from closedchain.plant import Records
+from closedchain.batch import default_threads, run_batch
+from closedchain.integrator import rk4_hold, rk4_steps, rk4_workspace
+from closedchain.loop import interval_records
+from closedchain.monitor import MAX_RES_POS, end_run
+from closedchain.plants.mjcf import export_mjcf
+from closedchain.sim import make_problem
 
 HERE = Path(__file__).parent
 PASSIVE_WELD = ["controller.type='zero_torque'", "trajectory.type='hold'", "simulation.duration=1.0"]
@@ -45,52 +50,142 @@ def plant_step_rate(name: str, n: int = 20000) -> dict:
     m = system.model
     tau = np.zeros(m.nq)
     z, zd = system.z0.copy(), system.zd0.copy()
-    rk4_steps(m, z, zd, tau, 1e-3, 10)  # compile / load
+    ws = rk4_workspace(m)
+    rk4_steps(m, z, zd, tau, 1e-3, 10, ws)  # compile / load
 
     def bare():
         z[:], zd[:] = system.z0, system.zd0
-        rk4_steps(m, z, zd, tau, 1e-3, n)
+        rk4_steps(m, z, zd, tau, 1e-3, n, ws)
 
-    rec = Records.allocate(m, n)
+    rec = interval_records(m, n)
 
     def recorded():
         z[:], zd[:] = system.z0, system.zd0
-        rk4_hold(m, z, zd, tau, 1e-3, n, rec.z[:n], rec.zd[:n], rec.lam, rec.res[:n], rec.f_int, rec.contact, rec.cond)
+        rk4_hold(m, z, zd, tau, 1e-3, n, ws, rec.z, rec.zd, rec.lam, rec.res, rec.f_int, rec.contact, rec.cond)
 
     recorded()
     return {"scenario": name, "bare_steps_per_s": n / _best(bare), "recorded_steps_per_s": n / _best(recorded)}
 
 
-_FIRST_RUN = """
-import time, json
+_COMPILE_PROFILE = """
+import json, time, collections
+from numba.core import event
+
+class Listener(event.Listener):
+    def __init__(self):
+        self.stack, self.self_s = [], collections.defaultdict(float)
+    def on_start(self, ev):
+        f = ev.data["dispatcher"].py_func
+        self.stack.append([f.__module__ + "." + f.__qualname__.replace(".<locals>", ""), time.perf_counter(), 0.0])
+    def on_end(self, ev):
+        name, t0, child = self.stack.pop()
+        dt = time.perf_counter() - t0
+        self.self_s[name] += dt - child
+        if self.stack:
+            self.stack[-1][2] += dt
+
+lis = Listener()
+event.register("numba:compile", lis)
 t0 = time.perf_counter()
 from closedchain import compile_scenario, load_scenario, run_system
+from closedchain.batch import default_threads, run_batch
 t1 = time.perf_counter()
-system = compile_scenario(load_scenario("paper-nn"))
-run_system(system)
+system = compile_scenario(load_scenario("paper"))
 t2 = time.perf_counter()
 run_system(system)
 t3 = time.perf_counter()
-print(json.dumps({"import_s": t1 - t0, "first_run_s": t2 - t1, "second_run_s": t3 - t2}))
+run_batch([system])
+t4 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "compile_scenario_s": t2 - t1, "first_run_s": t3 - t2,
+                  "first_batch_s": t4 - t3, "kernels_self_s": dict(lis.self_s)}))
 """
 
 
-def _fresh_process(code: str, cache_dir: str) -> dict:
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+def _fresh_env(cache_home: str) -> dict:
+    env = dict(os.environ, XDG_CACHE_HOME=cache_home)
+    env.pop("NUMBA_CACHE_DIR", None)  # the package keys its own cache folder on its sources
+    return env
 
 
-def paper_run() -> dict:
-    """The paper run (2 s, CT + NN): compile time apart from run time."""
+def compile_profile() -> dict:
+    """Where the cold compile time goes: numba's compile time per kernel (self time, callees apart) for
+    compile_scenario("paper"), its first run and its first batch, in a fresh process with an empty cache."""
     with tempfile.TemporaryDirectory() as cache:
-        cold = _fresh_process(_FIRST_RUN, cache)
-        warm = _fresh_process(_FIRST_RUN, cache)
+        out = subprocess.run([sys.executable, "-c", _COMPILE_PROFILE], env=_fresh_env(cache), capture_output=True,
+                             text=True, check=True)
+    data = json.loads(out.stdout.strip().splitlines()[-1])
+    kernels = sorted(data.pop("kernels_self_s").items(), key=lambda kv: -kv[1])
+    data["compile_total_s"] = sum(v for _, v in kernels)
+    data["kernels_self_s"] = {k: round(v, 3) for k, v in kernels}
+    return data
+
+
+def _cli(args: list[str], env: dict, cwd: str) -> float:
+    exe = Path(sys.executable).parent / "closedchain"
+    t0 = time.perf_counter()
+    subprocess.run([str(exe), *args], env=env, cwd=cwd, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def cold_start() -> dict:
+    """The README's commands as a new user meets them: fresh process, empty numba cache, then warm."""
+    out = {}
+    sweep = ["sweep", "paper-half-model", "--vary", "object.mass=uniform(0.2,0.5)", "--n", "100", "--out", "sweep",
+             "-q"]
+    reproduce = ["reproduce", "paper", "--no-mujoco", "--out", "paper", "-q"]
+    with tempfile.TemporaryDirectory() as folder:
+        for key, args in (("run_paper", ["run", "paper", "--out", "run", "-q"]), ("first_sweep_100_runs", sweep),
+                          ("reproduce_paper_no_mujoco", reproduce)):
+            with tempfile.TemporaryDirectory() as cache:
+                env = _fresh_env(cache)
+                out[f"{key}_cold_s"] = _cli(args, env, folder)
+                shutil.rmtree(Path(folder) / args[args.index("--out") + 1], ignore_errors=True)
+                out[f"{key}_warm_s"] = _cli(args, env, folder)
+    return out
+
+
+def cold_make_test() -> dict:
+    """The whole test suite with an empty numba cache (what `make test` runs after installing)."""
+    with tempfile.TemporaryDirectory() as cache:
+        t0 = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"], env=_fresh_env(cache),
+                              cwd=HERE.parent, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+    return {"pytest_cold_s": wall, "passed": done.returncode == 0,
+            "summary": done.stdout.strip().splitlines()[-1] if done.stdout.strip() else ""}
+
+
+def loop_against_mujoco(duration: float = 20.0) -> dict:
+    """The whole closed loop as `closedchain run weld-two-arm` runs it (controller, per-step records, events) over
+    20 s, against MuJoCo's bare RK4 mj_step(nstep) on the exported model over the same steps, in one process;
+    and the cost of one paper control interval (10 RK4 steps, records, computed torque and the monitor)."""
+    from closedchain import run_system
+
+    system = compile_scenario(load_scenario("weld-two-arm", [f"simulation.duration={duration}"]))
+    run_system(system)  # compile / load
+    ours = min(run_system(system).wall_time_s for _ in range(3))
+    n = system.settings.n_steps
+    model = mujoco.MjModel.from_xml_string(export_mjcf(system))
+    data = mujoco.MjData(model)
+
+    def theirs():
+        data.qpos[:], data.qvel[:] = system.z0, system.zd0
+        mujoco.mj_step(model, data, nstep=n)
+
+    mj = _best(theirs, repeats=3)
+    paper = compile_scenario(load_scenario("paper"))
+    run_system(paper)
+    interval = min(run_system(paper).wall_time_s for _ in range(5)) / paper.settings.n_ctrl
+    nn = compile_scenario(load_scenario("paper-nn"))
+    run_system(nn)
+    nn_interval = min(run_system(nn).wall_time_s for _ in range(5)) / nn.settings.n_ctrl
     return {
-        "run_s": cold["second_run_s"],
-        "compile_s": cold["first_run_s"] - cold["second_run_s"],
-        "first_run_with_warm_cache_s": warm["first_run_s"],
-        "import_s": warm["import_s"],
+        "weld_two_arm_steps": n,
+        "our_loop_steps_per_s": n / ours,
+        "mujoco_bare_rk4_steps_per_s": n / mj,
+        "ratio_our_loop_over_mujoco_bare": (n / ours) / (n / mj),
+        "paper_ct_interval_us": interval * 1e6,
+        "paper_nn_interval_us": nn_interval * 1e6,
     }
 
 
@@ -105,12 +200,10 @@ def batch_throughput(sizes=(1, 100, 1000, 10000), duration: float = 0.1) -> dict
         masses = rng.uniform(0.25, 0.35, size=size)
         systems = [dataclasses.replace(base, model=base.model._replace(obj_mass=float(mo))) for mo in masses]
         row = {}
-        for threads in sorted({1, numba.config.NUMBA_NUM_THREADS}):
-            numba.set_num_threads(threads)
-            wall = _best(lambda: run_batch(systems), repeats=1 if size >= 1000 else 3)
+        for threads in sorted({1, default_threads()}):
+            wall = _best(lambda threads=threads: run_batch(systems, threads=threads), repeats=1 if size >= 1000 else 3)
             row[f"steps_per_s_{threads}_threads"] = size * steps_per_run / wall
-        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-        threads = numba.config.NUMBA_NUM_THREADS
+        threads = default_threads()
         row["speedup"] = row[f"steps_per_s_{threads}_threads"] / row["steps_per_s_1_threads"]
         out["by_size"][str(size)] = row
     return out
@@ -124,12 +217,11 @@ def _object_after(system, h: float, engine: str) -> tuple[np.ndarray, float]:
     nq = s.model.nq
     if engine == "ours":
         z, zd = s.z0.copy(), s.zd0.copy()
+        ws = rk4_workspace(s.model)
         worst = 0.0
-        from closedchain.sim import _final_residual
-
         for _ in range(10):
-            rk4_steps(s.model, z, zd, np.zeros(nq), h, n // 10)
-            worst = max(worst, _final_residual(s.model, z, zd)[0])
+            rk4_steps(s.model, z, zd, np.zeros(nq), h, n // 10, ws)
+            worst = max(worst, _residual(s, z, zd))
         return z[nq : nq + 2].copy(), worst
     model = mujoco.MjModel.from_xml_string(export_mjcf(s))
     data = mujoco.MjData(model)
@@ -141,6 +233,16 @@ def _object_after(system, h: float, engine: str) -> tuple[np.ndarray, float]:
     return data.qpos[nq : nq + 2].copy(), worst
 
 
+def _residual(system, z, zd) -> float:
+    """max |g| of one state: the final-state residual that the loop's end_run records [m]."""
+    problem = make_problem(system.model, system.settings, system.trajectory, system.f_d, 0)
+    from closedchain.loop import new_run
+
+    run = new_run(problem, z, zd)
+    end_run(problem, run.summary, run.records, 0, z.copy(), zd.copy())
+    return float(run.summary.scalars[MAX_RES_POS])
+
+
 def mujoco_side_by_side(n: int = 5000) -> dict:
     """MuJoCo's RK4 mj_step against our RK4 step on the exported weld-two-arm model, in one run."""
     system = compile_scenario(load_scenario("weld-two-arm", PASSIVE_WELD))
@@ -149,11 +251,12 @@ def mujoco_side_by_side(n: int = 5000) -> dict:
     data = mujoco.MjData(model)
     tau = np.zeros(m.nq)
     z, zd = system.z0.copy(), system.zd0.copy()
-    rk4_steps(m, z, zd, tau, 1e-3, 10)
+    ws = rk4_workspace(m)
+    rk4_steps(m, z, zd, tau, 1e-3, 10, ws)
 
     def ours():
         z[:], zd[:] = system.z0, system.zd0
-        rk4_steps(m, z, zd, tau, 1e-3, n)
+        rk4_steps(m, z, zd, tau, 1e-3, n, ws)
 
     def theirs():
         data.qpos[:], data.qvel[:] = system.z0, system.zd0
@@ -179,30 +282,19 @@ def mujoco_side_by_side(n: int = 5000) -> dict:
     }
 
 
-def reproduce_wall() -> dict:
-    """`closedchain reproduce paper --no-mujoco` (3 runs + 10 NN trials, files and figures) in a fresh process."""
-    exe = Path(sys.executable).parent / "closedchain"
-    out = {}
-    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as folder:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        for label in ("empty_numba_cache_s", "warm_numba_cache_s"):
-            t0 = time.perf_counter()
-            subprocess.run([str(exe), "reproduce", "paper", "--no-mujoco", "--out", f"{folder}/paper", "-q"], env=env,
-                           check=True, capture_output=True)
-            out[label] = time.perf_counter() - t0
-    return out
-
-
 def main() -> None:
     results = {
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
                     "numba": numba.__version__, "processor": platform.processor() or platform.machine()},
+        "cold_start": cold_start(),
+        "compile_profile": compile_profile(),
+        "loop_against_mujoco": loop_against_mujoco(),
         "plant_step": [plant_step_rate("paper"), plant_step_rate("weld-two-arm")],
-        "paper_run": paper_run(),
         "batch": batch_throughput(),
         "mujoco": mujoco_side_by_side(),
-        "reproduce": reproduce_wall(),
     }
+    if "--no-tests" not in sys.argv:
+        results["cold_make_test"] = cold_make_test()
     (HERE / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     print(table(results))
 
@@ -212,9 +304,6 @@ def table(r: dict) -> str:
     for p in r["plant_step"]:
         lines.append(f"plant RK4 step, {p['scenario']:<14} bare           {p['bare_steps_per_s']:>12,.0f} steps/s")
         lines.append(f"plant RK4 step, {p['scenario']:<14} with records   {p['recorded_steps_per_s']:>12,.0f} steps/s")
-    pr = r["paper_run"]
-    lines.append(f"paper run 2 s CT+NN: run {pr['run_s']:.3f} s, compile {pr['compile_s']:.1f} s, "
-                 f"first run with warm cache {pr['first_run_with_warm_cache_s']:.2f} s")
     for size, row in r["batch"]["by_size"].items():
         keys = [k for k in row if k.startswith("steps_per_s")]
         rates = ", ".join(f"{k.split('_')[3]} thr {row[k]:,.0f}" for k in keys)
@@ -226,9 +315,19 @@ def table(r: dict) -> str:
     res = mj["max_constraint_residual_m"]
     lines.append(f"  object error after 1 s: ours {err['ours']:.2e} m, MuJoCo {err['mujoco']:.2e} m; "
                  f"constraint residual: ours {res['ours']:.1e} m, MuJoCo {res['mujoco']:.1e} m")
-    rp = r["reproduce"]
-    lines.append(f"reproduce paper --no-mujoco: {rp['empty_numba_cache_s']:.1f} s with an empty numba cache, "
-                 f"{rp['warm_numba_cache_s']:.1f} s with a warm one")
+    cs = r["cold_start"]
+    for key in ("run_paper", "first_sweep_100_runs", "reproduce_paper_no_mujoco"):
+        lines.append(f"{key:<28} empty numba cache {cs[key + '_cold_s']:6.1f} s, warm {cs[key + '_warm_s']:5.1f} s")
+    cp = r["compile_profile"]
+    top = ", ".join(f"{k.split('.')[-1]} {v:.1f}" for k, v in list(cp["kernels_self_s"].items())[:6])
+    lines.append(f"compile time {cp['compile_total_s']:.1f} s in all; largest (s): {top}")
+    lo = r["loop_against_mujoco"]
+    lines.append(f"closed loop weld-two-arm 20 s: {lo['our_loop_steps_per_s']:,.0f} steps/s against MuJoCo bare RK4 "
+                 f"{lo['mujoco_bare_rk4_steps_per_s']:,.0f} ({lo['ratio_our_loop_over_mujoco_bare']:.2f} x)")
+    lines.append(f"paper control interval: {lo['paper_ct_interval_us']:.1f} us (CT), {lo['paper_nn_interval_us']:.1f} us (CT + NN)")
+    if "cold_make_test" in r:
+        mt = r["cold_make_test"]
+        lines.append(f"test suite, empty numba cache: {mt['pytest_cold_s']:.0f} s ({mt['summary']})")
     return "\n".join(lines)
 
 

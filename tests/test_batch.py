@@ -24,8 +24,8 @@ def _systems(masses, *extra):
 
 def test_batch_equals_runs_one_by_one_to_the_last_bit():
     systems = _systems([0.22, 0.3, 0.41, 0.37])
-    together = run_batch(systems)
-    alone = [run_batch([s])[0] for s in systems]
+    together = run_batch(systems, threads=2)
+    alone = [run_batch([s], threads=1)[0] for s in systems]
     assert together == alone  # every float, every event, bit for bit
     assert len({json.dumps(m) for m in together}) == 4  # and the runs really differ
 
@@ -64,11 +64,19 @@ def test_batch_runs_the_neural_compensator_like_the_loop():
         assert batched["min_friction_margin"] == single["min_friction_margin"]
 
 
-def test_batch_refuses_mixed_structures():
+def test_batch_runs_mixed_controllers_and_durations_and_refuses_mujoco():
     a = compile_scenario(load_scenario("paper", ["simulation.duration=0.1"]))
     b = compile_scenario(load_scenario("paper", ["simulation.duration=0.2"]))
-    with pytest.raises(ValueError, match="structure"):
-        run_batch([a, b])
+    c = compile_scenario(load_scenario("paper-nn", ["simulation.duration=0.1"]))
+    results = run_batch([a, b, c], threads=2)
+    assert [r["t_end"] for r in results] == pytest.approx([0.1, 0.2, 0.1])
+    for system, batched in zip((a, b, c), results, strict=True):
+        single = compute_metrics(run_system(system))
+        single.pop("wall_time_s")
+        assert batched == single
+    mj = compile_scenario(load_scenario("paper", ["simulation.duration=0.1", "simulation.plant='mujoco'"]))
+    with pytest.raises(ValueError, match="rigid plant"):
+        run_batch([a, mj])
 
 
 def test_vary_specs():
@@ -162,8 +170,8 @@ def test_sweep_cli_and_kept_trajectories(tmp_path):
     assert result.exit_code == 0, result.output
     assert "2 runs" in result.stdout
     assert (out / "runs" / "1" / "trajectory.csv").exists()
-    names, data = (out / "runs" / "1" / "trajectory.csv").read_text().splitlines()[0].split(","), None
-    assert "x" in names and data is None
+    names = (out / "runs" / "1" / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert {"t", "x", "y", "F12"} <= set(names)
     bad = runner.invoke(app, ["sweep", "paper", "--vary", "object.mass=gauss(1,2)", "--out", str(tmp_path / "bad")])
     assert bad.exit_code == 2 and "allowed" in bad.output and not (tmp_path / "bad").exists()
     np.testing.assert_equal(len(_rows(out / "runs.csv")), 2)

@@ -155,3 +155,19 @@ def test_missing_weights_file_exits_2(tmp_path):
     assert result.exit_code == 2
     assert "controller.nn.weights" in result.output and "does not exist" in result.output
     assert not out.exists()
+
+
+def test_reproduce_progress_reaches_the_end_only_when_everything_is_written(tmp_path):
+    from closedchain.reproduce import reproduce_paper, stages
+
+    calls = []
+
+    def progress(label, fraction):
+        calls.append((label, fraction, (tmp_path / "p" / "report.md").exists()))
+
+    reproduce_paper(tmp_path / "p", trials=1, duration=0.2, mujoco_check=False, progress=progress)
+    labels = stages(1, False)
+    order = [labels.index(label) for label, _, _ in calls]
+    assert order == sorted(order) and set(order) == set(range(len(labels)))  # every stage, in order
+    assert calls[-1][:2] == ("figures", 1.0) and calls[-1][2]  # the end comes once the report is written
+    assert not any(written for _, _, written in calls[:-1])

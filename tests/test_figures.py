@@ -8,7 +8,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon
 
 from closedchain import compile_scenario, load_scenario, run_system
-from closedchain.figures import _arm_points, plot_contact_forces, plot_snapshots, plot_task_errors, save_figures
+from closedchain.figures import arm_points, plot_contact_forces, plot_snapshots, plot_task_errors, save_figures
 from closedchain.kinematics import arm_frames
 
 SHORT = ["simulation.duration=0.1"]
@@ -91,7 +91,7 @@ def test_drawn_arm_matches_kinematics_and_contact(paper_result):
     for j in rng.integers(0, paper_result.rec.contact.shape[0], 4):
         z = paper_result.rec.z[j]
         for a in range(model.n_arms):
-            theta, P = _arm_points(model, z, a)
+            theta, P = arm_points(model, z, a)
             nl = int(model.arm_nl[a])
             theta_k, omega_k, P_k = np.empty(nl), np.empty(nl), np.empty((nl + 1, 2))
             arm_frames(model, z, np.zeros(model.nz), a, theta_k, omega_k, P_k)

@@ -129,7 +129,7 @@ def test_constraint_velocity_product_matches_finite_differences(model, z, zd):
     assert_close(adzd, dA @ zd, FD_RTOL, scale=max(1.0, np.max(np.abs(zd))) ** 2 * 8.0)
 
 
-def test_paper_start_satisfiesconstraint_terms():
+def test_paper_start_satisfies_the_constraints():
     model = paper_model()
     z, zd = paper_initial_state()
     g, A, _ = constraint_terms(model, z, zd)

@@ -13,7 +13,7 @@ from closedchain import compile_scenario, compute_metrics, load_scenario, replay
 from closedchain.cli import app
 from closedchain.contact import grasp_points
 from closedchain.kinematics import mass_and_bias
-from closedchain.mjcf import export_mjcf, joint_names
+from closedchain.plants.mjcf import export_mjcf, joint_names
 
 runner = CliRunner()
 

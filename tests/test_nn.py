@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -10,7 +9,7 @@ import pytest
 from closedchain import compile_scenario, compute_metrics, load_scenario, run_system
 from closedchain.contact import internal_forces
 from closedchain.control import computed_torque_linear
-from closedchain.control.factory import build_controller
+from closedchain.control.registry import build_controller
 from closedchain.dynamics import forward_dynamics
 from closedchain.integrator import project_state
 from closedchain.learning import run_trials
@@ -117,7 +116,7 @@ def test_saved_weights_reproduce_runs_bit_for_bit(system_of, tmp_path):
     np.testing.assert_array_equal(again.rec.z, learned.results[2].rec.z)
     np.testing.assert_array_equal(again.ctrl_state.weights.W2, learned.end_weights[2].W2)
     # the trained weights, learning off: the same as the in-memory trained net run frozen
-    frozen = dataclasses.replace(ctrl, initial=learned.end_weights[2], train=False)
+    frozen = ctrl.starting_from(learned.end_weights[2]).frozen()
     in_memory = run_system(system, controller=frozen)
     loaded = run_system(system_of("paper-nn", "simulation.duration=0.5", "controller.nn.train=false",
                                   f"controller.nn.weights='{tmp_path / 'end3.npz'}'"))

@@ -9,7 +9,7 @@ from matplotlib.patches import Circle
 from PIL import Image
 
 from closedchain import compile_scenario, load_scenario, run_system
-from closedchain.control.factory import build_controller
+from closedchain.control.registry import build_controller
 from closedchain.learning import run_trials
 from closedchain.metrics import squeeze_forces
 from closedchain.report_figures import (

@@ -87,7 +87,7 @@ def test_closed_form_lies_on_constraint_manifold(model):
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_velocity_map_is_null_space_ofconstraint_terms(model):
+def test_velocity_map_is_the_null_space_of_the_constraints(model):
     rng = np.random.default_rng(32)
     for _ in range(5):
         p, _, _ = _random_task_state(rng)

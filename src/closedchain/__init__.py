@@ -6,36 +6,50 @@ constrained dynamics (KKT, RK4), controls object motion and internal force by co
 compensates model error with an online-trained neural network.
 """
 
-from .control import ComputedTorque, Controller, Measurement, NNComputedTorque, TorqueReplay, ZeroTorque
-from .control.factory import build_controller
+from .control import (
+    CompiledController,
+    ComputedTorque,
+    Controller,
+    Measurement,
+    NNComputedTorque,
+    TorqueReplay,
+    ZeroTorque,
+    build_controller,
+)
 from .learning import TrialsResult, run_trials
+from .loop import RunSettings
 from .metrics import compute_metrics
 from .model import Model
-from .plant import RigidPlant
+from .monitor import Event
+from .plants import RigidPlant
 from .scenario import ScenarioError, System, builtin_names, compile_scenario, load_scenario
-from .sim import Event, SimResult, replay, run_system, simulate
+from .sim import RECORD_ALL, RECORD_NONE, SimResult, replay, run_system, simulate
 
 __all__ = [
+    "RECORD_ALL",
+    "RECORD_NONE",
+    "CompiledController",
     "ComputedTorque",
-    "NNComputedTorque",
-    "TrialsResult",
-    "build_controller",
-    "run_trials",
     "Controller",
     "Event",
     "Measurement",
     "Model",
+    "NNComputedTorque",
     "RigidPlant",
+    "RunSettings",
     "ScenarioError",
     "SimResult",
     "System",
     "TorqueReplay",
+    "TrialsResult",
     "ZeroTorque",
+    "build_controller",
     "builtin_names",
     "compile_scenario",
     "compute_metrics",
     "load_scenario",
     "replay",
     "run_system",
+    "run_trials",
     "simulate",
 ]

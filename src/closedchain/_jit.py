@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
 from pathlib import Path
 
 import numba
+from numba.core import event
 
 
 def _source_hash() -> str:
@@ -30,7 +32,66 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
 
 JIT_DISABLED = bool(numba.config.DISABLE_JIT)
 
+COLD_COMPILE_S = 20
+"""About how long the first compilation of the kernels takes on a 2-core machine [s] (see benchmarks/)."""
+
+
+class _Announcer(event.Listener):
+    """Prints one line before numba first compiles a closedchain kernel in this process."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.done = False
+
+    def on_start(self, ev):
+        if self.done:
+            return
+        module = getattr(getattr(ev.data.get("dispatcher"), "py_func", None), "__module__", "") or ""
+        if module.startswith("closedchain"):
+            self.done = True
+            print(
+                f"closedchain: compiling the simulation kernels (once per installed version; about {COLD_COMPILE_S} s "
+                f"on 2 cores, then cached in {numba.config.CACHE_DIR})",
+                file=self.stream or sys.stderr, flush=True,
+            )
+
+    def on_end(self, ev):
+        pass
+
+
+_announcer: _Announcer | None = None
+
+
+def announce_compilation(stream=None) -> None:
+    """Say on ``stream`` (default: stderr at that moment) when numba starts compiling closedchain's kernels."""
+    global _announcer
+    if JIT_DISABLED:
+        return
+    if _announcer is None:
+        _announcer = _Announcer(stream)
+        event.register("numba:compile", _announcer)
+    _announcer.stream = stream
+
 
 def kernel(fn):
     """Compile ``fn`` in nopython mode with on-disk caching (a no-op when the JIT is disabled)."""
     return numba.njit(cache=True, fastmath=False, error_model="numpy")(fn)
+
+
+def loop_kernel(fn):
+    """Compile ``fn`` like :func:`kernel`, releasing the GIL while it runs (so that threads run runs in parallel)."""
+    return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(fn)
+
+
+def inner_kernel(fn):
+    """Compile ``fn`` like :func:`kernel`, callable from compiled code only.
+
+    numba builds a Python-callable wrapper for every compiled function, which unboxes every field of every
+    argument; for the large NamedTuples the kernels pass around (a Model has some 30 arrays) that wrapper takes
+    longer to compile than the function itself. Stages that only other kernels call skip it. With the JIT
+    disabled they are plain Python functions like the rest.
+    """
+    if JIT_DISABLED:
+        return fn
+    return numba.njit(cache=True, fastmath=False, error_model="numpy", no_cpython_wrapper=True,
+                      no_cfunc_wrapper=True)(fn)

@@ -6,7 +6,6 @@ Exit codes: 0 success, 1 a run finished but numerical trouble stopped it early, 
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -20,14 +19,23 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from .compare import compare_plants, write_comparison
-from .control.factory import build_controller
+from ._jit import announce_compilation
+from .control.registry import build_controller
 from .learning import run_trials
-from .mjcf import export_mjcf
 from .nn import save_weights
-from .output import load_run_scenario, staged_folder, read_trajectory, resolved_scenario_toml, torque_history, write_run
-from .scenario import ScenarioError, builtin_names, compile_scenario, load_scenario, raw_scenario
+from .output import (
+    load_run_scenario,
+    read_trajectory,
+    resolved_scenario_toml,
+    staged_folder,
+    torque_history,
+    write_run,
+    write_trials,
+)
+from .plants.mjcf import export_mjcf
 from .report_figures import plot_learning_curve
-from .reproduce import reproduce_paper, write_learning_curve
+from .reproduce import FIGURES_WEIGHT, reproduce_paper, stages
+from .scenario import ScenarioError, builtin_names, compile_scenario, load_scenario, raw_scenario
 from .sim import replay as replay_run
 from .sim import run_system
 from .sweep import parse_vary, run_sweep
@@ -37,6 +45,11 @@ console = Console(soft_wrap=True)
 if not console.is_terminal:  # piped or captured output: do not squeeze tables to 80 columns
     console = Console(width=120, soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
+
+
+@app.callback()
+def _main() -> None:
+    announce_compilation()
 
 SetOption = Annotated[
     list[str] | None,
@@ -48,6 +61,10 @@ QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="no progress ba
 def _fail(message: str, code: int = 2) -> None:
     err_console.print(f"[bold red]error:[/] {message}", highlight=False)
     raise typer.Exit(code)
+
+
+RUN_SHARE = 0.8
+"""Share of a run command's progress bar that the simulation fills; writing files and figures fills the rest."""
 
 
 class _LazyProgress:
@@ -120,10 +137,12 @@ def _run_and_write(system, out: Path, quiet: bool, label: str):
     controller = _controller(system)
     bar = _LazyProgress(label, quiet)
     try:
-        result = run_system(system, controller=controller, progress=bar)
+        # the files and figures take a while too: the bar reaches 100 % when they are written
+        result = run_system(system, controller=controller, progress=lambda f: bar(RUN_SHARE * f))
+        metrics = write_run(result, system, out, controller=controller)
+        bar(1.0)
     finally:
         bar.close()
-    metrics = write_run(result, system, out, controller=controller)
     return result, metrics
 
 
@@ -264,10 +283,7 @@ def train(
     finally:
         bar.close()
     with staged_folder(out) as tmp:
-        for k, result in enumerate(learned.results, start=1):
-            ctrl = dataclasses.replace(controller, initial=learned.start_weights[k - 1])
-            write_run(result, system, tmp / f"trial-{k}", figures=(k == trials), controller=ctrl)
-        write_learning_curve(learned, tmp / "learning_curve.csv")
+        write_trials(learned, system, tmp, prefix="trial-", figures="last")
         save_weights(tmp / "nn_weights.npz", learned.end_weights[-1], controller.meta)
         plot_learning_curve(learned.learning_curve()).savefig(tmp / "learning_curve.png", dpi=120)
     rows = [(str(k), m) for k, m in enumerate(learned.metrics, start=1)]
@@ -292,13 +308,17 @@ def reproduce(
         _fail(f"unknown target {target!r}: only 'paper' can be reproduced")
     overrides = _plant_overrides(plant)
     bar = _LazyProgress("reproduction", quiet)
-    stages = ["ct-perfect", "ct-half"] + [f"nn-trial-{k}" for k in range(1, trials + 1)]
-    if mujoco_check:
-        stages += ["mujoco/ct-half"] + [f"mujoco/nn-trial-{k}" for k in range(1, trials + 1)]
+    labels = stages(trials, mujoco_check)
+    total = len(labels) - 1 + FIGURES_WEIGHT  # the figures and the animation weigh like a few runs
+
+    def report_progress(label: str, fraction: float) -> None:
+        i = labels.index(label)
+        bar((i + fraction * (FIGURES_WEIGHT if label == "figures" else 1.0)) / total)
+
     try:
         report = reproduce_paper(
             out, trials=trials, duration=duration, overrides=overrides, mujoco_check=mujoco_check,
-            progress=lambda label, f: bar((stages.index(label) + f) / len(stages)),
+            progress=report_progress,
         )
     except ScenarioError as exc:
         _fail(str(exc))

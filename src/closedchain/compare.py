@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .mjcf import export_mjcf
+from .plants.mjcf import export_mjcf
 from .model import ROLLING
 from .output import staged_folder, write_run
 from .scenario import System, compile_scenario, load_scenario

@@ -28,7 +28,7 @@ from matplotlib.patheffects import Normal, Stroke
 from .model import INT_F12, INT_LINKAGE, ROLLING, Model
 from .sim import SimResult
 
-_DPI = 120
+DPI = 120
 """Resolution of the saved PNG files [dots per inch]."""
 _PANEL_HEIGHT = 1.75
 """Height of one time-series panel [in]."""
@@ -39,17 +39,17 @@ _DEFAULT_BOX_SIDE = 0.1
 _SNAPSHOT_ALPHA_MIN = 0.2
 """Opacity of the earliest snapshot; later ones fade in linearly up to 1 [-]."""
 
-_LENGTH_TASKS = ("x", "y")
+LENGTH_TASKS = ("x", "y")
 _GREEK = {"psi": r"\psi", "phi": r"\varphi"}
 _MEMBER_COLORS = ("k", "C4", "C5", "C6", "C8", "C9", "C7")
 """Colours of internal-force members, apart from the arm colours C0, C1, ... of the same figure."""
 
 
-def _arm_color(a: int) -> str:
+def arm_color(a: int) -> str:
     return f"C{a % 10}"
 
 
-def _task_label(name: str) -> str:
+def task_label(name: str) -> str:
     """Mathtext symbol of a task coordinate: x, y, psi, phi_1, q_3_1 -> $x$, $y$, $\\psi$, $\\varphi_1$, $q_{3,1}$."""
     head, *idx = name.split("_")
     sym = _GREEK.get(head, head)
@@ -59,7 +59,7 @@ def _task_label(name: str) -> str:
 def _task_description(name: str) -> str:
     """Plain words for a task coordinate (x, y, psi, phi_<arm>, q_<arm>_<joint>)."""
     head, *idx = name.split("_")
-    if head in _LENGTH_TASKS:
+    if head in LENGTH_TASKS:
         return f"object centre {head}"
     if head == "psi":
         return "object rotation"
@@ -68,9 +68,9 @@ def _task_description(name: str) -> str:
     return f"posture: joint {idx[1]} of arm {idx[0]}"
 
 
-def _task_scale(name: str) -> tuple[float, str]:
+def task_scale(name: str) -> tuple[float, str]:
     """Plot scale and unit of a task coordinate's error: mm for lengths, mrad for angles."""
-    return (1e3, "mm") if name in _LENGTH_TASKS else (1e3, "mrad")
+    return (1e3, "mm") if name in LENGTH_TASKS else (1e3, "mrad")
 
 
 def _internal_members(model: Model) -> list[tuple[str, str]]:
@@ -93,7 +93,7 @@ def _force_time(result: SimResult) -> np.ndarray:
     return result.t[: result.rec.f_int.shape[0]]
 
 
-def _rolling_arms(model: Model) -> list[int]:
+def rolling_arms(model: Model) -> list[int]:
     return [a for a in range(model.n_arms) if model.grasp_type[a] == ROLLING]
 
 
@@ -129,11 +129,11 @@ def plot_task_errors(result: SimResult, *, title: str | None = None) -> Figure:
     fig = Figure(figsize=(_FIG_WIDTH, 0.9 + _PANEL_HEIGHT * len(names)), layout="constrained")
     axs = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
     for i, (ax, name) in enumerate(zip(axs, names, strict=True)):
-        scale, unit = _task_scale(name)
+        scale, unit = task_scale(name)
         e = result.e[:, i] * scale
         ax.plot(t, e, color="C0", lw=1.2)
         ax.axhline(0.0, color="0.4", lw=0.7)
-        ax.set_ylabel(f"$e$ {_task_label(name)} [{unit}]")
+        ax.set_ylabel(f"$e$ {task_label(name)} [{unit}]")
         finite = e[np.isfinite(e)]
         if finite.size:
             stats = f"max |e| = {np.max(np.abs(finite)):.3g} {unit},  RMS = {np.sqrt(np.mean(finite**2)):.3g} {unit}"
@@ -188,7 +188,7 @@ def plot_contact_forces(result: SimResult, *, title: str | None = None) -> Figur
     members = _internal_members(model)
     squeeze = [k for k, (_, u) in enumerate(members) if u == "N"]
     moments = [k for k, (_, u) in enumerate(members) if u != "N"]
-    rolling = _rolling_arms(model)
+    rolling = rolling_arms(model)
     n_panels = 2 * bool(squeeze) + 2 * bool(moments) + 3 * bool(rolling)
     fig = Figure(figsize=(_FIG_WIDTH, 0.9 + _PANEL_HEIGHT * max(n_panels, 1)), layout="constrained")
     _suptitle(fig, "internal and contact forces", title)
@@ -213,7 +213,7 @@ def plot_contact_forces(result: SimResult, *, title: str | None = None) -> Figur
         ax_n, ax_t, ax_m = axs
         mu = model.mu
         for a in rolling:
-            c = _arm_color(a)
+            c = arm_color(a)
             N = result.rec.contact[:, a, 0]
             T = result.rec.contact[:, a, 1]
             cone = mu * N
@@ -244,7 +244,7 @@ def plot_contact_forces(result: SimResult, *, title: str | None = None) -> Figur
     return fig
 
 
-def _arm_points(model: Model, z: np.ndarray, a: int) -> tuple[np.ndarray, np.ndarray]:
+def arm_points(model: Model, z: np.ndarray, a: int) -> tuple[np.ndarray, np.ndarray]:
     """Absolute link angles (n_links,) [rad] and joint positions (n_links + 1, 2) [m] of arm a at z.
 
     Row 0 is the base, row n_links the tip of the last link (MODEL.md section 1: absolute angle =
@@ -263,7 +263,7 @@ def _rot(angle: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
-def _default_box_size(model: Model) -> tuple[float, float]:
+def default_box_size(model: Model) -> tuple[float, float]:
     """A square whose sides pass through the outermost weld grasp point [m]."""
     welds = [a for a in range(model.n_arms) if model.grasp_type[a] != ROLLING]
     half = float(np.max(np.abs(model.weld_r[welds]))) if welds else 0.0
@@ -271,7 +271,7 @@ def _default_box_size(model: Model) -> tuple[float, float]:
     return side, side
 
 
-def _draw_object(ax: Axes, model: Model, pose: np.ndarray, alpha: float, size: tuple[float, float]) -> float:
+def draw_object(ax: Axes, model: Model, pose: np.ndarray, alpha: float, size: tuple[float, float]) -> float:
     """Draw the disc or box at pose (x, y, psi); returns the object's drawn half-height [m]."""
     O = pose[:2]
     psi = pose[2]
@@ -292,9 +292,9 @@ def _draw_object(ax: Axes, model: Model, pose: np.ndarray, alpha: float, size: t
     return half
 
 
-def _draw_arm(ax: Axes, model: Model, z: np.ndarray, a: int, alpha: float) -> None:
-    color = _arm_color(a)
-    theta, P = _arm_points(model, z, a)
+def draw_arm(ax: Axes, model: Model, z: np.ndarray, a: int, alpha: float) -> None:
+    color = arm_color(a)
+    theta, P = arm_points(model, z, a)
     nl = len(theta)
     ax.plot(P[:-1, 0], P[:-1, 1], color=color, lw=4.5, alpha=alpha, solid_capstyle="round", zorder=3)
     # the palm (last link) in the arm colour with a dark outline
@@ -352,7 +352,7 @@ def plot_snapshots(result: SimResult, n: int = 5, object_size: tuple[float, floa
         if n < 1:
             raise ValueError(f"n must be at least 1 snapshot, got {n}")
         rows = [int(round(k * last / n)) for k in range(n)]
-    size = object_size if object_size is not None else _default_box_size(model)
+    size = object_size if object_size is not None else default_box_size(model)
 
     fig = Figure(figsize=(7.5, 7.0), layout="constrained")
     ax = fig.subplots()
@@ -363,14 +363,14 @@ def plot_snapshots(result: SimResult, n: int = 5, object_size: tuple[float, floa
         fade = 1.0 if len(rows) == 1 else k / (len(rows) - 1)
         alpha = min(1.0, _SNAPSHOT_ALPHA_MIN + (1.0 - _SNAPSHOT_ALPHA_MIN) * fade)  # rounding may pass 1
         z = z_all[j]
-        half = _draw_object(ax, model, z[nq : nq + 3], alpha, size)
+        half = draw_object(ax, model, z[nq : nq + 3], alpha, size)
         for a in range(model.n_arms):
-            _draw_arm(ax, model, z, a, alpha)
+            draw_arm(ax, model, z, a, alpha)
         ax.text(z[nq], z[nq + 1] - 0.3 * half, str(k + 1), ha="center", va="top", fontsize=7, zorder=5,
                 bbox={"boxstyle": "circle,pad=0.15", "fc": "white", "ec": (0.2, 0.2, 0.2, alpha), "lw": 0.6})
     ax.plot(model.arm_base[:, 0], model.arm_base[:, 1], "^", ms=13, mfc="0.35", mec="k", zorder=4, ls="none")
 
-    handles = [Line2D([], [], color=_arm_color(a), lw=4.5, label=f"arm {a + 1}") for a in range(model.n_arms)]
+    handles = [Line2D([], [], color=arm_color(a), lw=4.5, label=f"arm {a + 1}") for a in range(model.n_arms)]
     handles += [
         Line2D([], [], color="0.5", lw=5, path_effects=[Stroke(linewidth=8, foreground="k"), Normal()],
                label="palm / last link"),
@@ -412,6 +412,6 @@ def save_figures(result: SimResult, out_dir: str | Path, *, object_size: tuple[f
     paths = []
     for name, fig in figures.items():
         path = out / name
-        fig.savefig(path, dpi=_DPI)
+        fig.savefig(path, dpi=DPI)
         paths.append(path)
     return paths

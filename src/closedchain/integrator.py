@@ -3,21 +3,103 @@
 The state is (z, zd); the torque is constant over the interval. Row k of every record is taken at the
 start of plant step k, with the torque of that step: the contact forces are those of RK4's first stage
 (MODEL.md section 8).
+
+Every work array of a run lives in an :class:`RK4Workspace` from :func:`rk4_workspace`, allocated once per
+run: a plant step allocates nothing.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ._jit import kernel
-from .contact import contact_quantities, internal_force_map
-from .dynamics import kkt_accel
-from .contact import constraints
-from .kinematics import arm_conditioning, mass_and_bias
+from .contact import ForceWorkspace, contact_quantities, f12_force, force_workspace, linkage_forces, prepare_force_map
+from .dynamics import KKTWorkspace, kkt_assemble, kkt_factor, kkt_solve, kkt_workspace, model_terms
+from .kinematics import arm_conditioning_of_frames
+from .model import INT_F12, INT_LINKAGE
+
+
+class RK4Workspace(NamedTuple):
+    """Work arrays of the plant: the KKT evaluation, the RK4 stages and the per-step records."""
+
+    kkt: KKTWorkspace
+    """Work arrays of one KKT evaluation; after a recorded step's first stage, its terms at (z, zd)."""
+    forces: ForceWorkspace
+    """Work arrays of the internal-force map."""
+    acc: np.ndarray
+    """(4, nz) accelerations of the four RK4 stages [rad/s^2, m/s^2]."""
+    zt: np.ndarray
+    """(nz,) stage coordinates [rad, m]."""
+    zdt: np.ndarray
+    """(nz,) stage velocities [rad/s, m/s]."""
+    lam: np.ndarray
+    """(nc,) stage contact forces [N, N m]."""
+    f_int: np.ndarray
+    """(n_int,) internal forces of the step being recorded [N]."""
+    contact: np.ndarray
+    """(n_arms, 3) contact quantities of the step being recorded (see contact_quantities)."""
 
 
 @kernel
-def rk4_hold(model, z, zd, tau, h, n_steps, rec_z, rec_zd, rec_lam, rec_res, rec_fint, rec_contact, rec_cond):
+def rk4_workspace(model):
+    """An :class:`RK4Workspace` for ``model``: allocate once per run, pass to every rk4_hold / rk4_steps call."""
+    nz = model.nz
+    return RK4Workspace(
+        kkt_workspace(model), force_workspace(model), np.zeros((4, nz)), np.zeros(nz), np.zeros(nz),
+        np.zeros(model.nc), np.zeros(model.n_int), np.zeros((model.n_arms, 3)),
+    )
+
+
+# Speed notes for the kernels called once per step or stage. numba increments and decrements the reference
+# count of every array argument (the model alone holds ~20 arrays, the workspace ~30) on entry to and exit
+# from a kernel (~5 ns each), unless its reference-count pruning proves them unneeded. It cannot when the
+# kernel calls another kernel that LLVM did not inline, or when a local alias of an array (a = ws.acc) is
+# released before the end. So the per-stage kernels are leaves that read ws.x directly, and the step loops
+# call kkt_accel's stages themselves: a loop pays the reference counts once per call, not at every stage
+# (they were about half of a step). A literal argument (f(x, 0)) compiles a second specialisation.
+
+
+@kernel
+def _stage_state(z, zd, h, s, ws):
+    """The state (ws.zt, ws.zdt) at which RK4 stage s (0-3) evaluates the accelerations ws.acc[s]."""
+    for i in range(z.shape[0]):
+        if s == 0:
+            ws.zt[i] = z[i]
+            ws.zdt[i] = zd[i]
+        elif s == 1:
+            ws.zt[i] = z[i] + 0.5 * h * zd[i]
+            ws.zdt[i] = zd[i] + 0.5 * h * ws.acc[0, i]
+        elif s == 2:
+            ws.zt[i] = z[i] + 0.5 * h * (zd[i] + 0.5 * h * ws.acc[0, i])
+            ws.zdt[i] = zd[i] + 0.5 * h * ws.acc[1, i]
+        else:
+            ws.zt[i] = z[i] + h * (zd[i] + 0.5 * h * ws.acc[1, i])
+            ws.zdt[i] = zd[i] + h * ws.acc[2, i]
+
+
+@kernel
+def _rk4_update(z, zd, h, ws):
+    """(z, zd) <- the RK4 combination of the four stages, in place.
+
+    Returns False (and leaves (z, zd) unchanged) if the new state is not finite.
+    """
+    finite = True
+    for i in range(z.shape[0]):
+        zn = z[i] + h * zd[i] + h * h / 6.0 * (ws.acc[0, i] + ws.acc[1, i] + ws.acc[2, i])
+        zdn = zd[i] + h / 6.0 * (ws.acc[0, i] + 2.0 * ws.acc[1, i] + 2.0 * ws.acc[2, i] + ws.acc[3, i])
+        finite = finite and np.isfinite(zn) and np.isfinite(zdn)
+        ws.zt[i] = zn
+        ws.zdt[i] = zdn
+    for i in range(z.shape[0] if finite else 0):
+        z[i] = ws.zt[i]
+        zd[i] = ws.zdt[i]
+    return finite
+
+
+@kernel
+def rk4_hold(model, z, zd, tau, h, n_steps, ws, rec_z, rec_zd, rec_lam, rec_res, rec_fint, rec_contact, rec_cond):
     """Advance (z, zd) in place by ``n_steps`` RK4 steps of size h under the constant torque tau.
 
     Args:
@@ -26,9 +108,10 @@ def rk4_hold(model, z, zd, tau, h, n_steps, rec_z, rec_zd, rec_lam, rec_res, rec
         tau: (nq,) joint torques held over the interval [N m].
         h: plant step [s].
         n_steps: number of steps.
+        ws: the run's :class:`RK4Workspace` (from :func:`rk4_workspace`).
         rec_z, rec_zd: (n_steps, nz) outputs, state at the start of each step.
         rec_lam: (n_steps, nc) outputs, contact forces on the object [N, N m].
-        rec_res: (n_steps, 3) outputs: max |g| [m or rad], max |A zd| [m/s], smallest KKT pivot [-].
+        rec_res: (n_steps, 2) outputs: max |g| [m or rad], max |A zd| [m/s or rad/s].
         rec_fint: (n_steps, n_int) outputs, internal forces C^T lam [N].
         rec_contact: (n_steps, n_arms, 3) outputs: N_i [N], T_i [N], d_i [m] (NaN for welds).
         rec_cond: (n_steps, n_arms) outputs, arm conditioning (Hadamard ratio) [-].
@@ -37,107 +120,68 @@ def rk4_hold(model, z, zd, tau, h, n_steps, rec_z, rec_zd, rec_lam, rec_res, rec
         the number of steps completed: n_steps, or the index k of the step whose result was not finite
         (row k is recorded, and (z, zd) is left at the start of step k).
     """
-    nz = model.nz
-    nc = model.nc
-    ws = _rk4_workspace(model)
-    M, hv, g, A, adzd, K, rhs = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6]
-    lam = np.empty(nc)
-    a1 = np.empty(nz)
-    Cmap = np.empty((model.n_int, nc))
-    cq = np.empty((model.n_arms, 3))
+    kw = ws.kkt
     for k in range(n_steps):
-        for i in range(nz):
+        for i in range(model.nz):
             rec_z[k, i] = z[i]
             rec_zd[k, i] = zd[i]
-        piv = kkt_accel(model, z, zd, tau, M, hv, g, A, adzd, K, rhs, a1, lam)
-        res_pos = 0.0
-        res_vel = 0.0
-        for r in range(nc):
-            vel = 0.0
-            for j in range(nz):
-                vel += A[r, j] * zd[j]
-            res_pos = max(res_pos, abs(g[r]))
-            res_vel = max(res_vel, abs(vel))
-            rec_lam[k, r] = lam[r]
-        rec_res[k, 0] = res_pos
-        rec_res[k, 1] = res_vel
-        rec_res[k, 2] = piv
-        internal_force_map(model, z, A, Cmap)
-        for m in range(model.n_int):
-            acc = 0.0
-            for r in range(nc):
-                acc += Cmap[m, r] * lam[r]
-            rec_fint[k, m] = acc
-        contact_quantities(model, z, lam, cq)
-        for a in range(model.n_arms):
-            for c in range(3):
-                rec_contact[k, a, c] = cq[a, c]
-            rec_cond[k, a] = arm_conditioning(model, z, a)
-        if not _rk4_finish(model, z, zd, tau, h, a1, ws):
+        for s in range(4):
+            _stage_state(z, zd, h, s, ws)
+            model_terms(model, ws.zt, ws.zdt, kw)  # = kkt_accel (see above)
+            kkt_assemble(model, tau, kw)
+            kkt_factor(model, kw)
+            kkt_solve(model, kw, kw.f, kw.c, ws.acc[s], ws.lam)
+            if s == 0:  # the records reuse the first stage's terms at (z, zd): g, A zd, A, the arms' frames
+                if model.int_mode == INT_F12:  # = internal_forces_of, its branches called directly
+                    ws.f_int[0] = f12_force(model, z, ws.lam)
+                elif model.int_mode == INT_LINKAGE:
+                    prepare_force_map(model, z, kw.A, ws.forces)  # see prepare_force_map
+                    linkage_forces(model, ws.lam, ws.forces, ws.f_int)
+                contact_quantities(model, z, ws.lam, ws.contact)
+                _record_step(model, k, ws, rec_lam, rec_res, rec_fint, rec_contact, rec_cond)
+        if not _rk4_update(z, zd, h, ws):
             return k
     return n_steps
 
 
 @kernel
-def _rk4_workspace(model):
-    """Work arrays of one RK4 step: M, h, g, A, Adot zd, the KKT matrix and right-hand side, stage accelerations,
-    the stage state, and a spare force vector."""
-    nz = model.nz
-    nc = model.nc
-    return (np.empty((nz, nz)), np.empty(nz), np.empty(nc), np.empty((nc, nz)), np.empty(nc),
-            np.empty((nz + nc, nz + nc)), np.empty(nz + nc), np.empty(nz), np.empty(nz), np.empty(nz),
-            np.empty(nz), np.empty(nz), np.empty(nc))
+def _record_step(model, k, ws, rec_lam, rec_res, rec_fint, rec_contact, rec_cond):
+    """Row k of the records from RK4's first stage: its terms are in ws.kkt, its forces in ws.lam, ws.f_int
+    and ws.contact."""
+    res_pos = 0.0
+    res_vel = 0.0
+    for r in range(model.nc):
+        res_pos = max(res_pos, abs(ws.kkt.g[r]))
+        res_vel = max(res_vel, abs(ws.kkt.vel[r]))
+        rec_lam[k, r] = ws.lam[r]
+    rec_res[k, 0] = res_pos
+    rec_res[k, 1] = res_vel
+    for m in range(model.n_int):
+        rec_fint[k, m] = ws.f_int[m]
+    for a in range(model.n_arms):
+        for c in range(3):
+            rec_contact[k, a, c] = ws.contact[a, c]
+        rec_cond[k, a] = arm_conditioning_of_frames(model, a, ws.kkt.P[a])
 
 
 @kernel
-def _rk4_finish(model, z, zd, tau, h, a1, ws):
-    """RK4 stages 2-4 and the update of (z, zd) in place, given the first stage's acceleration a1.
-
-    Returns False (and leaves (z, zd) unchanged) if the new state is not finite.
-    """
-    M, hv, g, A, adzd, K, rhs = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6]
-    a2, a3, a4, zt, zdt, scratch = ws[7], ws[8], ws[9], ws[10], ws[11], ws[12]
-    nz = model.nz
-    for i in range(nz):
-        zt[i] = z[i] + 0.5 * h * zd[i]
-        zdt[i] = zd[i] + 0.5 * h * a1[i]
-    kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a2, scratch)
-    for i in range(nz):
-        zt[i] = z[i] + 0.5 * h * (zd[i] + 0.5 * h * a1[i])
-        zdt[i] = zd[i] + 0.5 * h * a2[i]
-    kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a3, scratch)
-    for i in range(nz):
-        zt[i] = z[i] + h * (zd[i] + 0.5 * h * a2[i])
-        zdt[i] = zd[i] + h * a3[i]
-    kkt_accel(model, zt, zdt, tau, M, hv, g, A, adzd, K, rhs, a4, scratch)
-    finite = True
-    for i in range(nz):
-        zn = z[i] + h * zd[i] + h * h / 6.0 * (a1[i] + a2[i] + a3[i])
-        zdn = zd[i] + h / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
-        if not (np.isfinite(zn) and np.isfinite(zdn)):
-            finite = False
-        zt[i] = zn
-        zdt[i] = zdn
-    if not finite:
-        return False
-    for i in range(nz):
-        z[i] = zt[i]
-        zd[i] = zdt[i]
-    return True
-
-
-@kernel
-def rk4_steps(model, z, zd, tau, h, n_steps):
+def rk4_steps(model, z, zd, tau, h, n_steps, ws):
     """Advance (z, zd) in place by n_steps RK4 steps under tau, recording nothing (the bare plant step).
+
+    Args:
+        ws: the run's :class:`RK4Workspace`.
 
     Returns the number of steps completed (fewer if a state became non-finite).
     """
-    ws = _rk4_workspace(model)
-    lam = np.empty(model.nc)
-    a1 = np.empty(model.nz)
+    kw = ws.kkt
     for k in range(n_steps):
-        kkt_accel(model, z, zd, tau, ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], a1, lam)
-        if not _rk4_finish(model, z, zd, tau, h, a1, ws):
+        for s in range(4):
+            _stage_state(z, zd, h, s, ws)
+            model_terms(model, ws.zt, ws.zdt, kw)  # = kkt_accel (see above)
+            kkt_assemble(model, tau, kw)
+            kkt_factor(model, kw)
+            kkt_solve(model, kw, kw.f, kw.c, ws.acc[s], ws.lam)
+        if not _rk4_update(z, zd, h, ws):
             return k
     return n_steps
 
@@ -147,37 +191,32 @@ def project_state(model, z, zd, iterations, tol):
     """M-weighted Gauss-Newton projection of (z, zd) onto g(z) = 0, then of zd onto A zd = 0 (in place).
 
     Each position iteration takes dz = -M^-1 A^T (A M^-1 A^T)^-1 g, the smallest correction in the kinetic
-    metric. Returns the final max |g| [m].
+    metric, with the KKT solver's factors ([[M, -A^T], [A, 0]] [dz; mu] = [0; g]). Returns the max |g| [m]
+    met before the last correction.
     """
-    nz = model.nz
-    nc = model.nc
-    M = np.empty((nz, nz))
-    hv = np.empty(nz)
-    g = np.empty(nc)
-    A = np.empty((nc, nz))
-    adzd = np.empty(nc)
-    zero = np.zeros(nz)
+    ws = kkt_workspace(model)
+    zero = np.zeros(model.nz)
+    dx = np.empty(model.nz)
+    mu = np.empty(model.nc)
     res = 0.0
+    current = False  # whether ws holds the terms at the current z
     for _ in range(iterations + 1):
-        constraints(model, z, zero, g, A, adzd)
+        model_terms(model, z, zd, ws)  # g, A and M do not depend on zd; vel = A zd is used below
+        current = True
         res = 0.0
-        for r in range(nc):
-            res = max(res, abs(g[r]))
+        for r in range(model.nc):
+            res = max(res, abs(ws.g[r]))
         if res <= tol:
             break
-        mass_and_bias(model, z, zero, M, hv)
-        _metric_correction(M, A, g, z)
-    constraints(model, z, zero, g, A, adzd)
-    mass_and_bias(model, z, zero, M, hv)
-    vel = A @ zd
-    _metric_correction(M, A, vel, zd)
+        kkt_factor(model, ws)
+        kkt_solve(model, ws, zero, ws.g, dx, mu)
+        for i in range(model.nz):
+            z[i] -= dx[i]
+        current = False
+    if not current:
+        model_terms(model, z, zd, ws)
+    kkt_factor(model, ws)
+    kkt_solve(model, ws, zero, ws.vel, dx, mu)
+    for i in range(model.nz):
+        zd[i] -= dx[i]
     return res
-
-
-@kernel
-def _metric_correction(M, A, r, x):
-    """x -= M^-1 A^T (A M^-1 A^T)^-1 r."""
-    MinvAt = np.linalg.solve(M, np.ascontiguousarray(A.T))
-    S = A @ MinvAt
-    y = np.linalg.solve(S, r)
-    x -= MinvAt @ y

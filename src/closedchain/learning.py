@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -21,14 +20,22 @@ class TrialsResult:
 
     Attributes:
         results: one SimResult per trial (trial k is results[k - 1]).
+        controllers: the controller of each trial (its ``initial`` weights are those the trial started from).
         start_weights: the weights each trial started from; end_weights: those it ended with.
         metrics: compute_metrics of each trial.
     """
 
     results: list[SimResult]
-    start_weights: list[Weights]
-    end_weights: list[Weights]
+    controllers: list[NNComputedTorque]
     metrics: list[dict]
+
+    @property
+    def start_weights(self) -> list[Weights]:
+        return [c.initial for c in self.controllers]
+
+    @property
+    def end_weights(self) -> list[Weights]:
+        return [r.ctrl_state.weights for r in self.results]
 
     def learning_curve(self) -> dict[str, np.ndarray]:
         """Per trial (rows) the max and RMS error of every task coordinate: keys ``max_<name>``, ``rms_<name>``."""
@@ -45,6 +52,7 @@ def run_trials(
     controller: NNComputedTorque,
     n_trials: int,
     *,
+    plant=None,
     progress: Callable[[int, float], None] | None = None,
 ) -> TrialsResult:
     """Run ``n_trials`` trials of the scenario, each from its initial state, carrying the weights over.
@@ -53,20 +61,18 @@ def run_trials(
         system: the compiled scenario (its duration is one trial).
         controller: a learning controller; its ``initial`` weights start trial 1.
         n_trials: number of trials (>= 1).
+        plant: the plant to drive (default the scenario's).
         progress: called with (trial, fraction of that trial done).
     """
     if n_trials < 1:
         raise ValueError(f"--trials must be at least 1 (got {n_trials})")
     results: list[SimResult] = []
-    starts: list[Weights] = []
-    ends: list[Weights] = []
-    weights = controller.initial
+    controllers: list[NNComputedTorque] = []
+    ctrl = controller
     for k in range(1, n_trials + 1):
-        ctrl = dataclasses.replace(controller, initial=weights)
         report = (lambda f, k=k: progress(k, f)) if progress else None
-        result = run_system(system, controller=ctrl, progress=report)
-        starts.append(weights)
-        weights = result.ctrl_state.weights
-        ends.append(weights)
+        result = run_system(system, controller=ctrl, plant=plant, progress=report)
+        controllers.append(ctrl)
         results.append(result)
-    return TrialsResult(results, starts, ends, [compute_metrics(r) for r in results])
+        ctrl = ctrl.starting_from(result.ctrl_state.weights)
+    return TrialsResult(results, controllers, [compute_metrics(r) for r in results])

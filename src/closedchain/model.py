@@ -33,7 +33,6 @@ import numpy as np
 
 ROLLING = 0
 WELD = 1
-GRASP_NAMES = {ROLLING: "rolling_palm", WELD: "weld"}
 GRASP_ROWS = {ROLLING: 2, WELD: 3}
 
 # Internal-force definitions (``int_mode``).

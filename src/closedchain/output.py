@@ -8,6 +8,7 @@ half-written results.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import shutil
@@ -168,10 +169,36 @@ def write_run(result: SimResult, system: System, out_dir: Path, *, figures: bool
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         (tmp / "scenario.toml").write_text(resolved_scenario_toml(system.scenario))
         final = getattr(result.ctrl_state, "weights", None)
-        if controller is not None and final is not None:
+        if controller is not None and final is not None and getattr(controller, "initial", None) is not None:
             save_weights(tmp / "nn_weights_initial.npz", controller.initial, controller.meta)
             save_weights(tmp / "nn_weights.npz", final, controller.meta)
         if figures:
             size = system.scenario.object.size
             save_figures(result, tmp, object_size=tuple(size) if size else None)
     return metrics
+
+
+def write_learning_curve(trials, path: Path) -> None:
+    """The learning curve of a :class:`closedchain.learning.TrialsResult` as CSV: one row per trial, max and RMS
+    error per task coordinate [m, rad]."""
+    curve = trials.learning_curve()
+    keys = list(curve)
+    with open(path, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(keys)
+        for row in zip(*(curve[k] for k in keys), strict=True):
+            writer.writerow([int(row[0])] + [f"{v:.17g}" for v in row[1:]])
+
+
+def write_trials(trials, system: System, folder: Path, *, prefix: str = "trial-", figures: str = "none") -> None:
+    """Write each trial of a :class:`closedchain.learning.TrialsResult` as a run folder ``<prefix><k>/`` in
+    ``folder`` (with its start and end weights), and ``learning_curve.csv``.
+
+    Args:
+        figures: which trials get the run figures: "none", "last" or "all".
+    """
+    n = len(trials.results)
+    for k, (result, ctrl) in enumerate(zip(trials.results, trials.controllers, strict=True), start=1):
+        draw = figures == "all" or (figures == "last" and k == n)
+        write_run(result, system, Path(folder) / f"{prefix}{k}", figures=draw, controller=ctrl)
+    write_learning_curve(trials, Path(folder) / "learning_curve.csv")

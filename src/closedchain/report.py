@@ -7,10 +7,7 @@ import json
 import tomllib
 from pathlib import Path
 
-PAPER_POSITION_CLAIM = 0.005  # position errors about 0.5 % of the 0.3 m amplitude (paper, section 5)
-PAPER_FORCE_CLAIM = 0.012  # contact-force errors about 1.2 % of 40 N (paper, section 5)
-AMPLITUDE = 0.3  # m, the paper's trajectory amplitude
-FORCE = 40.0  # N, the paper's desired critical force
+from . import paper
 
 FIGURES = [
     ("fig5_x_error.png", "Fig. 5: object position error in x"),
@@ -93,12 +90,13 @@ def write_report(folder: Path, *, trials: int) -> Path:
             f"| {_mm(r['x'])} | {_mm(r['y'])} | {sq.get('1', float('nan')):.3f} | {sq.get('2', float('nan')):.3f} "
             f"| {m['min_normal_force']:.2f} | {m['min_friction_margin']:.3f} | {'yes' if m['contact_held'] else 'no'} |"
         )
-    claim_pos = PAPER_POSITION_CLAIM * AMPLITUDE
-    claim_force = PAPER_FORCE_CLAIM * FORCE
+    claim_pos = paper.POSITION_CLAIM_M
+    claim_force = paper.FORCE_CLAIM_N
     lines += [
         "",
-        f"The paper's claims: position errors about {PAPER_POSITION_CLAIM * 100:.1f} % of the {AMPLITUDE} m amplitude "
-        f"({claim_pos * 1e3:.1f} mm) and contact-force errors about {PAPER_FORCE_CLAIM * 100:.1f} % of {FORCE:.0f} N "
+        f"The paper's claims: position errors about {paper.POSITION_FRACTION * 100:.1f} % of the {paper.AMPLITUDE_M} m "
+        f"amplitude ({claim_pos * 1e3:.1f} mm) and contact-force errors about {paper.FORCE_FRACTION * 100:.1f} % of "
+        f"{paper.FORCE_N:.0f} N "
         f"({claim_force:.2f} N), with both arms keeping their contacts.",
         "",
         "## Where this reproduction stands",
@@ -122,10 +120,6 @@ def write_report(folder: Path, *, trials: int) -> Path:
     return path
 
 
-SLIP_LIMIT = 0.1  # a grasp "holds" if the total slip stays below this fraction of the palm length
-PALM = 0.5  # m, the paper scenario's palm length (MODEL.md section 2)
-
-
 def _mujoco_lines(folder: Path, trials: int) -> list[str]:
     runs = [("ct-half", "CT, half model")] + [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
     runs = [(k, label) for k, label in runs if (folder / "mujoco" / k / "metrics.json").is_file()]
@@ -138,12 +132,13 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
         "The half-model CT and the NN trials again, with MuJoCo as the plant (`mujoco/`): the scenario exported to",
         "MJCF, palms as boxes in real contact with the disc, Coulomb friction mu = 0.1, soft contacts (see",
         "`docs/mujoco.md`). Our plant only *checks* the friction cone; here the palms can really slip or lose",
-        "contact. A grasp is counted as held when no contact is lost for longer than one control interval and the",
-        f"total slip at each palm stays below {SLIP_LIMIT * 100:.0f} % of the {PALM} m palm.",
+        "contact. *contact held* is the `contact_held` of each run's metrics.json, with the same definition as on",
+        "our plant: the run completed and no contact was lost, left the friction cone or ran off a palm.",
         "",
-        "| run (MuJoCo) | max abs e_x [mm] | max abs e_y [mm] | min friction margin [N] | slip palm 1 [mm] | slip palm 2 [mm] "
-        "| longest contact loss [ms] | grasp held |",
-        "|---|---:|---:|---:|---:|---:|---:|---|",
+        "| run (MuJoCo) | max abs e_x [mm] | max abs e_y [mm] | max abs(F12 - 40) robot 1 [N] "
+        "| max abs(F21 - 40) robot 2 [N] | min friction margin [N] | slip palm 1 [mm] | slip palm 2 [mm] "
+        "| longest contact loss [ms] | contact held |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     verdicts = []
     notes: list[str] = []
@@ -151,16 +146,16 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
         m = json.loads((folder / "mujoco" / key / "metrics.json").read_text())
         slip = m["slip_distance"]
         loss = max(m["longest_contact_loss"].values())
-        dt = tomllib.loads((folder / "mujoco" / key / "scenario.toml").read_text())["simulation"]["dt_ctrl"]
-        held = m["completed"] and loss < dt and max(slip.values()) < SLIP_LIMIT * PALM
-        verdicts.append((label, held))
+        sq = m.get("max_abs_squeeze_error", {})
+        verdicts.append((label, m["contact_held"]))
         if not m["completed"]:
             notes.append(f"{label}: the run stopped at t = {m['t_end']:.3f} s, where MuJoCo's state diverged "
                          "(the disc had left the palms).")
         out.append(
             f"| {label} | {_g(m['max_abs_error']['x'] * 1e3)} | {_g(m['max_abs_error']['y'] * 1e3)} "
+            f"| {_g(sq.get('1', float('nan')))} | {_g(sq.get('2', float('nan')))} "
             f"| {_g(m['min_friction_margin'])} | {_g(slip['1'] * 1e3)} | {_g(slip['2'] * 1e3)} | {loss * 1e3:.0f} "
-            f"| {'yes' if held else 'no'} |"
+            f"| {'yes' if m['contact_held'] else 'no'} |"
         )
     held_runs = [label for label, held in verdicts if held]
     lost_runs = [label for label, held in verdicts if not held]
@@ -174,7 +169,7 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
 
 
 def _pos(m: dict) -> float:
-    return max(m["max_abs_error"]["x"], m["max_abs_error"]["y"])
+    return m["max_position_error"]
 
 
 def _assessment(runs: list[tuple[str, str]], metrics: dict, claim_pos: float, claim_force: float) -> list[str]:
@@ -185,7 +180,7 @@ def _assessment(runs: list[tuple[str, str]], metrics: dict, claim_pos: float, cl
     if perfect:
         out.append(
             f"* **Perfect model.** The largest position error is {_mm(_pos(perfect))} mm "
-            f"({_pos(perfect) / AMPLITUDE * 100:.2f} % of the amplitude): with the 10 ms zero-order hold even the exact "
+            f"({_pos(perfect) / paper.AMPLITUDE_M * 100:.2f} % of the amplitude): with the 10 ms zero-order hold even the exact "
             "model lags the fast trajectory, so the hold, not the model, sets this floor (MODEL.md section 9)."
         )
     if half:
@@ -199,7 +194,7 @@ def _assessment(runs: list[tuple[str, str]], metrics: dict, claim_pos: float, cl
         all_held = all(metrics[k]["contact_held"] for k in nn_keys)
         line = (
             f"* **Neural compensator.** Trial 1 reaches {_mm(_pos(first))} mm, the last trial {_mm(_pos(last))} mm "
-            f"({_pos(last) / AMPLITUDE * 100:.2f} % of the amplitude)"
+            f"({_pos(last) / paper.AMPLITUDE_M * 100:.2f} % of the amplitude)"
         )
         if half:
             line += f", {_pos(half) / _pos(last):.1f} times smaller than the half-model CT"

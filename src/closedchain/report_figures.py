@@ -38,36 +38,29 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 from matplotlib.ticker import FormatStrFormatter, FuncFormatter, MaxNLocator
 
-# Private helpers of the colleague's module, imported on purpose: the animation must draw the mechanism
-# exactly as the snapshots do, and the task labels and units must match the single-run figures.
+# the animation draws the mechanism exactly as the snapshots do, and the task labels and units match the
+# single-run figures: both come from closedchain.figures
+from . import paper
 from .figures import (
-    _DPI,
-    _arm_color,
-    _arm_points,
-    _default_box_size,
-    _draw_arm,
-    _draw_object,
-    _LENGTH_TASKS,
-    _rolling_arms,
-    _task_label,
-    _task_scale,
+    DPI,
+    LENGTH_TASKS,
+    arm_color,
+    arm_points,
+    default_box_size,
+    draw_arm,
+    draw_object,
+    rolling_arms,
+    task_label,
+    task_scale,
 )
 from .metrics import squeeze_forces
 from .sim import SimResult
 
-PAPER_AMPLITUDE = 0.3
-"""Amplitude of the paper's straight-line simple harmonic motion [m]."""
-PAPER_POSITION_FRACTION = 0.005
-"""The paper's claimed position error, "about 0.5 % of the magnitude" of the motion [-]."""
-PAPER_FORCE_DESIRED = 40.0
-"""The paper's desired critical contact force [N]."""
-PAPER_FORCE_FRACTION = 0.012
-"""The paper's claimed contact-force error, "only 1.2 % of the desired values" [-]."""
-
-_PAPER_POSITION_MM = 1e3 * PAPER_POSITION_FRACTION * PAPER_AMPLITUDE  # 1.5 mm
-_PAPER_FORCE_N = PAPER_FORCE_FRACTION * PAPER_FORCE_DESIRED  # 0.48 N
-_PAPER_POSITION_LABEL = f"paper: about 0.5 % of 0.3 m ($\\pm${_PAPER_POSITION_MM:.2g} mm)"
-_PAPER_FORCE_LABEL = f"paper: about 1.2 % of 40 N ($\\pm${_PAPER_FORCE_N:.2g} N)"
+_PAPER_POSITION_MM = 1e3 * paper.POSITION_CLAIM_M  # 1.5 mm
+_PAPER_FORCE_N = paper.FORCE_CLAIM_N  # 0.48 N
+_PAPER_POSITION_LABEL = (f"paper: about {paper.POSITION_FRACTION * 100:.1f} % of {paper.AMPLITUDE_M:g} m "
+                         f"($\\pm${_PAPER_POSITION_MM:.2g} mm)")
+_PAPER_FORCE_LABEL = f"paper: about {paper.FORCE_FRACTION * 100:.1f} % of {paper.FORCE_N:g} N ($\\pm${_PAPER_FORCE_N:.2g} N)"
 
 _RUN_COLORS = ("k", "C3", "C2", "C4", "C5", "C6", "C8", "C9", "C7")
 """Colour of run k (cycled); C0 and C1 are left to the arms."""
@@ -183,8 +176,8 @@ def plot_position_error(runs: Mapping[str, SimResult], axis: str, *, zoom: bool 
         A figure with one or two axes sharing the time axis; errors in mm, one line per run (labelled
         with its max |e| [mm]), and the paper's claimed level, +-0.5 % of 0.3 m = +-1.5 mm, as a band.
     """
-    if axis not in _LENGTH_TASKS:
-        raise ValueError(f"axis must be one of {_LENGTH_TASKS}, got {axis!r}")
+    if axis not in LENGTH_TASKS:
+        raise ValueError(f"axis must be one of {LENGTH_TASKS}, got {axis!r}")
     _check_runs(runs)
     series = []
     for label, result in runs.items():
@@ -238,7 +231,7 @@ def plot_force_error(runs: Mapping[str, SimResult], robot: int, *, zoom: bool | 
 def _coord_color(name: str, k: int) -> str:
     head, *idx = name.split("_")
     if head == "phi" and idx:
-        return _arm_color(int(idx[0]) - 1)
+        return arm_color(int(idx[0]) - 1)
     return _COORD_COLORS[k % len(_COORD_COLORS)]
 
 
@@ -263,23 +256,23 @@ def plot_learning_curve(curve: Mapping[str, np.ndarray]) -> Figure:
     """
     trial = np.asarray(curve["trial"])
     names = [key[4:] for key in curve if key.startswith("max_")]
-    groups = [[n for n in names if n in _LENGTH_TASKS], [n for n in names if n not in _LENGTH_TASKS]]
+    groups = [[n for n in names if n in LENGTH_TASKS], [n for n in names if n not in LENGTH_TASKS]]
     groups = [g for g in groups if g]
     fig = Figure(figsize=(8.0, 1.2 + 3.0 * len(groups)), layout="constrained")
     axs = fig.subplots(len(groups), 1, sharex=True, squeeze=False)[:, 0]
     k = 0
     for ax, group in zip(axs, groups, strict=True):
-        unit = _task_scale(group[0])[1]
+        unit = task_scale(group[0])[1]
         for name in group:
-            scale = _task_scale(name)[0]
+            scale = task_scale(name)[0]
             color = _coord_color(name, k)
             k += 1
-            sym = _task_label(name)
+            sym = task_label(name)
             ax.plot(trial, scale * np.asarray(curve[f"max_{name}"]), color=color, marker="o", ms=5, lw=1.3,
                     label=f"max |e| {sym}")
             ax.plot(trial, scale * np.asarray(curve[f"rms_{name}"]), color=color, marker="s", ms=4, lw=1.0,
                     ls="--", mfc="white", label=f"RMS e {sym}")
-        if group[0] in _LENGTH_TASKS:
+        if group[0] in LENGTH_TASKS:
             ax.axhline(_PAPER_POSITION_MM, color="C2", lw=1.2, ls=":", label=_PAPER_POSITION_LABEL)
             ax.set_title("object centre position", loc="left", fontsize=9, pad=2)
         else:
@@ -310,7 +303,7 @@ def plot_friction_margins(runs: Mapping[str, SimResult]) -> Figure:
     """
     _check_runs(runs)
     first = next(iter(runs.values()))
-    arms = _rolling_arms(first.model)
+    arms = rolling_arms(first.model)
     if not arms:
         raise ValueError("the runs have no rolling contacts, so no friction margins")
     fig = Figure(figsize=(_FIG_WIDTH, 1.0 + _PANEL_HEIGHT * len(arms)), layout="constrained")
@@ -426,7 +419,7 @@ def _animation_limits(result: SimResult, rows: np.ndarray, size: tuple[float, fl
     pts = [model.arm_base]
     for j in rows:
         z = result.rec.z[j]
-        pts += [_arm_points(model, z, a)[1] for a in range(model.n_arms)]
+        pts += [arm_points(model, z, a)[1] for a in range(model.n_arms)]
     reach = model.obj_radius if model.obj_radius > 0.0 else 0.5 * float(np.hypot(*size))
     centres = result.rec.z[rows, nq : nq + 2]
     pts += [centres + reach, centres - reach]
@@ -444,9 +437,9 @@ def _draw_frame(ax: Axes, result: SimResult, j: int, size: tuple[float, float]) 
     z = result.rec.z[j]
     trail = result.rec.z[: j + 1, nq : nq + 2]
     ax.plot(trail[:, 0], trail[:, 1], color="k", lw=1.0, zorder=1.6)
-    _draw_object(ax, model, z[nq : nq + 3], 1.0, size)
+    draw_object(ax, model, z[nq : nq + 3], 1.0, size)
     for a in range(model.n_arms):
-        _draw_arm(ax, model, z, a, 1.0)
+        draw_arm(ax, model, z, a, 1.0)
     return [c for c in ax.get_children() if c not in before]
 
 
@@ -474,7 +467,7 @@ def save_animation(result: SimResult, path: str | Path, *, t_start: float = 0.0,
     """
     rows = _frame_rows(result, t_start, t_end, fps)
     model = result.model
-    size = object_size if object_size is not None else _default_box_size(model)
+    size = object_size if object_size is not None else default_box_size(model)
     fig = Figure(figsize=(_ANIMATION_SIZE, _ANIMATION_SIZE), layout="constrained")
     ax = fig.subplots()
     x0, x1, y0, y1 = _animation_limits(result, rows, size)
@@ -487,7 +480,7 @@ def save_animation(result: SimResult, path: str | Path, *, t_start: float = 0.0,
     ix, iy = result.task_names.index("x"), result.task_names.index("y")
     ax.plot(result.p_d[:, ix], result.p_d[:, iy], color="0.6", lw=1.0, ls="--", alpha=0.7, zorder=1.5)
     ax.plot(model.arm_base[:, 0], model.arm_base[:, 1], "^", ms=13, mfc="0.35", mec="k", zorder=4, ls="none")
-    handles = [Line2D([], [], color=_arm_color(a), lw=4.5, label=f"arm {a + 1}") for a in range(model.n_arms)]
+    handles = [Line2D([], [], color=arm_color(a), lw=4.5, label=f"arm {a + 1}") for a in range(model.n_arms)]
     handles += [Line2D([], [], color="0.6", lw=1.0, ls="--", label="desired path"),
                 Line2D([], [], color="k", lw=1.0, label="object centre path")]
     fig.legend(handles=handles, fontsize=8, loc="outside lower center", ncol=len(handles), frameon=False)
@@ -547,7 +540,7 @@ def save_reproduction_figures(runs: Mapping[str, SimResult], curve: Mapping[str,
     paths = {}
     for name, fig in figures.items():
         paths[name] = out / REPRODUCTION_FILES[name]
-        fig.savefig(paths[name], dpi=_DPI)
+        fig.savefig(paths[name], dpi=DPI)
     paths["animation"] = save_animation(runs[final_nn_label], out / REPRODUCTION_FILES["animation"],
                                         title=final_nn_label)
     return paths

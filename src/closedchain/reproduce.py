@@ -6,19 +6,27 @@ Every number in the report is read back from the ``metrics.json`` files in the s
 
 from __future__ import annotations
 
-import csv
-import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
-from .control.factory import build_controller
-from .learning import TrialsResult, run_trials
-from .output import staged_folder, write_run
+from .control.registry import build_controller
+from .learning import run_trials
+from .output import staged_folder, write_run, write_trials
 from .report import write_report
 from .report_figures import save_reproduction_figures
 from .scenario import ScenarioError, System, compile_scenario, load_scenario
 from .sim import SimResult, run_system
 
+FIGURES_WEIGHT = 4.0
+"""How many runs' worth of time the figures and the animation take (for the progress bar) [-]."""
+
+
+def stages(trials: int, mujoco_check: bool) -> list[str]:
+    """The labels ``reproduce_paper`` reports progress under, in order; "figures" comes last."""
+    out = ["ct-perfect", "ct-half"] + [f"nn-trial-{k}" for k in range(1, trials + 1)]
+    if mujoco_check:
+        out += ["mujoco/ct-half"] + [f"mujoco/nn-trial-{k}" for k in range(1, trials + 1)]
+    return out + ["figures"]
 
 
 def _systems(duration: float | None, overrides: list[str]) -> dict[str, System]:
@@ -30,15 +38,18 @@ def _systems(duration: float | None, overrides: list[str]) -> dict[str, System]:
     }
 
 
-def write_learning_curve(trials: TrialsResult, path: Path) -> None:
-    """The learning curve as CSV: one row per trial, max and RMS error per task coordinate [m, rad]."""
-    curve = trials.learning_curve()
-    keys = list(curve)
-    with open(path, "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(keys)
-        for row in zip(*(curve[k] for k in keys), strict=True):
-            writer.writerow([int(row[0])] + [f"{v:.17g}" for v in row[1:]])
+def _run_set(systems: dict[str, System], keys: tuple[str, ...], trials: int, folder: Path, prefix: str,
+             progress: Callable[[str, float], None] | None) -> tuple[dict[str, SimResult], object]:
+    """The computed-torque runs ``keys`` and the NN trials, each written to its folder under ``folder``."""
+    runs: dict[str, SimResult] = {}
+    for key in keys:
+        report = (lambda f, key=key: progress(prefix + key, f)) if progress else None
+        runs[key] = run_system(systems[key], progress=report)
+        write_run(runs[key], systems[key], folder / key, figures=False)
+    report = (lambda k, f: progress(f"{prefix}nn-trial-{k}", f)) if progress else None
+    learned = run_trials(systems["nn"], build_controller(systems["nn"]), trials, progress=report)
+    write_trials(learned, systems["nn"], folder, prefix="nn-trial-")
+    return runs, learned
 
 
 def reproduce_paper(
@@ -59,25 +70,17 @@ def reproduce_paper(
         overrides: extra ``key=value`` settings applied to all three scenarios.
         mujoco_check: also run the half-model CT and the NN trials with MuJoCo as the plant (real Coulomb
             friction, soft contacts), in ``mujoco/``.
-        progress: called with (label, fraction done) while running.
+        progress: called with (label, fraction done) while running; labels as :func:`stages` lists them.
     """
     if trials < 1:
         raise ScenarioError(f"--trials must be at least 1 (got {trials})")
     systems = _systems(duration, overrides or [])
-    controller = build_controller(systems["nn"])
     out_dir = Path(out_dir)
     with staged_folder(out_dir, replace=True) as tmp:
-        runs: dict[str, SimResult] = {}
-        for key in ("ct-perfect", "ct-half"):
-            report = (lambda f, key=key: progress(key, f)) if progress else None
-            runs[key] = run_system(systems[key], progress=report)
-            write_run(runs[key], systems[key], tmp / key, figures=False)
-        report = (lambda k, f: progress(f"nn-trial-{k}", f)) if progress else None
-        learned = run_trials(systems["nn"], controller, trials, progress=report)
-        for k, result in enumerate(learned.results, start=1):
-            ctrl = dataclasses.replace(controller, initial=learned.start_weights[k - 1])
-            write_run(result, systems["nn"], tmp / f"nn-trial-{k}", figures=False, controller=ctrl)
-        write_learning_curve(learned, tmp / "learning_curve.csv")
+        runs, learned = _run_set(systems, ("ct-perfect", "ct-half"), trials, tmp, "", progress)
+        if mujoco_check:
+            mj = _systems(duration, [*(overrides or []), "simulation.plant='mujoco'"])
+            _run_set(mj, ("ct-half",), trials, tmp / "mujoco", "mujoco/", progress)
         labels = {
             "CT, perfect model": runs["ct-perfect"],
             "CT, half model": runs["ct-half"],
@@ -85,22 +88,10 @@ def reproduce_paper(
         }
         final_label = f"CT + NN, trial {trials}"
         labels[final_label] = learned.results[-1]
+        if progress:
+            progress("figures", 0.0)
         save_reproduction_figures(labels, learned.learning_curve(), final_label, tmp)
-        if mujoco_check:
-            _mujoco_section(tmp / "mujoco", duration, overrides or [], trials, progress)
         report_path = write_report(tmp, trials=trials)
+    if progress:
+        progress("figures", 1.0)
     return out_dir / report_path.name
-
-
-def _mujoco_section(folder: Path, duration: float | None, overrides: list[str], trials: int,
-                    progress: Callable[[str, float], None] | None) -> None:
-    """The half-model CT and the NN trials again, with MuJoCo as the plant."""
-    systems = _systems(duration, [*overrides, "simulation.plant='mujoco'"])
-    report = (lambda f: progress("mujoco/ct-half", f)) if progress else None
-    write_run(run_system(systems["ct-half"], progress=report), systems["ct-half"], folder / "ct-half", figures=False)
-    controller = build_controller(systems["nn"])
-    report = (lambda k, f: progress(f"mujoco/nn-trial-{k}", f)) if progress else None
-    learned = run_trials(systems["nn"], controller, trials, progress=report)
-    for k, result in enumerate(learned.results, start=1):
-        ctrl = dataclasses.replace(controller, initial=learned.start_weights[k - 1])
-        write_run(result, systems["nn"], folder / f"nn-trial-{k}", figures=False, controller=ctrl)

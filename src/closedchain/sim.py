@@ -1,8 +1,11 @@
-"""The simulation loop: one loop for the CLI, the tests, the benchmarks and the reports.
+"""Running a scenario: the public entry points around the one closed loop.
 
-The controller runs at every sample t_k = k dt_ctrl; its torque is held (zero-order hold) over the next
-dt_ctrl / h RK4 plant steps. Time is always step_index * h. Every plant step is recorded. Trouble is
-detected on the host after each interval and reported as events with the time it first happened.
+A compiled controller (:class:`closedchain.control.CompiledController`) on our rigid plant runs in the compiled
+loop (:func:`closedchain.loop.closed_loop`), a chunk of control intervals per call so that progress can be shown.
+Anything that cannot be compiled (a controller written in Python, the MuJoCo plant) runs in
+:func:`_python_loop`, the same sequence of stages written in Python, which hands each interval to the same
+:func:`closedchain.monitor.observe_interval` and ends with the same :func:`closedchain.monitor.end_run`. Either
+way the result holds the same records, summary, events and metrics.
 """
 
 from __future__ import annotations
@@ -14,52 +17,51 @@ from typing import Any
 
 import numpy as np
 
-from .contact import constraints
-from .control.base import Controller, Measurement
-from .control.factory import build_controller
-from .model import ROLLING, Model, task_names
-from .plant import Plant, Records, RigidPlant, make_plant
-from .scenario.compile import SimSettings, System
+from .control.base import CompiledController, Controller, Measurement
+from .control.registry import build_controller
+from .control.torque_replay import TorqueReplay
+from .loop import Problem, RunSettings, RunState, interval_records, kept_rows, new_run, run_intervals
+from .metrics import summary_metrics
+from .model import Model, task_names
+from .monitor import Event, Records, Summary, completed, end_run, events_of, observe_interval
+from .plants import Plant, RigidPlant, make_plant
+from .scenario.compile import System
 from .trajectory import TaskTrajectory
 
-EVENT_KINDS = ("nan", "contact_lost", "friction_cone", "off_palm", "slip", "constraint_drift", "singular_arm")
+RECORD_ALL = 1
+"""Recording stride that keeps every plant step."""
+RECORD_NONE = 0
+"""Recording stride that keeps running metrics only."""
 
-
-@dataclass(frozen=True)
-class Event:
-    """Something that went wrong, first seen at plant step ``step`` (t = step h). ``arm`` counts from 1 (0: none)."""
-
-    kind: str
-    arm: int
-    step: int
-    t: float
-    value: float
-
-    def as_dict(self) -> dict:
-        return {"kind": self.kind, "arm": self.arm, "t": self.t, "step": self.step, "value": self.value}
+_CHUNK_S = 0.25
+"""Wall time between progress reports of a compiled run [s] (the chunk of intervals adapts to it)."""
 
 
 @dataclass
 class SimResult:
-    """A finished run: records at every plant step plus what the loop saw.
+    """A finished run: its kept records, its summary, and what the loop saw.
 
     Attributes:
         model: the plant model; settings: run settings; f_d: (n_int,) desired internal forces [N].
-        t: (J+1,) time [s]; rec: per-step records (see :class:`closedchain.plant.Records`).
-        p, p_d, e: (J+1, n_task) task coordinates, desired, and error p_d - p [m, rad].
-        events: first occurrence of each (kind, arm); completed: False if the run stopped early.
+        stride: recording stride (row r of the records is plant step r * stride).
+        t: (rows,) time of each kept state row [s]; rec: kept records (:class:`closedchain.monitor.Records`).
+        p, p_d, e: (rows, n_task) task coordinates, desired, and error p_d - p [m, rad].
+        summary: running metrics and first events over every plant step (whatever the stride).
+        events: first occurrence of each (kind, arm); completed: the run covered its whole duration.
         wall_time_s: wall-clock time of the loop [s].
         ctrl_state: the controller's state at the end (e.g. the trained weights of a neural compensator).
     """
 
     model: Model
-    settings: SimSettings
+    settings: RunSettings
     f_d: np.ndarray
+    stride: int
     t: np.ndarray
     rec: Records
     p: np.ndarray
     p_d: np.ndarray
     e: np.ndarray
+    summary: Summary
     events: list[Event] = field(default_factory=list)
     completed: bool = True
     wall_time_s: float = 0.0
@@ -70,50 +72,49 @@ class SimResult:
         return task_names(self.model)
 
     @property
+    def t_end(self) -> float:
+        """Time the run reached [s]."""
+        return self.summary.end * self.settings.h
+
+    @property
     def tau_history(self) -> np.ndarray:
-        """(K, nq) torque of each control interval [N m]."""
+        """(K, nq) torque of each control interval [N m] (needs every plant step kept)."""
+        if self.stride != RECORD_ALL:
+            raise ValueError("the torque history needs every plant step recorded (stride 1)")
         return self.rec.tau[:: self.settings.steps_per_ctrl]
 
-
-def detect_events(model: Model, settings: SimSettings, rec: Records, j0: int, j1: int) -> list[Event]:
-    """Events in force rows j0 ... j1-1 (each kind and arm at its first row there)."""
-    out: list[Event] = []
-    h = settings.h
-
-    def first(kind: str, arm: int, mask: np.ndarray, values: np.ndarray) -> None:
-        idx = np.flatnonzero(mask)
-        if idx.size:
-            j = j0 + int(idx[0])
-            out.append(Event(kind, arm, j, j * h, float(values[idx[0]])))
-
-    z = rec.z[j0:j1]
-    zd = rec.zd[j0:j1]
-    lam = rec.lam[j0:j1]
-    bad = ~(np.all(np.isfinite(z), axis=1) & np.all(np.isfinite(zd), axis=1) & np.all(np.isfinite(lam), axis=1))
-    first("nan", 0, bad, np.zeros(len(bad)))
-    res = rec.res[j0:j1, 0]
-    first("constraint_drift", 0, res > settings.residual_tol, res)
-    for a in range(model.n_arms):
-        cond = rec.cond[j0:j1, a]
-        first("singular_arm", a + 1, cond < settings.singular_tol, cond)
-        if model.grasp_type[a] != ROLLING:
-            continue
-        N, T, d = (rec.contact[j0:j1, a, c] for c in range(3))
-        first("contact_lost", a + 1, N <= 0.0, N)
-        first("friction_cone", a + 1, np.abs(T) > model.mu * N, np.abs(T) - model.mu * N)
-        palm = model.link_len[model.arm_q0[a] + model.arm_nl[a] - 1]
-        first("off_palm", a + 1, (d < 0.0) | (d > palm), d)
-        slip = rec.slip[j0:j1, a]
-        first("slip", a + 1, np.abs(slip) > settings.slip_tol, slip)
-    return sorted(out, key=lambda ev: (ev.step, ev.kind, ev.arm))
+    def metrics(self) -> dict[str, Any]:
+        """The run's metrics (see :func:`closedchain.metrics.summary_metrics`)."""
+        return summary_metrics(self.model, self.settings, self.f_d, self.summary, wall_time_s=self.wall_time_s)
 
 
-def _final_residual(model: Model, z: np.ndarray, zd: np.ndarray) -> tuple[float, float]:
-    g = np.empty(model.nc)
-    A = np.empty((model.nc, model.nz))
-    ad = np.empty(model.nc)
-    constraints(model, z, zd, g, A, ad)
-    return float(np.max(np.abs(g))), float(np.max(np.abs(A @ zd)))
+def _result(problem: Problem, run: RunState, wall: float, ctrl_state: Any) -> SimResult:
+    end = run.summary.end
+    stride = problem.stride
+    rec = run.records
+    if stride > 0:
+        F, S = kept_rows(end, stride)
+        rec = Records(rec.z[:S], rec.zd[:S], rec.lam[:F], rec.res[:S], rec.f_int[:F], rec.contact[:F], rec.cond[:F],
+                      rec.tau[:F], rec.slip[:F])
+        t = np.arange(S) * stride * problem.settings.h
+    else:
+        t = np.zeros(0)
+    p = rec.z @ problem.model.task_P.T
+    p_d = problem.traj.evaluate(t)[0] if t.size else np.zeros((0, problem.model.n_task))
+    return SimResult(
+        model=problem.model, settings=problem.settings, f_d=problem.f_d, stride=stride, t=t, rec=rec, p=p, p_d=p_d,
+        e=p_d - p, summary=run.summary, events=events_of(run.summary, problem.settings.h),
+        completed=completed(run.summary, problem.settings.n_steps), wall_time_s=wall, ctrl_state=ctrl_state,
+    )
+
+
+def make_problem(model: Model, settings: RunSettings, trajectory: TaskTrajectory, f_d: np.ndarray | None,
+                 stride: int) -> Problem:
+    """The loop's problem; every array C-contiguous float64, so that every run shares one compiled loop."""
+    if stride < 0:
+        raise ValueError(f"the recording stride must be >= 0 (got {stride})")
+    f = np.zeros(model.n_int) if f_d is None else np.ascontiguousarray(f_d, dtype=float)
+    return Problem(model, settings, trajectory, f, int(stride))
 
 
 def simulate(
@@ -121,98 +122,88 @@ def simulate(
     controller: Controller,
     z0: np.ndarray,
     zd0: np.ndarray,
-    settings: SimSettings,
+    settings: RunSettings,
     trajectory: TaskTrajectory,
     *,
     f_d: np.ndarray | None = None,
     plant: Plant | None = None,
+    stride: int = RECORD_ALL,
     progress: Callable[[float], None] | None = None,
 ) -> SimResult:
     """Run the closed loop from (z0, zd0) for settings.duration.
 
     Args:
         model: the plant model (the controller carries its own).
-        controller: any object with ``init`` and ``step`` (see :mod:`closedchain.control.base`).
+        controller: a compiled controller, or any object with ``init`` and ``step`` (see
+            :mod:`closedchain.control.base`).
         z0, zd0: (nz,) initial state.
         settings: steps, tolerances and what an event does.
-        trajectory: desired task motion, recorded beside the run.
-        f_d: (n_int,) desired internal forces, recorded for the metrics [N].
-        plant: the plant to drive; default the rigid KKT plant of ``model``.
-        progress: called with the fraction done after every control interval.
+        trajectory: desired task motion (for the task errors).
+        f_d: (n_int,) desired internal forces, for the force errors [N].
+        plant: the plant to drive; default our rigid plant of ``model``.
+        stride: what to keep: every ``stride``-th plant step (1: all, 0: running metrics only).
+        progress: called with the fraction done, a few times a second.
     """
-    if plant is None:
-        plant = RigidPlant(model)
-    n_sub = settings.steps_per_ctrl
-    K = settings.n_ctrl
-    J = K * n_sub
-    h = settings.h
-    rec = Records.allocate(model, J)
-    z = np.array(z0, dtype=float)
-    zd = np.array(zd0, dtype=float)
+    problem = make_problem(model, settings, trajectory, f_d, stride)
+    run = new_run(problem, z0, zd0)
     state = controller.init()
-    tau_prev = np.zeros(model.nq)
-    events: list[Event] = []
-    seen: set[tuple[str, int]] = set()
-    stop_at: int | None = None
     start = time.perf_counter()
-    for k in range(K):
-        j0 = k * n_sub
-        lam_prev = plant.contact_forces(z, zd, tau_prev) if controller.uses_force_sensor and k > 0 else np.zeros(model.nc)
-        meas = Measurement(k, j0 * h, z.copy(), zd.copy(), lam_prev)
-        tau, state, _info = controller.step(state, meas)
-        tau = np.ascontiguousarray(tau, dtype=float)
-        done = plant.advance(z, zd, tau, h, n_sub, rec, j0)
-        if done < n_sub:
-            # the step starting at row j0 + done produced a non-finite state: keep the rows before it
-            events.extend(ev for ev in detect_events(model, settings, rec, j0, j0 + done) if (ev.kind, ev.arm) not in seen)
-            j_bad = j0 + done
-            events.append(Event("nan", 0, j_bad, j_bad * h, float("nan")))
-            stop_at = j_bad
-            break
-        if settings.project:
-            plant.project(z, zd)
-        rec.z[j0 + n_sub] = z
-        rec.zd[j0 + n_sub] = zd
-        new = [ev for ev in detect_events(model, settings, rec, j0, j0 + n_sub) if (ev.kind, ev.arm) not in seen]
-        for ev in new:
-            seen.add((ev.kind, ev.arm))
-            events.append(ev)
-        if new and settings.on_event == "stop":
-            stop_at = min(ev.step for ev in new) + 1
-            break
-        tau_prev = tau
-        if progress is not None:
-            progress((k + 1) / K)
+    if isinstance(controller, CompiledController) and (plant is None or isinstance(plant, RigidPlant)):
+        _compiled_loop(problem, controller, state, run, progress)
+    else:
+        _python_loop(problem, controller, state, run, plant if plant is not None else RigidPlant(model), progress)
     wall = time.perf_counter() - start
-    completed = stop_at is None
-    if not completed:
-        rec = rec.truncated(stop_at)
-    zf, zdf = rec.z[-1], rec.zd[-1]
-    if np.all(np.isfinite(zf)) and np.all(np.isfinite(zdf)):
-        rec.res[-1, :2] = _final_residual(model, zf, zdf)
-        rec.res[-1, 2] = np.nan
-    n_rows = rec.z.shape[0]
-    t = np.arange(n_rows) * h
-    p = rec.z @ model.task_P.T
-    p_d = trajectory.evaluate(t)[0]
-    return SimResult(
-        model=model,
-        settings=settings,
-        f_d=np.zeros(model.n_int) if f_d is None else np.asarray(f_d, float),
-        t=t,
-        rec=rec,
-        p=p,
-        p_d=p_d,
-        e=p_d - p,
-        events=sorted(events, key=lambda ev: (ev.step, ev.kind, ev.arm)),
-        completed=completed,
-        wall_time_s=wall,
-        ctrl_state=state,
-    )
+    if progress is not None:
+        progress(1.0)
+    return _result(problem, run, wall, state)
+
+
+def _compiled_loop(problem: Problem, controller: CompiledController, state: Any, run: RunState,
+                   progress: Callable[[float], None] | None) -> None:
+    K = problem.settings.n_ctrl
+    if progress is None:
+        run_intervals(problem, controller.settings, state, run, 0, K)
+        return
+    k = 0
+    chunk = 1
+    while k < K and run.summary.end < 0:
+        t0 = time.perf_counter()
+        stop = min(K, k + chunk)
+        run_intervals(problem, controller.settings, state, run, k, stop)
+        k = stop
+        progress(k / K)
+        elapsed = time.perf_counter() - t0
+        chunk = max(1, min(K, int(chunk * min(4.0, _CHUNK_S / max(elapsed, 1e-6)))))
+
+
+def _python_loop(problem: Problem, controller: Controller, state: Any, run: RunState, plant: Plant,
+                 progress: Callable[[float], None] | None) -> None:
+    """The stages of :func:`closedchain.loop.closed_loop` in Python, for what cannot run compiled."""
+    model = problem.model
+    st = problem.settings
+    n_sub = st.steps_per_ctrl
+    sc = interval_records(model, n_sub)
+    z, zd = run.z, run.zd
+    for k in range(st.n_ctrl):
+        if controller.uses_force_sensor and k > 0:
+            lam_sensor = plant.contact_forces(z, zd, run.tau)
+        else:
+            lam_sensor = np.zeros(model.nc)
+        tau, state, _info = controller.step(state, Measurement(k, (k * n_sub) * st.h, z.copy(), zd.copy(), lam_sensor))
+        tau = np.ascontiguousarray(tau, dtype=float)
+        done = plant.advance(z, zd, tau, st.h, n_sub, sc)
+        if st.project and done == n_sub:
+            plant.project(z, zd)
+        run.tau[:] = tau
+        if observe_interval(problem, run.summary, run.records, k, done, tau, sc, z, zd) >= 0:
+            return
+        if progress is not None:
+            progress((k + 1) / st.n_ctrl)
+    end_run(problem, run.summary, run.records, st.n_steps, z, zd)
 
 
 def run_system(system: System, *, controller: Controller | None = None, plant: Plant | None = None,
-               progress: Callable[[float], None] | None = None) -> SimResult:
+               stride: int = RECORD_ALL, progress: Callable[[float], None] | None = None) -> SimResult:
     """Run a compiled scenario with its own controller and plant (or the ones given)."""
     return simulate(
         system.model,
@@ -223,16 +214,15 @@ def run_system(system: System, *, controller: Controller | None = None, plant: P
         system.trajectory,
         f_d=system.f_d,
         plant=plant if plant is not None else make_plant(system),
+        stride=stride,
         progress=progress,
     )
 
 
 def replay(system: System, tau_history: np.ndarray, **kwargs) -> SimResult:
     """Open-loop run of the scenario's plant from its initial state under a torque history (K, nq) [N m]."""
-    from .control import TorqueReplay
-
     tau_history = np.asarray(tau_history, dtype=float)
     expected = (system.settings.n_ctrl, system.model.nq)
     if tau_history.shape != expected:
         raise ValueError(f"torque history has shape {tau_history.shape}, the scenario needs {expected} (K, nq)")
-    return run_system(system, controller=TorqueReplay(tau_history), **kwargs)
+    return run_system(system, controller=TorqueReplay.of(tau_history), **kwargs)

@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from .batch import _signature, batchable, run_batch
+from .batch import batch_key, batchable, run_batch
 from .metrics import compute_metrics
 from .scenario import ScenarioError, apply_overrides, compile_scenario, raw_scenario, validate
-from .sim import run_system
+from .sim import RECORD_NONE, run_system
 
 _CALL = re.compile(r"^\s*([A-Za-z_-]+)\s*\((.*)\)\s*$")
 DISTRIBUTIONS = ("uniform", "normal", "loguniform")
@@ -126,7 +126,7 @@ def flatten_metrics(metrics: dict) -> dict[str, Any]:
     for key in ("max_abs_error", "rms_error"):
         for name, value in metrics[key].items():
             row[f"{key}_{name}"] = value
-    for key in ("max_abs_internal_force_error", "min_normal_force", "min_friction_margin", "max_tangential_ratio",
+    for key in ("max_position_error", "max_abs_internal_force_error", "min_normal_force", "min_friction_margin", "max_tangential_ratio",
                 "max_constraint_residual", "max_velocity_residual", "contact_held", "completed", "t_end"):
         row[key] = metrics[key]
     for arm, (lo, hi) in metrics["contact_range"].items():
@@ -155,11 +155,11 @@ def run_chunk(base: dict, values: list[dict[str, Any]], origin: str) -> list[dic
             rows[i] = {"status": "invalid", "message": str(exc).replace("\n", " ")}
     groups: dict[tuple, list[int]] = {}
     for i, system in systems.items():
-        key = _signature(system) if batchable(system) else ("single", i)
+        key = batch_key(system) if batchable(system) else ("single", i)
         groups.setdefault(key, []).append(i)
     for key, idx in groups.items():
         if key[0] == "single":
-            results = [compute_metrics(run_system(systems[i])) for i in idx]
+            results = [compute_metrics(run_system(systems[i], stride=RECORD_NONE)) for i in idx]
         else:
             results = run_batch([systems[i] for i in idx])
         for i, metrics in zip(idx, results, strict=True):
@@ -347,7 +347,7 @@ def summarize(records: list[dict], keys: list[str]) -> dict[str, Any]:
         return out
     out["grasp_kept_rate"] = sum(bool(r["contact_held"]) for r in ok) / len(ok)
     out["completed_rate"] = sum(bool(r["completed"]) for r in ok) / len(ok)
-    pos = np.array([max(r.get("max_abs_error_x", 0.0), r.get("max_abs_error_y", 0.0)) for r in ok])
+    pos = np.array([r["max_position_error"] for r in ok])
     out["max_position_error_percentiles"] = _percentiles(pos)
     for key in ("max_abs_internal_force_error", "min_friction_margin", "max_constraint_residual"):
         vals = np.array([r[key] for r in ok if r.get(key) is not None], dtype=float)

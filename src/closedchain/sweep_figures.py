@@ -9,7 +9,7 @@ from matplotlib.figure import Figure
 
 _DPI = 120
 OUTCOMES = (
-    ("max position error [mm]", lambda r: 1e3 * max(r.get("max_abs_error_x", 0.0), r.get("max_abs_error_y", 0.0))),
+    ("max position error [mm]", lambda r: 1e3 * r["max_position_error"]),
     ("max internal-force error [N]", lambda r: r.get("max_abs_internal_force_error")),
     ("min friction margin [N]", lambda r: r.get("min_friction_margin")),
 )

@@ -8,16 +8,15 @@ first form with one sine term in x and y.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ._jit import kernel
 
 
-@dataclass(frozen=True)
-class TaskTrajectory:
-    """Desired motion of every task coordinate.
+class TaskTrajectory(NamedTuple):
+    """Desired motion of every task coordinate (a NamedTuple, so compiled kernels take it as it is).
 
     Attributes:
         offset: (n_task,) constant part, and the start value of minimum-jerk moves [m, rad].
@@ -84,9 +83,3 @@ def desired_at(offset, sines, minjerk, is_minjerk, t, p, pd, pdd):
         p[k] = acc_p
         pd[k] = acc_v
         pdd[k] = acc_a
-
-
-def hold(p0: np.ndarray) -> TaskTrajectory:
-    """Every coordinate constant at p0."""
-    n = len(p0)
-    return TaskTrajectory(np.array(p0, float), np.zeros((n, 1, 3)), np.zeros((n, 3)), np.zeros(n, bool))

@@ -1,10 +1,15 @@
-"""Controllers: one interface (``init``, ``step``), chosen by name from the scenario."""
+"""Controllers: one interface (``init``, ``step``), one module each, chosen by name from the scenario."""
 
-from .base import Controller, Measurement
-from .computed_torque import ComputedTorque, TorqueReplay, ZeroTorque, computed_torque, computed_torque_linear
+from .base import CompiledController, Controller, Measurement
+from .computed_torque import ComputedTorque, computed_torque, computed_torque_linear
 from .neural import NetInputs, NNComputedTorque, NNState
+from .registry import CONTROLLERS, build_controller
+from .torque_replay import TorqueReplay
+from .zero_torque import ZeroTorque
 
 __all__ = [
+    "CONTROLLERS",
+    "CompiledController",
     "ComputedTorque",
     "Controller",
     "Measurement",
@@ -13,6 +18,7 @@ __all__ = [
     "NetInputs",
     "TorqueReplay",
     "ZeroTorque",
+    "build_controller",
     "computed_torque",
     "computed_torque_linear",
 ]

@@ -11,8 +11,7 @@ nz + n_int = nq + nc. Multiplying it by the task velocity map gives the paper's 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from typing import NamedTuple
 
 import numpy as np
 
@@ -20,9 +19,11 @@ from .._jit import kernel
 from ..contact import constraints, internal_force_map
 from ..dynamics import solve_inplace
 from ..kinematics import mass_and_bias
+from ..loop import register_step
 from ..model import Model
+from ..scenario.compile import System
 from ..trajectory import TaskTrajectory, desired_at
-from .base import Measurement
+from .base import CompiledController
 
 
 @kernel
@@ -127,68 +128,69 @@ def computed_torque_linear(model, z, v, e_f, tau):
     return _ct_solve(model, z, zd, v, e_f, False, tau, lam, zdd)
 
 
-@dataclass(frozen=True)
-class ComputedTorque:
-    """Computed-torque controller on the estimated model.
+class CTSettings(NamedTuple):
+    """Settings of the computed-torque controller.
 
     Attributes:
-        model: the controller's (estimated) model.
-        trajectory: desired task motion.
-        kp, kd: (n_task,) gains [1/s^2], [1/s].
-        f_d: (n_int,) desired internal forces [N].
+        est: the controller's (estimated) model; traj: desired task motion.
+        kp, kd: (n_task,) gains [1/s^2], [1/s]; f_d: (n_int,) desired internal forces [N].
+        force_sensor: False (the law reads joint and object states only).
     """
 
-    model: Model
-    trajectory: TaskTrajectory
+    est: Model
+    traj: TaskTrajectory
     kp: np.ndarray
     kd: np.ndarray
     f_d: np.ndarray
-    uses_force_sensor: bool = False
-
-    def init(self) -> None:
-        return None
-
-    def command(self, meas: Measurement) -> np.ndarray:
-        """Commanded task acceleration u at the measurement (paper eq. 12)."""
-        u = np.empty(self.model.n_task)
-        tr = self.trajectory
-        task_command(self.model, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, self.kp, self.kd, meas.t,
-                     meas.z, meas.zd, u)
-        return u
-
-    def step(self, state: Any, meas: Measurement) -> tuple[np.ndarray, Any, dict[str, Any]]:
-        m = self.model
-        u = self.command(meas)
-        tau = np.empty(m.nq)
-        lam = np.empty(m.nc)
-        zdd = np.empty(m.nz)
-        piv = computed_torque(m, meas.z, meas.zd, u, self.f_d, tau, lam, zdd)
-        return tau, state, {"u": u, "lam_model": lam, "pivot": piv}
+    force_sensor: bool = False
 
 
-@dataclass(frozen=True)
-class ZeroTorque:
-    """No actuation (passive runs)."""
+class CTState(NamedTuple):
+    """Work arrays of the law, and what it last commanded.
 
-    nq: int
-    uses_force_sensor: bool = False
+    Attributes:
+        u: (n_task,) commanded task acceleration [m/s^2, rad/s^2]; lam: (nc,) the model's contact forces [N, N m];
+        zdd: (nz,) the model's accelerations.
+    """
 
-    def init(self) -> None:
-        return None
-
-    def step(self, state: Any, meas: Measurement) -> tuple[np.ndarray, Any, dict[str, Any]]:
-        return np.zeros(self.nq), state, {}
+    u: np.ndarray
+    lam: np.ndarray
+    zdd: np.ndarray
 
 
-@dataclass(frozen=True)
-class TorqueReplay:
-    """Open-loop replay of a torque history tau[k] (K, nq) [N m], held on [k dt_ctrl, (k+1) dt_ctrl)."""
+def ct_state(est: Model) -> CTState:
+    return CTState(np.zeros(est.n_task), np.zeros(est.nc), np.zeros(est.nz))
 
-    tau: np.ndarray
-    uses_force_sensor: bool = False
 
-    def init(self) -> None:
-        return None
+@kernel
+def step(settings, state, k, t, z, zd, lam_sensor, tau):
+    """tau = the computed-torque law on the estimated model at (z, zd), for u of paper eq. 12 at t."""
+    tr = settings.traj
+    task_command(settings.est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, settings.kp, settings.kd, t, z, zd,
+                 state.u)
+    computed_torque(settings.est, z, zd, state.u, settings.f_d, tau, state.lam, state.zdd)
 
-    def step(self, state: Any, meas: Measurement) -> tuple[np.ndarray, Any, dict[str, Any]]:
-        return np.array(self.tau[meas.k], dtype=float), state, {}
+
+register_step(CTSettings, step)
+
+
+class ComputedTorque(CompiledController):
+    """Computed-torque position and internal-force control on the estimated model (MODEL.md section 5)."""
+
+    step_kernel = staticmethod(step)
+    name = "computed_torque"
+
+    @property
+    def nq(self) -> int:
+        return self.settings.est.nq
+
+    def init(self) -> CTState:
+        return ct_state(self.settings.est)
+
+
+def ct_settings(system: System) -> CTSettings:
+    return CTSettings(system.est_model, system.trajectory, system.kp, system.kd, system.f_d)
+
+
+def build(system: System) -> ComputedTorque:
+    return ComputedTorque(ct_settings(system))

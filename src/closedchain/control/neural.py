@@ -16,20 +16,23 @@ is then evaluated at X_k. Only measured quantities enter: joint and object state
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
 from .._jit import kernel
 from ..contact import internal_forces
-from ..nn import Weights, backprop_step, forward
-from ..trajectory import TaskTrajectory, desired_at
-from .base import Measurement
-from .computed_torque import ComputedTorque, computed_torque_linear
+from ..loop import register_step
+from ..nn import Weights, backprop_step, forward, initial_weights, load_weights
+from ..scenario.compile import System
+from ..scenario.load import ScenarioError
+from ..trajectory import desired_at
+from .base import CompiledController
+from .computed_torque import CTSettings, CTState, computed_torque_linear, ct_settings, ct_state
+from .computed_torque import step as ct_step
 
 
-@dataclass(frozen=True)
-class NetInputs:
+class NetInputs(NamedTuple):
     """How desired motion and force become the net's inputs X (n_in,).
 
     X = gain * [(p_d[idx] - offset) / s_pos, pd_d[idx] / s_vel, pdd_d[idx] / s_acc, f_d / s_force]
@@ -49,13 +52,6 @@ class NetInputs:
 
     def size(self, n_int: int) -> int:
         return 3 * len(self.idx) + (n_int if self.force_input else 0)
-
-    def features(self, trajectory: TaskTrajectory, t: float, f_d: np.ndarray) -> np.ndarray:
-        X = np.empty(self.size(len(f_d)))
-        tr = trajectory
-        net_features(tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, t, self.idx, self.offset, self.scale, f_d,
-                     self.force_scale, self.gain, self.force_input, X)
-        return X
 
 
 @kernel
@@ -112,81 +108,206 @@ def training_signal(model, f_d, error_mode, dt, pend_u, pend_pd, pend_z, z, zd, 
     computed_torque_linear(model, pend_z, v, e_f, delta)
 
 
-class _Pending(NamedTuple):
-    X: np.ndarray
-    u: np.ndarray
-    pd: np.ndarray
-    z: np.ndarray
-
-
-class NNState(NamedTuple):
-    """What the compensator carries between samples.
-
-    Attributes:
-        weights: current net weights; pending: the previous sample (None at the start of a trial);
-        n_updates: back-propagation steps taken so far.
-    """
-
-    weights: Weights
-    pending: _Pending | None
-    n_updates: int
-
-
-@dataclass(frozen=True)
-class NNComputedTorque:
-    """Computed torque on the estimated model plus the neural compensator.
+class NNSettings(NamedTuple):
+    """Settings of computed torque plus the neural compensator.
 
     Attributes:
         ct: the computed-torque part (its model is the controller's estimated model).
-        inputs: input construction; initial: weights at the start of a run.
-        dt_ctrl: control interval [s]; eta: learning rate [-]; tau_scale: output scale tau_s [N m].
-        train: update the weights online; training_error: "feedback", "motion" or "force".
+        inputs: how the net's inputs are built; dt: control interval [s]; eta: learning rate [-];
+        tau_scale: output scale tau_s [N m]; train: update the weights online;
+        error_mode: TRAINING_ERRORS of the training error ("feedback", "motion" or "force");
+        force_sensor: whether the training reads the force sensor (train and error_mode != motion).
     """
 
-    ct: ComputedTorque
+    ct: CTSettings
     inputs: NetInputs
-    initial: Weights
-    dt_ctrl: float
-    eta: float = 0.05
-    tau_scale: float = 10.0
-    train: bool = True
-    training_error: str = "feedback"
+    dt: float
+    eta: float
+    tau_scale: float
+    train: bool
+    error_mode: int
+    force_sensor: bool
+
+
+class NNState(NamedTuple):
+    """What the compensator carries between samples (arrays, updated in place by the step).
+
+    Attributes:
+        ct: the computed-torque part's work arrays.
+        W1: (n_hidden, n_in + 1), W2: (nq, n_hidden + 1) current weights.
+        X: (n_in,) this sample's inputs; pend_X, pend_u (n_task,), pend_pd (n_task,), pend_z (nz,): inputs,
+            command, task rate and state of the previous sample (what the next update trains on).
+        a, S: (n_hidden,) hidden pre-activation and output; y: (nq,) net output; delta: (nq,) training signal.
+        counts: (2,) has a previous sample (0 / 1), back-propagation steps so far.
+    """
+
+    ct: CTState
+    W1: np.ndarray
+    W2: np.ndarray
+    X: np.ndarray
+    pend_X: np.ndarray
+    pend_u: np.ndarray
+    pend_pd: np.ndarray
+    pend_z: np.ndarray
+    a: np.ndarray
+    S: np.ndarray
+    y: np.ndarray
+    delta: np.ndarray
+    counts: np.ndarray
+
+    @property
+    def weights(self) -> Weights:
+        """The current weights (copies)."""
+        return Weights(self.W1.copy(), self.W2.copy())
+
+    @property
+    def n_updates(self) -> int:
+        return int(self.counts[1])
+
+
+@kernel
+def step(settings, state, k, t, z, zd, lam_sensor, tau):
+    """Computed torque plus tau_NN; trains first on the interval that just ended (feedback-error learning)."""
+    ct_step(settings.ct, state.ct, k, t, z, zd, lam_sensor, tau)
+    ct = settings.ct
+    tr = ct.traj
+    inp = settings.inputs
+    net_features(tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, t, inp.idx, inp.offset, inp.scale, ct.f_d,
+                 inp.force_scale, inp.gain, inp.force_input, state.X)
+    if settings.train and state.counts[0] == 1:
+        training_signal(ct.est, ct.f_d, settings.error_mode, settings.dt, state.pend_u, state.pend_pd, state.pend_z,
+                        z, zd, lam_sensor, state.delta)
+        for i in range(state.delta.shape[0]):
+            state.delta[i] = state.delta[i] / settings.tau_scale
+        backprop_step(state.W1, state.W2, state.pend_X, state.delta, settings.eta)
+        state.counts[1] += 1
+    forward(state.W1, state.W2, state.X, state.a, state.S, state.y)
+    for i in range(tau.shape[0]):
+        tau[i] = tau[i] + settings.tau_scale * state.y[i]
+    for i in range(state.X.shape[0]):
+        state.pend_X[i] = state.X[i]
+    for i in range(state.ct.u.shape[0]):
+        state.pend_u[i] = state.ct.u[i]
+    task_rates(ct.est, zd, state.pend_pd)
+    for i in range(z.shape[0]):
+        state.pend_z[i] = z[i]
+    state.counts[0] = 1
+
+
+register_step(NNSettings, step)
+
+
+@dataclass(frozen=True)
+class NNComputedTorque(CompiledController):
+    """Computed torque on the estimated model plus the neural compensator.
+
+    Attributes:
+        settings: :class:`NNSettings`; initial: the weights a run starts from; meta: a description of the net,
+            saved beside its weights.
+    """
+
+    step_kernel = staticmethod(step)
+    name = "computed_torque_nn"
+    initial: Weights = None
     meta: dict = field(default_factory=dict)
 
     @property
-    def uses_force_sensor(self) -> bool:
-        return self.train and self.training_error != "motion"
+    def nq(self) -> int:
+        return self.settings.ct.est.nq
+
+    @property
+    def train(self) -> bool:
+        return bool(self.settings.train)
 
     def init(self) -> NNState:
-        return NNState(Weights(self.initial.W1.copy(), self.initial.W2.copy()), None, 0)
+        est = self.settings.ct.est
+        n_h, n_in1 = self.initial.W1.shape
+        return NNState(ct_state(est), np.array(self.initial.W1, dtype=float), np.array(self.initial.W2, dtype=float),
+                       np.zeros(n_in1 - 1), np.zeros(n_in1 - 1), np.zeros(est.n_task), np.zeros(est.n_task),
+                       np.zeros(est.nz), np.zeros(n_h), np.zeros(n_h), np.zeros(est.nq), np.zeros(est.nq),
+                       np.zeros(2, dtype=np.int64))
 
-    def training_signal(self, pending: _Pending, meas: Measurement) -> np.ndarray:
-        """delta_tau (nq,) [N m] for the interval that ended at this measurement (MODEL.md section 7)."""
-        m = self.ct.model
-        delta = np.empty(m.nq)
-        training_signal(m, self.ct.f_d, TRAINING_ERRORS[self.training_error], self.dt_ctrl, pending.u, pending.pd,
-                        pending.z, meas.z, meas.zd, meas.lam_prev, delta)
-        return delta
+    def starting_from(self, weights: Weights) -> NNComputedTorque:
+        """The same controller, starting from other weights."""
+        return NNComputedTorque(self.settings, Weights(np.array(weights.W1, float), np.array(weights.W2, float)),
+                                self.meta)
 
-    def step(self, state: NNState, meas: Measurement) -> tuple[np.ndarray, NNState, dict[str, Any]]:
-        m = self.ct.model
-        tau_ct, _, info = self.ct.step(None, meas)
-        X = self.inputs.features(self.ct.trajectory, meas.t, self.ct.f_d)
-        weights = state.weights
-        n_updates = state.n_updates
-        if self.train and state.pending is not None:
-            delta = self.training_signal(state.pending, meas)
-            weights = Weights(weights.W1.copy(), weights.W2.copy())
-            backprop_step(weights.W1, weights.W2, state.pending.X, delta / self.tau_scale, self.eta)
-            n_updates += 1
-            info["delta_tau"] = delta
-        a = np.empty(weights.W1.shape[0])
-        S = np.empty(weights.W1.shape[0])
-        y = np.empty(weights.W2.shape[0])
-        forward(weights.W1, weights.W2, X, a, S, y)
-        tau_nn = self.tau_scale * y
-        info["tau_nn"] = tau_nn
-        pd = np.empty(m.n_task)
-        task_rates(m, meas.zd, pd)
-        pending = _Pending(X, info["u"], pd, meas.z.copy())
-        return tau_ct + tau_nn, NNState(weights, pending, n_updates), info
+    def frozen(self) -> NNComputedTorque:
+        """The same controller with learning off (the weights stay as they start)."""
+        return NNComputedTorque(self.settings._replace(train=False, force_sensor=False), self.initial, self.meta)
+
+
+def _input_scales(system: System, idx: np.ndarray) -> np.ndarray:
+    traj_cfg = system.scenario.trajectory
+    if traj_cfg.type == "shm":
+        A, w = abs(traj_cfg.amplitude), traj_cfg.omega
+        scales = np.array([A, A * w, A * w * w])
+    else:
+        t = np.arange(system.settings.n_steps + 1) * system.settings.h
+        p, pd, pdd = system.trajectory.evaluate(t)
+        offset = system.trajectory.offset[idx]
+        scales = np.array([np.max(np.abs(p[:, idx] - offset)), np.max(np.abs(pd[:, idx])), np.max(np.abs(pdd[:, idx]))])
+    return np.where(scales > 0.0, scales, 1.0)
+
+
+def net_inputs(system: System) -> NetInputs:
+    """The input construction of the scenario's neural compensator."""
+    cfg = system.scenario.controller.nn
+    names = system.task_names
+    unknown = [n for n in cfg.inputs if n not in names]
+    if unknown:
+        raise ScenarioError(f"controller.nn.inputs: unknown task coordinate(s) {unknown}; allowed: {', '.join(names)}")
+    idx = np.array([names.index(n) for n in cfg.inputs], dtype=np.int64)
+    scale = np.array(cfg.input_scale, dtype=float) if cfg.input_scale is not None else _input_scales(system, idx)
+    if cfg.force_scale is not None:
+        force_scale = float(cfg.force_scale)
+    else:
+        force_scale = float(np.max(np.abs(system.f_d))) if system.f_d.size and np.any(system.f_d) else 1.0
+    return NetInputs(idx, system.trajectory.offset[idx].copy(), np.ascontiguousarray(scale, dtype=float), force_scale,
+                     float(cfg.input_gain), bool(cfg.force_input and system.model.n_int > 0))
+
+
+def nn_meta(system: System, inputs: NetInputs) -> dict:
+    """A description of the net saved beside its weights, checked when they are loaded."""
+    cfg = system.scenario.controller.nn
+    return {
+        "n_in": inputs.size(system.model.n_int),
+        "n_hidden": cfg.hidden,
+        "n_out": system.model.nq,
+        "tau_scale": cfg.tau_scale,
+        "inputs": list(cfg.inputs),
+        "force_input": inputs.force_input,
+        "scenario": system.scenario.name,
+    }
+
+
+def _initial(system: System, inputs: NetInputs, weights: Weights | None) -> Weights:
+    cfg = system.scenario.controller.nn
+    n_in = inputs.size(system.model.n_int)
+    shapes = ((cfg.hidden, n_in + 1), (system.model.nq, cfg.hidden + 1))
+    if weights is None and cfg.weights:
+        try:
+            weights, _ = load_weights(cfg.weights)
+        except ValueError as exc:
+            raise ScenarioError(str(exc)) from None
+    if weights is None:
+        return initial_weights(n_in, cfg.hidden, system.model.nq, seed=cfg.seed, init_range=cfg.init_range)
+    if (weights.W1.shape, weights.W2.shape) != shapes:
+        raise ScenarioError(
+            f"controller.nn.weights: the weights have shapes {weights.W1.shape} and {weights.W2.shape}; this "
+            f"scenario's net needs {shapes[0]} and {shapes[1]} ({n_in} inputs, {cfg.hidden} hidden, "
+            f"{system.model.nq} outputs)"
+        )
+    return Weights(np.array(weights.W1, float), np.array(weights.W2, float))
+
+
+def build(system: System, *, weights: Weights | None = None) -> NNComputedTorque:
+    """The scenario's neural compensator; ``weights`` overrides its initial weights."""
+    cfg = system.scenario.controller.nn
+    inputs = net_inputs(system)
+    initial = _initial(system, inputs, weights)
+    error_mode = TRAINING_ERRORS[cfg.training_error]
+    settings = NNSettings(ct_settings(system), inputs, float(system.settings.dt_ctrl), float(cfg.eta),
+                          float(cfg.tau_scale), bool(cfg.train), error_mode,
+                          bool(cfg.train and cfg.training_error != "motion"))
+    return NNComputedTorque(settings, initial, nn_meta(system, inputs))

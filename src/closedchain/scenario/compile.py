@@ -11,44 +11,11 @@ import numpy as np
 from ..contact import constraints, grasp_points, internal_force_map
 from ..integrator import project_state
 from ..kinematics import arm_conditioning
+from ..loop import RunSettings
 from ..model import INT_F12, INT_LINKAGE, INT_NONE, ROLLING, WELD, Model, build_task_matrix, task_names, with_inertial_scale
 from ..trajectory import TaskTrajectory
 from .load import ScenarioError
 from .schema import Scenario
-
-
-@dataclass(frozen=True)
-class SimSettings:
-    """Run settings of the simulation loop.
-
-    Attributes:
-        duration: simulated time [s]; h: plant step [s]; dt_ctrl: control interval [s].
-        project: project onto the constraint manifold after every control interval.
-        on_event: "continue" or "stop".
-        residual_tol: constraint residual counted as drift [m]; singular_tol: arm conditioning limit [-];
-        slip_tol: tangential palm velocity counted as slip [m/s].
-    """
-
-    duration: float
-    h: float
-    dt_ctrl: float
-    project: bool = False
-    on_event: str = "continue"
-    residual_tol: float = 1e-6
-    singular_tol: float = 1e-3
-    slip_tol: float = 1e-3
-
-    @property
-    def steps_per_ctrl(self) -> int:
-        return int(round(self.dt_ctrl / self.h))
-
-    @property
-    def n_ctrl(self) -> int:
-        return int(round(self.duration / self.dt_ctrl))
-
-    @property
-    def n_steps(self) -> int:
-        return self.n_ctrl * self.steps_per_ctrl
 
 
 @dataclass(frozen=True)
@@ -70,7 +37,7 @@ class System:
     zd0: np.ndarray
     p0: np.ndarray
     trajectory: TaskTrajectory
-    settings: SimSettings
+    settings: RunSettings
     kp: np.ndarray
     kd: np.ndarray
     f_d: np.ndarray
@@ -373,14 +340,6 @@ def compile_scenario(sc: Scenario) -> System:
         pd0 = np.array(sim.initial_task_velocity, dtype=float)
     zd0 = np.linalg.solve(AP, np.concatenate([np.zeros(model.nc), pd0]))
     est = _estimated_model(sc, model)
-    settings = SimSettings(
-        duration=sim.duration,
-        h=sim.h,
-        dt_ctrl=sim.dt_ctrl,
-        project=sim.project,
-        on_event=sim.on_event,
-        residual_tol=sim.residual_tol,
-        singular_tol=sim.singular_tol,
-        slip_tol=sc.mujoco.slip_tol,
-    )
+    settings = RunSettings.make(sim.duration, sim.h, sim.dt_ctrl, project=sim.project, on_event=sim.on_event,
+                                residual_tol=sim.residual_tol, singular_tol=sim.singular_tol, slip_tol=sc.mujoco.slip_tol)
     return System(sc, model, est, z0, zd0, p0, traj, settings, kp, kd, f_d)

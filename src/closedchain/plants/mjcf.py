@@ -18,8 +18,8 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 
-from .model import ROLLING
-from .scenario.compile import System
+from ..model import ROLLING
+from ..scenario.compile import System
 
 DEPTH = 0.05
 """Half extent of the planar geoms along z [m] (drawing only; the sphere contact lies in the plane)."""

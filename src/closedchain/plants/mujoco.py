@@ -1,6 +1,6 @@
 """MuJoCo as a second, independent plant: the exported MJCF model stepped with RK4.
 
-The loop drives it through the same interface as :class:`closedchain.plant.RigidPlant`. The state maps one
+The loop drives it through the same interface as :class:`closedchain.plants.RigidPlant`. The state maps one
 to one (qpos = z, qvel = zd); torques go in through ``qfrc_applied``. The records use MuJoCo's own
 constraint forces: the force (and, for welds, moment) that each arm's contact or weld applies to the object
 is the object-coordinate part of efc_J^T efc_force for that arm's constraint rows. Normal and tangential
@@ -15,12 +15,12 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .contact import constraints, internal_force_map
-from .kinematics import arm_conditioning
+from ..contact import constraints, internal_force_map
+from ..kinematics import arm_conditioning
+from ..model import ROLLING
+from ..monitor import Records
+from ..scenario.compile import System
 from .mjcf import export_mjcf, link_body_name, palm_geom_name
-from .model import ROLLING
-from .plant import Records
-from .scenario.compile import System
 
 _CONTACT_TYPES = (int(mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS),
                   int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL),
@@ -48,7 +48,7 @@ class _QuietWarnings:
 
 
 class MujocoPlant:
-    """The scenario's model in MuJoCo (see :mod:`closedchain.mjcf`)."""
+    """The scenario's model in MuJoCo (see :mod:`closedchain.plants.mjcf`)."""
 
     def __init__(self, system: System):
         self.model = system.model
@@ -75,9 +75,8 @@ class MujocoPlant:
 
     # --- what the loop calls -------------------------------------------------------------------------
 
-    def advance(self, z: np.ndarray, zd: np.ndarray, tau: np.ndarray, h: float, n_steps: int,
-                rec: Records, j0: int) -> int:
-        """Step MuJoCo n_steps times under the held torque tau, recording the state at each step's start."""
+    def advance(self, z: np.ndarray, zd: np.ndarray, tau: np.ndarray, h: float, n_steps: int, rec: Records) -> int:
+        """Step MuJoCo n_steps times under the held torque tau, recording rows 0 ... n_steps-1 of rec."""
         if abs(self.mj.opt.timestep - h) > 1e-15:
             raise ValueError(f"MuJoCo model step {self.mj.opt.timestep} s differs from the loop's {h} s")
         d = self.data
@@ -89,11 +88,10 @@ class MujocoPlant:
         d.qfrc_applied[:nq] = tau
         with _QuietWarnings() as quiet:
             for k in range(n_steps):
-                j = j0 + k
+                j = k
                 mujoco.mj_forward(self.mj, d)
                 rec.z[j] = d.qpos
                 rec.zd[j] = d.qvel
-                rec.tau[j] = tau
                 lam, points = self._grasp_forces(d)
                 rec.lam[j] = lam
                 self._derived(d, lam, points, rec, j)
@@ -169,7 +167,7 @@ class MujocoPlant:
         A = np.empty((m.nc, m.nz))
         adzd = np.empty(m.nc)
         constraints(m, z, zd, g, A, adzd)
-        rec.res[j] = (np.max(np.abs(g)), np.max(np.abs(A @ zd)), np.nan)
+        rec.res[j] = (np.max(np.abs(g)), np.max(np.abs(A @ zd)))
         C = np.empty((m.n_int, m.nc))
         internal_force_map(m, z, A, C)
         rec.f_int[j] = C @ lam

@@ -1,0 +1,33 @@
+"""The registry of controllers: ``controller.type`` of a scenario -> the module that builds it.
+
+Adding a controller is one new module in this package (settings, state, compiled step, the two entry points,
+the controller class, ``build``) plus its line here and its name in the scenario schema's ``controller.type``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from ..nn import Weights
+from ..scenario.compile import System
+from .base import Controller
+from .computed_torque import build as build_computed_torque
+from .neural import build as build_neural
+from .zero_torque import build as build_zero_torque
+
+CONTROLLERS: dict[str, Callable[[System], Controller]] = {
+    "computed_torque": build_computed_torque,
+    "computed_torque_nn": build_neural,
+    "zero_torque": build_zero_torque,
+}
+"""Builders of the controllers a scenario can name, each from the compiled scenario."""
+
+
+def build_controller(system: System, *, weights: Weights | None = None) -> Controller:
+    """The controller ``system.scenario.controller.type`` names; ``weights`` overrides a net's initial weights."""
+    kind = system.scenario.controller.type
+    if weights is not None:
+        if kind != "computed_torque_nn":
+            raise ValueError(f"weights were given, but controller.type {kind!r} has no net")
+        return build_neural(system, weights=weights)
+    return CONTROLLERS[kind](system)

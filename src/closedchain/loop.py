@@ -1,0 +1,220 @@
+"""The closed loop, compiled: written once, used by single runs, replays, learning trials and batches.
+
+    for k in 0 ... K-1:                        t_k = k dt_ctrl = (k n_sub) h
+        lam_s = force sensor (plant forces at t_k with the previous torque), if the controller reads it
+        tau   = controller step(k, t_k, z, zd, lam_s)
+        (z, zd) = n_sub RK4 plant steps under the held tau, each recorded   (zero-order hold)
+        project onto the constraint manifold, if asked
+        watch the interval: events, running metrics, rows to keep, stop rule (closedchain.monitor)
+
+A controller plugs in as its compiled ``step`` kernel, registered for the class of its settings
+(:func:`register_step`). The loop is written once (:func:`_closed_loop`); each controller gets a compiled copy
+with its step (:data:`LOOPS`), entered through :func:`run_intervals`. A batch (:mod:`closedchain.batch`) calls
+the same compiled loop for many runs on all cores: it releases the GIL, so threads run it in parallel. What a
+run keeps is its recording stride (``Problem.stride``): 1 every plant step (run folders), n every n-th,
+0 running metrics only (batches and sweeps). The Python-level loop of :mod:`closedchain.sim` (MuJoCo, Python
+controllers) calls the same :func:`closedchain.monitor.observe_interval` and :func:`closedchain.monitor.end_run`.
+"""
+
+from __future__ import annotations
+
+import types
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+from ._jit import inner_kernel, kernel, loop_kernel
+from .dynamics import contact_forces
+from .integrator import project_state, rk4_hold, rk4_workspace
+from .model import ROLLING, Model
+from .monitor import END, Records, Summary, end_run, observe_interval
+from .trajectory import TaskTrajectory
+
+PROJECTION_ITERATIONS = 10
+"""Gauss-Newton iterations of the projection after each control interval [-]."""
+PROJECTION_TOL = 1e-14
+"""Constraint residual at which the projection stops [m]."""
+_PROJECTION = np.array([PROJECTION_ITERATIONS])  # read as a plain int64: a literal constant would compile apart
+
+
+class RunSettings(NamedTuple):
+    """Run settings of the loop (from the scenario's ``[simulation]``).
+
+    Attributes:
+        duration: simulated time [s]; h: plant step [s]; dt_ctrl: control interval [s].
+        steps_per_ctrl: plant steps per control interval; n_ctrl: control intervals.
+        project: project onto the constraint manifold after every control interval.
+        stop_on_event: end the run at the first event (``on_event = "stop"``).
+        residual_tol: constraint residual counted as drift [m]; singular_tol: arm conditioning limit [-];
+        slip_tol: tangential palm velocity counted as slip [m/s].
+    """
+
+    duration: float
+    h: float
+    dt_ctrl: float
+    steps_per_ctrl: int
+    n_ctrl: int
+    project: bool = False
+    stop_on_event: bool = False
+    residual_tol: float = 1e-6
+    singular_tol: float = 1e-3
+    slip_tol: float = 1e-3
+
+    @classmethod
+    def make(cls, duration: float, h: float, dt_ctrl: float, *, project: bool = False, on_event: str = "continue",
+             residual_tol: float = 1e-6, singular_tol: float = 1e-3, slip_tol: float = 1e-3) -> RunSettings:
+        if on_event not in ("continue", "stop"):
+            raise ValueError(f"on_event: allowed are 'continue' and 'stop' (got {on_event!r})")
+        return cls(float(duration), float(h), float(dt_ctrl), int(round(dt_ctrl / h)),
+                   int(round(duration / dt_ctrl)), bool(project), on_event == "stop", float(residual_tol),
+                   float(singular_tol), float(slip_tol))
+
+    @property
+    def n_steps(self) -> int:
+        """Plant steps of the whole run, J."""
+        return self.n_ctrl * self.steps_per_ctrl
+
+    @property
+    def on_event(self) -> str:
+        return "stop" if self.stop_on_event else "continue"
+
+
+class Problem(NamedTuple):
+    """What the loop runs, besides the controller.
+
+    Attributes:
+        model: the plant's model; settings: run settings; traj: desired task motion (for the task errors);
+        f_d: (n_int,) desired internal forces [N] (for the force errors); stride: recording stride.
+    """
+
+    model: Model
+    settings: RunSettings
+    traj: TaskTrajectory
+    f_d: np.ndarray
+    stride: int
+
+
+class RunState(NamedTuple):
+    """What a run changes as it goes: the plant state, the last torque, the summary and the kept records.
+
+    Attributes:
+        z, zd: (nz,) state; tau: (nq,) torque of the last interval [N m]; summary: running metrics and
+        events; records: the kept rows (see :class:`closedchain.monitor.Records`).
+    """
+
+    z: np.ndarray
+    zd: np.ndarray
+    tau: np.ndarray
+    summary: Summary
+    records: Records
+
+
+def kept_rows(n_steps: int, stride: int) -> tuple[int, int]:
+    """(force rows, state rows) that a stride keeps of a run of n_steps plant steps."""
+    if stride <= 0:
+        return 0, 0
+    return (n_steps + stride - 1) // stride, n_steps // stride + 1
+
+
+def new_run(problem: Problem, z0: np.ndarray, zd0: np.ndarray) -> RunState:
+    """A fresh run state at (z0, zd0) with records sized for the problem's stride."""
+    m = problem.model
+    force_rows, state_rows = kept_rows(problem.settings.n_steps, problem.stride)
+    return RunState(np.array(z0, dtype=float), np.array(zd0, dtype=float), np.zeros(m.nq), Summary.allocate(m),
+                    Records.allocate(m, force_rows, state_rows))
+
+
+def interval_records(model: Model, n_steps: int) -> Records:
+    """Records for one control interval; slip is 0 at rolling palms (ideal rolling) and NaN at welds."""
+    sc = Records.allocate(model, n_steps, n_steps)
+    for a in range(model.n_arms):
+        if model.grasp_type[a] == ROLLING:
+            sc.slip[:, a] = 0.0
+    return sc
+
+
+@inner_kernel
+def _interval_records(model, n_steps):
+    """Compiled twin of :func:`interval_records`."""
+    nan = np.nan
+    sc = Records(np.full((n_steps, model.nz), nan), np.full((n_steps, model.nz), nan),
+                 np.full((n_steps, model.nc), nan), np.full((n_steps, 2), nan), np.full((n_steps, model.n_int), nan),
+                 np.full((n_steps, model.n_arms, 3), nan), np.full((n_steps, model.n_arms), nan),
+                 np.full((n_steps, model.nq), nan), np.full((n_steps, model.n_arms), nan))
+    for a in range(model.n_arms):
+        if model.grasp_type[a] == ROLLING:
+            for i in range(n_steps):
+                sc.slip[i, a] = 0.0
+    return sc
+
+
+def _closed_loop(problem, ctrl_settings, ctrl_state, run, k0, k1):
+    """Control intervals k0 ... k1-1 of a run on the rigid plant (and its end, if it ends or k1 = K).
+
+    ``step`` is not a global of this module: every controller gets its own copy of this function whose globals
+    hold its step kernel (:func:`register_step`), so that numba compiles the step in as a plain call and caches
+    the copy on disk (a step passed as an argument would be a run-time value that numba does not cache).
+
+    Args:
+        problem: plant model, run settings, desired motion, f_d, recording stride.
+        ctrl_settings: the controller's settings (a NamedTuple with a ``force_sensor`` field).
+        ctrl_state: the controller's state, updated in place.
+        run: the run state, updated in place.
+        k0, k1: the range of control intervals.
+
+    Returns:
+        the number of plant steps the run covered once it has ended, else -1.
+    """
+    model = problem.model
+    st = problem.settings
+    n_sub = st.steps_per_ctrl
+    h = st.h
+    if run.summary.counts[END] >= 0:
+        return run.summary.counts[END]
+    z = run.z
+    zd = run.zd
+    ws = rk4_workspace(model)
+    sc = _interval_records(model, n_sub)
+    lam_sensor = np.zeros(model.nc)
+    tau = np.zeros(model.nq)
+    for k in range(k0, k1):
+        if ctrl_settings.force_sensor and k > 0:
+            contact_forces(model, z, zd, run.tau, ws, lam_sensor)
+        step(ctrl_settings, ctrl_state, k, (k * n_sub) * h, z, zd, lam_sensor, tau)  # noqa: F821 (see above)
+        done = rk4_hold(model, z, zd, tau, h, n_sub, ws, sc.z, sc.zd, sc.lam, sc.res, sc.f_int, sc.contact, sc.cond)
+        if st.project and done == n_sub:
+            project_state(model, z, zd, _PROJECTION[0], PROJECTION_TOL)
+        for i in range(model.nq):
+            run.tau[i] = tau[i]
+        end = observe_interval(problem, run.summary, run.records, k, done, tau, sc, z, zd)
+        if end >= 0:
+            return end
+    if k1 >= st.n_ctrl:
+        return end_run(problem, run.summary, run.records, st.n_ctrl * n_sub, z, zd)
+    return -1
+
+
+LOOPS: dict[type, Callable] = {}
+"""The compiled closed loop of each controller, keyed by the class of its settings (see :func:`register_step`)."""
+
+
+def register_step(settings_class: type, step: Callable) -> None:
+    """Make ``step`` the controller step for settings of ``settings_class`` (a NamedTuple class).
+
+    Builds that controller's copy of the closed loop: the same code, with ``step`` among its globals.
+    """
+    name = f"closed_loop_{settings_class.__name__}"
+    fn = types.FunctionType(_closed_loop.__code__, {**globals(), "step": step}, name)
+    fn.__qualname__ = name  # its own cache file
+    fn.__doc__ = _closed_loop.__doc__
+    LOOPS[settings_class] = loop_kernel(fn)
+
+
+def run_intervals(problem: Problem, ctrl_settings, ctrl_state, run: RunState, k0: int, k1: int) -> int:
+    """Run control intervals k0 ... k1-1 in the controller's compiled loop (see :func:`_closed_loop`)."""
+    try:
+        loop = LOOPS[type(ctrl_settings)]
+    except KeyError:
+        raise TypeError(f"no controller step is registered for settings of type {type(ctrl_settings).__name__}") from None
+    return int(loop(problem, ctrl_settings, ctrl_state, run, k0, k1))

@@ -1,0 +1,41 @@
+"""The cold start is visible: a line on stderr before numba first compiles a closedchain kernel."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from types import SimpleNamespace
+
+from closedchain import _jit
+
+
+def _event(module: str):
+    return SimpleNamespace(data={"dispatcher": SimpleNamespace(py_func=SimpleNamespace(__module__=module))})
+
+
+def test_the_announcement_is_made_once_and_only_for_our_kernels():
+    import io
+
+    ours = _jit._Announcer(io.StringIO())
+    ours.on_start(_event("numpy"))
+    assert ours.stream.getvalue() == ""
+    ours.on_start(_event("closedchain.loop"))
+    ours.on_start(_event("closedchain.monitor"))
+    text = ours.stream.getvalue()
+    assert text.count("compiling") == 1 and "once" in text and f"{_jit.COLD_COMPILE_S} s" in text
+
+
+def test_a_real_compilation_is_announced_on_stderr_before_it_runs(tmp_path):
+    # a fresh process with an empty cache compiles one small kernel; the line must come first
+    code = ("from closedchain import _jit; _jit.announce_compilation(); import sys; "
+            "print('before', file=sys.stderr, flush=True); "
+            "import numpy as np; from closedchain.trajectory import desired_at; "
+            "z = np.zeros(1); desired_at(z, np.zeros((1, 1, 3)), np.zeros((1, 3)), np.zeros(1, bool), 0.0, z, z.copy(), "
+            "z.copy()); print('after', file=sys.stderr)")
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path))
+    env.pop("NUMBA_CACHE_DIR", None)
+    env.pop("NUMBA_DISABLE_JIT", None)
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    lines = done.stderr.splitlines()
+    assert lines[0] == "before" and "compiling the simulation kernels" in lines[1] and lines[-1] == "after"
