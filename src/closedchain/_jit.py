@@ -84,14 +84,12 @@ def loop_kernel(fn):
 
 
 def inner_kernel(fn):
-    """Compile ``fn`` like :func:`kernel`, callable from compiled code only.
+    """A small stage that other kernels call once per row or step: inlined into its callers by numba.
 
-    numba builds a Python-callable wrapper for every compiled function, which unboxes every field of every
-    argument; for the large NamedTuples the kernels pass around (a Model has some 30 arrays) that wrapper takes
-    longer to compile than the function itself. Stages that only other kernels call skip it. With the JIT
-    disabled they are plain Python functions like the rest.
+    Compiled apart, every call would pass each field of each NamedTuple argument (a Model has some 30 arrays)
+    and every stage would get a Python wrapper of its own, which for these arguments costs more to compile than
+    the stage; inlined, neither happens. With the JIT disabled they are plain Python functions like the rest.
     """
     if JIT_DISABLED:
         return fn
-    return numba.njit(cache=True, fastmath=False, error_model="numpy", no_cpython_wrapper=True,
-                      no_cfunc_wrapper=True)(fn)
+    return numba.njit(cache=True, fastmath=False, error_model="numpy", inline="always")(fn)

@@ -47,8 +47,6 @@ N_SCALARS = 8
 # Summary.counts columns: state rows sampled, plant steps covered (-1 while running), ended by a nan (0 / 1)
 N_STATE_ROWS, END, ENDED_BY_NAN = range(3)
 
-# what observe_row found
-_QUIET, _NEW_EVENT, _NAN_ROW = 0, 1, 2
 # numba types a constant passed to a kernel as a literal and compiles one specialisation per value; values read
 # from these arrays are plain int64 / bool, so each kernel compiles once
 _K = np.arange(len(EVENT_KINDS), dtype=np.int64)
@@ -185,13 +183,34 @@ def grasp_held(is_completed: bool, events: list[Event] | list[dict]) -> bool:
 
 
 @inner_kernel
-def _event(summ, kind, arm, step, value):
+def _event(ev_step, ev_value, kind, arm, step, value):
     """Keep the first occurrence of (kind, arm); True if this is it."""
-    if summ.ev_step[kind, arm] >= 0:
+    if ev_step[kind, arm] >= 0:
         return False
-    summ.ev_step[kind, arm] = step
-    summ.ev_value[kind, arm] = value
+    ev_step[kind, arm] = step
+    ev_value[kind, arm] = value
     return True
+
+
+@inner_kernel
+def _squeeze(arm_base_angle, arm_q0, arm_nl, palm_sigma, radius, grasp_row0, nq, z, lam):
+    """(F12, F21) of two palms at state z and forces lam (see :func:`squeeze_row`) [N]."""
+    ex = 0.0
+    ey = 0.0
+    for a in range(2):
+        phi = arm_base_angle[a]
+        for j in range(arm_nl[a]):
+            phi += z[arm_q0[a] + j]
+        rs = radius * palm_sigma[a]
+        sign = 1.0 if a == 1 else -1.0  # e12 points from contact 1 to contact 2
+        ex += sign * (z[nq] + rs * np.sin(phi))
+        ey += sign * (z[nq + 1] - rs * np.cos(phi))
+    norm = np.sqrt(ex * ex + ey * ey)
+    ex /= norm
+    ey /= norm
+    r0 = grasp_row0[0]
+    r1 = grasp_row0[1]
+    return lam[r0] * ex + lam[r0 + 1] * ey, -(lam[r1] * ex + lam[r1 + 1] * ey)
 
 
 @kernel
@@ -201,171 +220,49 @@ def squeeze_row(model, z, lam, out):
     F12 is the paper's critical force; F21 is the same squeeze seen at contact 2. They differ by the part of the
     force that accelerates the object along e12.
     """
-    nq = model.nq
-    cx = np.empty(2)
-    cy = np.empty(2)
-    for a in range(2):
-        phi = model.arm_base_angle[a]
-        for j in range(model.arm_nl[a]):
-            phi += z[model.arm_q0[a] + j]
-        rs = model.obj_radius * model.palm_sigma[a]
-        cx[a] = z[nq] + rs * np.sin(phi)
-        cy[a] = z[nq + 1] - rs * np.cos(phi)
-    ex = cx[1] - cx[0]
-    ey = cy[1] - cy[0]
-    norm = np.sqrt(ex * ex + ey * ey)
-    ex /= norm
-    ey /= norm
-    r0 = model.grasp_row0[0]
-    r1 = model.grasp_row0[1]
-    out[0] = lam[r0] * ex + lam[r0 + 1] * ey
-    out[1] = -(lam[r1] * ex + lam[r1 + 1] * ey)
+    out[0], out[1] = _squeeze(model.arm_base_angle, model.arm_q0, model.arm_nl, model.palm_sigma, model.obj_radius,
+                              model.grasp_row0, model.nq, z, lam)
 
 
 @kernel
 def squeeze_rows(model, z, lam, out):
     """:func:`squeeze_row` for every row: z (n, nz), lam (n, nc), out (n, 2) [N]."""
     for i in range(lam.shape[0]):
-        squeeze_row(model, z[i], lam[i], out[i])
+        out[i, 0], out[i, 1] = _squeeze(model.arm_base_angle, model.arm_q0, model.arm_nl, model.palm_sigma,
+                                        model.obj_radius, model.grasp_row0, model.nq, z[i], lam[i])
 
 
 @inner_kernel
-def _state_sample(model, traj, summ, t, z, p_d, pd_d, pdd_d):
+def _state_sample(task_P, offset, sines, minjerk, is_minjerk, max_e, sq_e, counts, t, z, p_d, pd_d, pdd_d):
     """Add one state row (time t) to the task-error metrics."""
-    desired_at(traj.offset, traj.sines, traj.minjerk, traj.is_minjerk, t, p_d, pd_d, pdd_d)
-    for r in range(model.n_task):
+    desired_at(offset, sines, minjerk, is_minjerk, t, p_d, pd_d, pdd_d)
+    for r in range(task_P.shape[0]):
         p = 0.0
-        for c in range(model.nz):
-            p += model.task_P[r, c] * z[c]
+        for c in range(task_P.shape[1]):
+            p += task_P[r, c] * z[c]
         e = p_d[r] - p
-        if abs(e) > summ.max_e[r]:
-            summ.max_e[r] = abs(e)
-        summ.sq_e[r] += e * e
-    summ.counts[N_STATE_ROWS] += 1
+        if abs(e) > max_e[r]:
+            max_e[r] = abs(e)
+        sq_e[r] += e * e
+    counts[N_STATE_ROWS] += 1
 
 
 @inner_kernel
-def _residual_sample(summ, res_pos, res_vel):
-    if res_pos > summ.scalars[MAX_RES_POS]:
-        summ.scalars[MAX_RES_POS] = res_pos
-    if res_vel > summ.scalars[MAX_RES_VEL]:
-        summ.scalars[MAX_RES_VEL] = res_vel
-
-
-@inner_kernel
-def _row_is_finite(sc, i):
-    for c in range(sc.z.shape[1]):
-        if not (np.isfinite(sc.z[i, c]) and np.isfinite(sc.zd[i, c])):
-            return False
-    for c in range(sc.lam.shape[1]):
-        if not np.isfinite(sc.lam[i, c]):
-            return False
-    return True
-
-
-@inner_kernel
-def observe_row(problem, summ, j, sc, i, p_d, pd_d, pdd_d, squeeze):
-    """Events and running metrics of force row j, held in row i of the interval's records ``sc``.
-
-    Returns _NAN_ROW if the row is not finite (the run ends there), _NEW_EVENT if an event appeared first here.
-    """
-    model = problem.model
-    st = problem.settings
-    if not _row_is_finite(sc, i):
-        _event(summ, _K[NAN], _K[0], j, np.nan)
-        return _NAN_ROW
-    _state_sample(model, problem.traj, summ, j * st.h, sc.z[i], p_d, pd_d, pdd_d)
-    new = False
-    res_pos = sc.res[i, 0]
-    _residual_sample(summ, res_pos, sc.res[i, 1])
-    if res_pos > st.residual_tol:
-        new = _event(summ, _K[CONSTRAINT_DRIFT], _K[0], j, res_pos) or new
-    f_d = problem.f_d
-    for m in range(model.n_int):
-        err = abs(sc.f_int[i, m] - f_d[m])
-        if err > summ.scalars[MAX_FORCE_ERROR]:
-            summ.scalars[MAX_FORCE_ERROR] = err
-    if model.int_mode == INT_F12:
-        squeeze_row(model, sc.z[i], sc.lam[i], squeeze)
-        for c in range(2):
-            err = abs(squeeze[c] - f_d[0])
-            if err > summ.scalars[MAX_SQUEEZE_1 + c]:
-                summ.scalars[MAX_SQUEEZE_1 + c] = err
-    for a in range(model.n_arms):
-        cond = sc.cond[i, a]
-        if cond < st.singular_tol:
-            new = _event(summ, _K[SINGULAR_ARM], a + 1, j, cond) or new
-        if model.grasp_type[a] != ROLLING:
-            continue
-        N = sc.contact[i, a, 0]
-        T = sc.contact[i, a, 1]
-        d = sc.contact[i, a, 2]
-        slip = sc.slip[i, a]
-        margin = model.mu * N - abs(T)
-        if N < summ.scalars[MIN_NORMAL]:
-            summ.scalars[MIN_NORMAL] = N
-        if margin < summ.scalars[MIN_MARGIN]:
-            summ.scalars[MIN_MARGIN] = margin
-        ratio = abs(T) / N if N != 0.0 else np.inf
-        if ratio > summ.scalars[MAX_RATIO]:
-            summ.scalars[MAX_RATIO] = ratio
-        if d < summ.d_min[a]:
-            summ.d_min[a] = d
-        if d > summ.d_max[a]:
-            summ.d_max[a] = d
-        if np.isfinite(slip):
-            summ.slip_sum[a] += abs(slip)
-        if N > 0.0:
-            summ.loss_run[a] = 0
-        else:
-            summ.loss_run[a] += 1
-            if summ.loss_run[a] > summ.loss_best[a]:
-                summ.loss_best[a] = summ.loss_run[a]
-            new = _event(summ, _K[CONTACT_LOST], a + 1, j, N) or new
-        if abs(T) > model.mu * N:
-            new = _event(summ, _K[FRICTION_CONE], a + 1, j, abs(T) - model.mu * N) or new
-        palm = model.link_len[model.arm_q0[a] + model.arm_nl[a] - 1]
-        if d < 0.0 or d > palm:
-            new = _event(summ, _K[OFF_PALM], a + 1, j, d) or new
-        if abs(slip) > st.slip_tol:
-            new = _event(summ, _K[SLIP], a + 1, j, slip) or new
-    return _NEW_EVENT if new else _QUIET
-
-
-@inner_kernel
-def _copy_row(dst, r, src, i):
-    """dst[r, :] = src[i, :] for 2-D arrays (explicit: slice assignment costs much more to compile)."""
-    for c in range(src.shape[1]):
-        dst[r, c] = src[i, c]
-
-
-@inner_kernel
-def _store_force_row(records, stride, j, sc, i, tau):
-    """Copy force row i of the interval's records into row j / stride of the run's records (if kept)."""
-    if stride <= 0 or j % stride != 0:
-        return
-    r = j // stride
-    _copy_row(records.z, r, sc.z, i)
-    _copy_row(records.zd, r, sc.zd, i)
-    _copy_row(records.res, r, sc.res, i)
-    _copy_row(records.lam, r, sc.lam, i)
-    _copy_row(records.f_int, r, sc.f_int, i)
-    _copy_row(records.cond, r, sc.cond, i)
-    _copy_row(records.slip, r, sc.slip, i)
-    for a in range(sc.contact.shape[1]):
-        for c in range(3):
-            records.contact[r, a, c] = sc.contact[i, a, c]
-    for c in range(tau.shape[0]):
-        records.tau[r, c] = tau[c]
+def _residual_sample(scalars, res_pos, res_vel):
+    if res_pos > scalars[MAX_RES_POS]:
+        scalars[MAX_RES_POS] = res_pos
+    if res_vel > scalars[MAX_RES_VEL]:
+        scalars[MAX_RES_VEL] = res_vel
 
 
 @kernel
 def end_run(problem, summ, records, end, z, zd):
     """End the run after ``end`` plant steps with final state (z, zd): sample it, keep it, and mark the end."""
     model = problem.model
+    tr = problem.traj
     n = model.n_task
-    p_d = np.empty(n)
-    _state_sample(model, problem.traj, summ, end * problem.settings.h, z, p_d, np.empty(n), np.empty(n))
+    _state_sample(model.task_P, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, summ.max_e, summ.sq_e, summ.counts,
+                  end * problem.settings.h, z, np.empty(n), np.empty(n), np.empty(n))
     res_pos = np.nan
     res_vel = np.nan
     finite = True
@@ -386,7 +283,7 @@ def end_run(problem, summ, records, end, z, zd):
                 vel += A[r, c] * zd[c]
             res_pos = max(res_pos, abs(g[r]))
             res_vel = max(res_vel, abs(vel))
-        _residual_sample(summ, res_pos, res_vel)
+        _residual_sample(summ.scalars, res_pos, res_vel)
     stride = problem.stride
     if stride > 0 and end % stride == 0:
         r = end // stride
@@ -397,6 +294,30 @@ def end_run(problem, summ, records, end, z, zd):
         records.res[r, 1] = res_vel
     summ.counts[END] = end
     return end
+
+
+@inner_kernel
+def _copy_row(dst, r, src, i):
+    """dst[r, :] = src[i, :] for 2-D arrays (explicit: slice assignment costs much more to compile)."""
+    for c in range(src.shape[1]):
+        dst[r, c] = src[i, c]
+
+
+@inner_kernel
+def _store_force_row(records, r, sc, i, tau):
+    """Copy force row i of the interval's records into row r of the run's records."""
+    _copy_row(records.z, r, sc.z, i)
+    _copy_row(records.zd, r, sc.zd, i)
+    _copy_row(records.res, r, sc.res, i)
+    _copy_row(records.lam, r, sc.lam, i)
+    _copy_row(records.f_int, r, sc.f_int, i)
+    _copy_row(records.cond, r, sc.cond, i)
+    _copy_row(records.slip, r, sc.slip, i)
+    for a in range(sc.contact.shape[1]):
+        for c in range(3):
+            records.contact[r, a, c] = sc.contact[i, a, c]
+    for c in range(tau.shape[0]):
+        records.tau[r, c] = tau[c]
 
 
 @inner_kernel
@@ -420,32 +341,120 @@ def observe_interval(problem, summ, records, k, done, tau, sc, z_after, zd_after
 
     ``done`` < steps_per_ctrl means the next state after row ``done`` was not finite (row ``done`` holds the
     start of that step). (z_after, zd_after) is the state after the interval. Keeps the rows the recording
-    stride asks for, updates the summary, and applies the stop rule of the module docstring.
+    stride asks for, updates the summary (the definitions of the module docstring), and applies the stop rule;
+    a run that ends inside the interval leaves (z_after, zd_after) at its final state.
+
+    The rows are read through local arrays: a call that passes the model's or the summary's NamedTuple costs
+    a reference count per array field, which per row would cost more than the row's own arithmetic.
 
     Returns:
         the number of plant steps the run covered if it ends in this interval, else -1.
     """
-    n_sub = problem.settings.steps_per_ctrl
-    n = problem.model.n_task
+    model = problem.model
+    st = problem.settings
+    tr = problem.traj
+    f_d = problem.f_d
+    stride = problem.stride
+    n_sub = st.steps_per_ctrl
+    h = st.h
+    nz = model.nz
+    nc = model.nc
+    nq = model.nq
+    n_int = model.n_int
+    n_arms = model.n_arms
+    mu = model.mu
+    two_palms = model.int_mode == INT_F12
+    task_P, grasp_type, link_len, arm_q0, arm_nl = model.task_P, model.grasp_type, model.link_len, model.arm_q0, model.arm_nl
+    base_angle, palm_sigma, radius, grasp_row0 = model.arm_base_angle, model.palm_sigma, model.obj_radius, model.grasp_row0
+    offset, sines, minjerk, is_minjerk = tr.offset, tr.sines, tr.minjerk, tr.is_minjerk
+    max_e, sq_e, scalars, counts = summ.max_e, summ.sq_e, summ.scalars, summ.counts
+    d_min, d_max, slip_sum, loss_run, loss_best = summ.d_min, summ.d_max, summ.slip_sum, summ.loss_run, summ.loss_best
+    ev_step, ev_value = summ.ev_step, summ.ev_value
+    rz, rzd, rlam, rres, rfint, rcon, rcond, rslip = sc.z, sc.zd, sc.lam, sc.res, sc.f_int, sc.contact, sc.cond, sc.slip
+    n = model.n_task
     p_d = np.empty(n)
     pd_d = np.empty(n)
     pdd_d = np.empty(n)
-    squeeze = np.empty(2)
     j0 = k * n_sub
     for i in range(done):
         j = j0 + i
-        _store_force_row(records, problem.stride, j, sc, i, tau)
-        found = observe_row(problem, summ, j, sc, i, p_d, pd_d, pdd_d, squeeze)
-        if found == _NAN_ROW:
+        if stride > 0 and j % stride == 0:
+            _store_force_row(records, j // stride, sc, i, tau)
+        # a non-finite row ends the run there
+        finite = True
+        for c in range(nz):
+            if not (np.isfinite(rz[i, c]) and np.isfinite(rzd[i, c])):
+                finite = False
+        for c in range(nc):
+            if not np.isfinite(rlam[i, c]):
+                finite = False
+        if not finite:
+            _event(ev_step, ev_value, _K[NAN], _K[0], j, np.nan)
             _rewind(z_after, zd_after, sc, i)
             return _end_by_nan(problem, summ, records, j, z_after, zd_after)
-        if found == _NEW_EVENT and problem.settings.stop_on_event:
+        _state_sample(task_P, offset, sines, minjerk, is_minjerk, max_e, sq_e, counts, j * h, rz[i], p_d, pd_d, pdd_d)
+        new = False
+        res_pos = rres[i, 0]
+        _residual_sample(scalars, res_pos, rres[i, 1])
+        if res_pos > st.residual_tol:
+            new = _event(ev_step, ev_value, _K[CONSTRAINT_DRIFT], _K[0], j, res_pos) or new
+        for m in range(n_int):
+            err = abs(rfint[i, m] - f_d[m])
+            if err > scalars[MAX_FORCE_ERROR]:
+                scalars[MAX_FORCE_ERROR] = err
+        if two_palms:
+            f12, f21 = _squeeze(base_angle, arm_q0, arm_nl, palm_sigma, radius, grasp_row0, nq, rz[i], rlam[i])
+            err1 = abs(f12 - f_d[0])
+            err2 = abs(f21 - f_d[0])
+            if err1 > scalars[MAX_SQUEEZE_1]:
+                scalars[MAX_SQUEEZE_1] = err1
+            if err2 > scalars[MAX_SQUEEZE_2]:
+                scalars[MAX_SQUEEZE_2] = err2
+        for a in range(n_arms):
+            cond = rcond[i, a]
+            if cond < st.singular_tol:
+                new = _event(ev_step, ev_value, _K[SINGULAR_ARM], a + 1, j, cond) or new
+            if grasp_type[a] != ROLLING:
+                continue
+            N = rcon[i, a, 0]
+            T = rcon[i, a, 1]
+            d = rcon[i, a, 2]
+            slip = rslip[i, a]
+            margin = mu * N - abs(T)
+            if N < scalars[MIN_NORMAL]:
+                scalars[MIN_NORMAL] = N
+            if margin < scalars[MIN_MARGIN]:
+                scalars[MIN_MARGIN] = margin
+            ratio = abs(T) / N if N != 0.0 else np.inf
+            if ratio > scalars[MAX_RATIO]:
+                scalars[MAX_RATIO] = ratio
+            if d < d_min[a]:
+                d_min[a] = d
+            if d > d_max[a]:
+                d_max[a] = d
+            if np.isfinite(slip):
+                slip_sum[a] += abs(slip)
+            if N > 0.0:
+                loss_run[a] = 0
+            else:
+                loss_run[a] += 1
+                if loss_run[a] > loss_best[a]:
+                    loss_best[a] = loss_run[a]
+                new = _event(ev_step, ev_value, _K[CONTACT_LOST], a + 1, j, N) or new
+            if abs(T) > mu * N:
+                new = _event(ev_step, ev_value, _K[FRICTION_CONE], a + 1, j, abs(T) - mu * N) or new
+            palm = link_len[arm_q0[a] + arm_nl[a] - 1]
+            if d < 0.0 or d > palm:
+                new = _event(ev_step, ev_value, _K[OFF_PALM], a + 1, j, d) or new
+            if abs(slip) > st.slip_tol:
+                new = _event(ev_step, ev_value, _K[SLIP], a + 1, j, slip) or new
+        if new and st.stop_on_event:
             if i + 1 < n_sub:
                 _rewind(z_after, zd_after, sc, i + 1)
             return end_run(problem, summ, records, j + 1, z_after, zd_after)
     if done < n_sub:
         j_bad = j0 + done
-        _event(summ, _K[NAN], _K[0], j_bad, np.nan)
+        _event(ev_step, ev_value, _K[NAN], _K[0], j_bad, np.nan)
         _rewind(z_after, zd_after, sc, done)
         return _end_by_nan(problem, summ, records, j_bad, z_after, zd_after)
     return -1

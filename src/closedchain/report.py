@@ -102,7 +102,9 @@ def write_report(folder: Path, *, trials: int) -> Path:
         "## Where this reproduction stands",
         "",
     ]
-    lines += _assessment(runs, metrics, claim_pos, claim_force)
+    nn_keys = [k for k, _ in runs if k.startswith("nn-trial-")]
+    scenario = tomllib.loads((folder / nn_keys[-1] / "scenario.toml").read_text()) if nn_keys else None
+    lines += _assessment(runs, metrics, claim_pos, claim_force, scenario)
     lines += _mujoco_lines(folder, trials)
     lines += ["", "## Figures", ""]
     for name, caption in FIGURES:
@@ -172,7 +174,8 @@ def _pos(m: dict) -> float:
     return m["max_position_error"]
 
 
-def _assessment(runs: list[tuple[str, str]], metrics: dict, claim_pos: float, claim_force: float) -> list[str]:
+def _assessment(runs: list[tuple[str, str]], metrics: dict, claim_pos: float, claim_force: float,
+                scenario: dict | None) -> list[str]:
     keys = [k for k, _ in runs]
     out = []
     perfect, half = metrics.get("ct-perfect"), metrics.get("ct-half")
@@ -217,11 +220,15 @@ def _assessment(runs: list[tuple[str, str]], metrics: dict, claim_pos: float, cl
         )
         f1 = last.get("max_abs_squeeze_error", {}).get("1")
         f2 = last.get("max_abs_squeeze_error", {}).get("2")
-        if f1 is not None:
+        if f1 is not None and scenario is not None:
+            mass = scenario["object"]["mass"]
+            accel = abs(scenario["trajectory"]["amplitude"]) * scenario["trajectory"]["omega"] ** 2
+            f_d = scenario["controller"]["f_d"]
             out.append(
-                f"* **Contact forces.** Robot 1's critical force stays within {f1:.3f} N of 40 N in the last trial "
-                f"(paper: about {claim_force:.2f} N). Robot 2's squeeze F21 = -lam_2 . e12 differs from F12 by the "
-                f"force that accelerates the 0.3 kg object along e12 (up to 0.3 kg x 11.8 m/s^2 = 3.6 N), so its "
-                f"error ({f2:.3f} N) cannot be small for any controller: F12, as MODEL.md defines it, is what is controlled."
+                f"* **Contact forces.** Robot 1's critical force stays within {f1:.3f} N of {f_d:g} N in the last "
+                f"trial (paper: about {claim_force:.2f} N). Robot 2's squeeze F21 = -lam_2 . e12 differs from F12 by "
+                f"the force that accelerates the {mass:g} kg object along e12 (up to {mass:g} kg x {accel:.1f} m/s^2 = "
+                f"{mass * accel:.1f} N), so its error ({f2:.3f} N) cannot be small for any controller: F12, the "
+                "critical force of the model, is what is controlled."
             )
     return out
