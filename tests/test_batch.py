@@ -102,6 +102,7 @@ SWEEP = dict(n=6, seed=3, overrides=["simulation.duration=0.2"], chunk_size=4)
 VARY = ["object.mass=uniform(0.2, 0.5)", "controller.est_scale=[0.5, 1.0]"]
 
 
+@pytest.mark.slow
 def test_sweep_table_has_a_row_per_run_and_reproduces(tmp_path):
     varies = [parse_vary(v) for v in VARY]
     summary = run_sweep("paper", varies, tmp_path / "a", **SWEEP)
@@ -163,6 +164,7 @@ def test_ray_backend_gives_the_same_table(tmp_path):
     assert (tmp_path / "ray" / "runs.csv").read_text() == (tmp_path / "local" / "runs.csv").read_text()
 
 
+@pytest.mark.slow
 def test_sweep_cli_and_kept_trajectories(tmp_path):
     out = tmp_path / "cli"
     result = runner.invoke(app, ["sweep", "paper", "--vary", "object.mass=[0.25, 0.35]", "--set",

@@ -59,6 +59,7 @@ def test_run_writes_the_documented_files(tmp_path):
     assert saved["simulation"]["duration"] == 0.1
 
 
+@pytest.mark.slow
 def test_replay_of_a_run_folder_is_exact(tmp_path):
     out = tmp_path / "run"
     assert runner.invoke(app, ["run", "paper-half-model", "--set", "simulation.duration=0.2", "-o", str(out), "-q"]).exit_code == 0
@@ -70,6 +71,7 @@ def test_replay_of_a_run_folder_is_exact(tmp_path):
     np.testing.assert_array_equal(a, b)  # full float64 precision in the files makes the replay exact
 
 
+@pytest.mark.slow
 def test_table_runs_several(tmp_path):
     result = runner.invoke(app, ["table", "paper", "weld-two-arm", "--set", "simulation.duration=0.1",
                                  "--out", str(tmp_path), "-q"])
@@ -113,6 +115,7 @@ def test_stopped_run_exits_1(tmp_path):
     assert metrics["completed"] is False and metrics["contact_held"] is False
 
 
+@pytest.mark.slow
 def test_reproduce_paper_writes_every_file(tmp_path):
     out = tmp_path / "paper"
     result = runner.invoke(app, ["reproduce", "paper", "--trials", "2", "--duration", "0.5", "--out", str(out), "-q"])
@@ -134,6 +137,7 @@ def test_reproduce_paper_writes_every_file(tmp_path):
     assert [ln.split(",")[0] for ln in (out / "learning_curve.csv").read_text().splitlines()] == ["trial", "1", "2"]
 
 
+@pytest.mark.slow
 def test_train_then_reuse_weights(tmp_path):
     out = tmp_path / "train"
     result = runner.invoke(app, ["train", "paper-half-model", "--trials", "2", "--set", "simulation.duration=0.3",
@@ -157,6 +161,7 @@ def test_missing_weights_file_exits_2(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_reproduce_progress_reaches_the_end_only_when_everything_is_written(tmp_path):
     from closedchain.reproduce import reproduce_paper, stages
 

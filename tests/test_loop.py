@@ -52,7 +52,6 @@ def _agree(batch_run, single):
         assert batch_run.metrics["rms_error"][name] == pytest.approx(value, rel=1e-12, abs=0.0)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("extra", CASES, ids=["continue", "stop", "project", "stop+project"])
 def test_batch_equals_single_runs_for_every_builtin(extra):
     systems = [compile_scenario(load_scenario(name, [DURATION, *extra])) for name in builtin_names()]

@@ -125,6 +125,7 @@ def test_export_mjcf_cli(tmp_path):
     assert model.neq == 2 and model.nq == 9
 
 
+@pytest.mark.slow
 def test_run_and_compare_on_mujoco_cli(tmp_path):
     out = tmp_path / "mj"
     result = runner.invoke(app, ["run", "paper-nn", "--plant", "mujoco", "--set", "simulation.duration=0.2", "-o", str(out), "-q"])

@@ -92,7 +92,6 @@ def test_updates_per_trial(system_of):
     assert result.ctrl_state.n_updates == 199
 
 
-@pytest.mark.slow
 def test_nn_learns_the_half_model_error_and_keeps_the_grasp(system_of):
     system = system_of("paper-nn")
     learned = run_trials(system, build_controller(system), 5)

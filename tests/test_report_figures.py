@@ -206,6 +206,7 @@ def test_animation_is_a_gif_with_one_frame_per_interval(runs, tmp_path):
         save_animation(r, tmp_path / "b.gif", t_end=5.0)
 
 
+@pytest.mark.slow
 def test_save_reproduction_figures_writes_every_file(runs, trials, tmp_path):
     label = f"CT + NN, trial {N_TRIALS}"
     paths = save_reproduction_figures(runs, trials.learning_curve(), label, tmp_path / "repro")

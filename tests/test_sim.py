@@ -37,7 +37,6 @@ json.dump({{"z": r.rec.z.tolist(), "lam": r.rec.lam.tolist()}}, sys.stdout)
 """
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper", "weld-two-arm"])
 def test_uncompiled_run_matches_compiled(system_of, name):
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
