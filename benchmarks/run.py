@@ -145,10 +145,11 @@ def cold_start() -> dict:
 
 
 def cold_make_test() -> dict:
-    """The whole test suite with an empty numba cache (what `make test` runs after installing)."""
+    """The whole test suite with an empty numba cache, as `make test` runs it after installing (`-n auto`)."""
     with tempfile.TemporaryDirectory() as cache:
         t0 = time.perf_counter()
-        done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"], env=_fresh_env(cache),
+        done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "auto", "-p", "no:cacheprovider"],
+                              env=_fresh_env(cache),
                               cwd=HERE.parent, capture_output=True, text=True)
         wall = time.perf_counter() - t0
     return {"pytest_cold_s": wall, "passed": done.returncode == 0,

@@ -32,7 +32,7 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
 
 JIT_DISABLED = bool(numba.config.DISABLE_JIT)
 
-COLD_COMPILE_S = 20
+COLD_COMPILE_S = 45
 """About how long the first compilation of the kernels takes on a 2-core machine [s] (see benchmarks/)."""
 
 

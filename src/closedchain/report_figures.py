@@ -488,13 +488,17 @@ def save_animation(result: SimResult, path: str | Path, *, t_start: float = 0.0,
     writer = PillowWriter(fps=fps)
     artists: list[Artist] = []
     with writer.saving(fig, str(out), dpi=_ANIMATION_DPI):
-        for j in rows:
+        for k, j in enumerate(rows):
             for artist in artists:
                 artist.remove()
             artists = _draw_frame(ax, result, int(j), size)
             stamp = f"t = {result.t[j]:.2f} s"
             ax.set_title(f"{title}: {stamp}" if title else stamp, fontsize=11)
             writer.grab_frame()
+            if k == 0:
+                # the limits are fixed, so the first frame's layout holds for all; solving it again per frame
+                # took most of the animation's time
+                fig.set_layout_engine("none")
     return out
 
 
