@@ -22,7 +22,7 @@ $(TEST_STAMP): pyproject.toml $(LOCK) | $(BIN)/python
 	touch $@ $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/closedchain reproduce paper --out results/paper
+	$(BIN)/closedchain reproduce paper --out results/paper --overwrite
 
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -q -n auto

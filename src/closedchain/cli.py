@@ -24,6 +24,8 @@ from .control.registry import build_controller
 from .learning import run_trials
 from .nn import save_weights
 from .output import (
+    OutputError,
+    check_output_folder,
     load_run_scenario,
     read_trajectory,
     resolved_scenario_toml,
@@ -56,6 +58,11 @@ SetOption = Annotated[
     typer.Option("--set", help="override one value, e.g. --set controller.est_scale=0.5 (repeatable)"),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, only the summary line")]
+OverwriteOption = Annotated[
+    bool,
+    typer.Option("--overwrite", help="replace earlier closedchain results in the output folder (only files closedchain "
+                 "wrote there; anything else is kept)"),
+]
 
 
 def _fail(message: str, code: int = 2) -> None:
@@ -133,14 +140,25 @@ def _controller(system):
         _fail(str(exc))
 
 
-def _run_and_write(system, out: Path, quiet: bool, label: str):
+def _check_out(out: Path, overwrite: bool) -> None:
+    """Refuse an output folder before anything runs (see closedchain.output.check_output_folder)."""
+    try:
+        check_output_folder(out, overwrite=overwrite)
+    except OutputError as exc:
+        _fail(str(exc))
+
+
+def _run_and_write(system, out: Path, quiet: bool, label: str, overwrite: bool = False):
+    _check_out(out, overwrite)
     controller = _controller(system)
     bar = _LazyProgress(label, quiet)
     try:
         # the files and figures take a while too: the bar reaches 100 % when they are written
         result = run_system(system, controller=controller, progress=lambda f: bar(RUN_SHARE * f))
-        metrics = write_run(result, system, out, controller=controller)
+        metrics = write_run(result, system, out, controller=controller, overwrite=overwrite)
         bar(1.0)
+    except OutputError as exc:
+        _fail(str(exc))
     finally:
         bar.close()
     return result, metrics
@@ -204,15 +222,16 @@ def show(scenario: Annotated[str, typer.Argument(help="built-in name or .toml fi
 def run(
     scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
     set_: SetOption = None,
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="run folder (default results/<name>)")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="run folder (default results/runs/<name>)")] = None,
     nn_weights: NNWeightsOption = None,
     plant: PlantOption = None,
+    overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Simulate a scenario and write trajectory.csv, metrics.json, scenario.toml and figures."""
     system = _system(scenario, _nn_overrides(nn_weights) + _plant_overrides(plant) + (set_ or []))
-    out = out or Path("results") / system.scenario.name
-    result, metrics = _run_and_write(system, out, quiet, system.scenario.name)
+    out = out or Path("results") / "runs" / system.scenario.name
+    result, metrics = _run_and_write(system, out, quiet, system.scenario.name, overwrite)
     _report_events(metrics)
     console.print(_summary(system.scenario.name, metrics, out), highlight=False)
     if not result.completed:
@@ -223,6 +242,7 @@ def run(
 def replay(
     run_dir: Annotated[Path, typer.Argument(help="a run folder written by `closedchain run`")],
     out: Annotated[Path | None, typer.Option("--out", "-o", help="folder for the replay (default RUN_DIR/replay)")] = None,
+    overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Replay a run's torque history open loop and compare with the recorded trajectory."""
@@ -234,13 +254,14 @@ def replay(
         _fail(str(exc))
     if tau.shape[0] != system.settings.n_ctrl:
         _fail(f"{run_dir}: the run stopped early; only complete runs can be replayed")
+    out = out or Path(run_dir) / "replay"
+    _check_out(out, overwrite)
     bar = _LazyProgress("replay", quiet)
     try:
         result = replay_run(system, tau, progress=bar)
     finally:
         bar.close()
-    out = out or Path(run_dir) / "replay"
-    write_run(result, system, out)
+    write_run(result, system, out, overwrite=overwrite)
     _, table = read_trajectory(out / "trajectory.csv")
     q_cols = [i for i, n in enumerate(names) if n.startswith(("q_", "x", "y", "psi"))]
     diff = np.nanmax(np.abs(table[:, q_cols] - original[:, q_cols]))
@@ -251,15 +272,19 @@ def replay(
 def table(
     scenarios: Annotated[list[str], typer.Argument(help="built-in names or .toml files")],
     set_: SetOption = None,
-    out: Annotated[Path, typer.Option("--out", "-o", help="parent folder; each run goes to OUT/<name>")] = Path("results"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="parent folder; each run goes to OUT/<name>")] = Path(
+        "results/table"),
+    overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Run several scenarios and print a table of their key metrics."""
     systems = [_system(name, set_) for name in scenarios]
+    for system in systems:
+        _check_out(out / system.scenario.name, overwrite)
     rows = []
     for system in systems:
         name = system.scenario.name
-        rows.append((name, _run_and_write(system, out / name, quiet, name)[1]))
+        rows.append((name, _run_and_write(system, out / name, quiet, name, overwrite)[1]))
     console.print(_metrics_table("maximum errors and smallest friction margin over each run", "scenario", rows))
     console.print(f"run folders under {out}/", highlight=False)
 
@@ -271,21 +296,26 @@ def train(
     set_: SetOption = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="folder (default results/<name>-train)")] = None,
     nn_weights: NNWeightsOption = None,
+    overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Train the neural compensator over repeated trials of a scenario (weights kept between trials)."""
     system = _system(scenario, ["controller.type='computed_torque_nn'"] + _nn_overrides(nn_weights) + (set_ or []))
     controller = _controller(system)
     out = out or Path("results") / f"{system.scenario.name}-train"
+    _check_out(out, overwrite)
     bar = _LazyProgress("training", quiet)
     try:
         learned = run_trials(system, controller, trials, progress=lambda k, f: bar((k - 1 + f) / trials))
     finally:
         bar.close()
-    with staged_folder(out) as tmp:
-        write_trials(learned, system, tmp, prefix="trial-", figures="last")
-        save_weights(tmp / "nn_weights.npz", learned.end_weights[-1], controller.meta)
-        plot_learning_curve(learned.learning_curve()).savefig(tmp / "learning_curve.png", dpi=120)
+    try:
+        with staged_folder(out, overwrite=overwrite, what=f"training of {system.scenario.name}") as tmp:
+            write_trials(learned, system, tmp, prefix="trial-", figures="last")
+            save_weights(tmp / "nn_weights.npz", learned.end_weights[-1], controller.meta)
+            plot_learning_curve(learned.learning_curve()).savefig(tmp / "learning_curve.png", dpi=120)
+    except OutputError as exc:
+        _fail(str(exc))
     rows = [(str(k), m) for k, m in enumerate(learned.metrics, start=1)]
     console.print(_metrics_table(f"learning curve of {system.scenario.name} (maxima over each trial)", "trial", rows))
     console.print(f"trained weights -> {out / 'nn_weights.npz'}", highlight=False)
@@ -301,6 +331,7 @@ def reproduce(
     mujoco_check: Annotated[
         bool, typer.Option("--mujoco/--no-mujoco", help="also run the half-model CT and the NN trials on MuJoCo")
     ] = True,
+    overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Reproduce the paper: CT perfect and half model, then half model + NN over trials, with report.md."""
@@ -318,7 +349,7 @@ def reproduce(
     try:
         report = reproduce_paper(
             out, trials=trials, duration=duration, overrides=overrides, mujoco_check=mujoco_check,
-            progress=report_progress,
+            overwrite=overwrite, progress=report_progress,
         )
     except ScenarioError as exc:
         _fail(str(exc))
@@ -354,16 +385,18 @@ def compare_plants_command(
     scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
     set_: SetOption = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="folder (default results/<name>-plants)")] = None,
+    overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Our plant against MuJoCo: the same torques open loop, and closed loop on both."""
-    _system(scenario, set_)  # validate before running anything
+    system = _system(scenario, set_)  # validate before running anything
+    out = out or Path("results") / f"{system.scenario.name}-plants"
+    _check_out(out, overwrite)
     try:
         cmp, systems = compare_plants(scenario, set_ or [])
+        summary = write_comparison(cmp, systems, out, overwrite=overwrite)
     except ScenarioError as exc:
         _fail(str(exc))
-    out = out or Path("results") / f"{systems['rigid'].scenario.name}-plants"
-    summary = write_comparison(cmp, systems, out)
     for key, title in (("open_loop", "same torque history on both plants (open loop)"),
                        ("closed_loop", "each plant in closed loop with the same controller")):
         part = summary[key]

@@ -117,10 +117,12 @@ def plot_comparison(cmp: PlantComparison) -> Figure:
     return fig
 
 
-def write_comparison(cmp: PlantComparison, systems: dict[str, System], out_dir: Path) -> dict:
-    """Run folders for the three runs, ``comparison.json`` and ``comparison.png``."""
+def write_comparison(cmp: PlantComparison, systems: dict[str, System], out_dir: Path, *,
+                     overwrite: bool = False) -> dict:
+    """Run folders for the three runs, ``comparison.json`` and ``comparison.png`` (an earlier comparison in
+    ``out_dir`` is replaced only with ``overwrite``)."""
     summary = summarize(cmp)
-    with staged_folder(Path(out_dir), replace=True) as tmp:
+    with staged_folder(Path(out_dir), overwrite=overwrite, what="plant comparison") as tmp:
         write_run(cmp.rigid, systems["rigid"], tmp / "rigid", figures=False)
         write_run(cmp.mujoco_replay, systems["mujoco"], tmp / "mujoco-replay", figures=False)
         write_run(cmp.mujoco, systems["mujoco"], tmp / "mujoco", figures=False)

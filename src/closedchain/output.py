@@ -3,7 +3,9 @@
 A run folder holds ``trajectory.csv`` (one row per plant step, full float64 precision), ``metrics.json``,
 ``scenario.toml`` (the resolved scenario: a run can be reproduced from its folder alone) and PNG figures.
 Files are written to a temporary folder first and moved into place at the end, so a failure never leaves
-half-written results.
+half-written results. Every folder closedchain writes holds a manifest (``.closedchain.json``) listing what it
+wrote; a folder without one is never written into, and one with it is replaced only on request (``--overwrite``),
+and then only the entries it lists.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -23,7 +26,7 @@ import tomli_w
 
 from .model import INT_F12, ROLLING
 from .nn import save_weights
-from .scenario import Scenario, System, validate
+from .scenario import Scenario, ScenarioError, System, validate
 from .sim import SimResult
 
 
@@ -119,43 +122,131 @@ def torque_history(folder: Path, system: System) -> np.ndarray:
     return data[:-1:n_sub][:, cols]
 
 
-@contextmanager
-def staged_folder(out_dir: Path, *, replace: bool = False) -> Iterator[Path]:
-    """Yield a temporary folder beside ``out_dir``; on success its entries replace those of ``out_dir``.
+MANIFEST = ".closedchain.json"
+"""The file by which closedchain marks a folder it wrote, listing the entries it wrote there."""
 
-    Entries of ``out_dir`` with other names are kept, unless ``replace`` (then the old folder goes as a
-    whole). On an exception nothing of the new content appears and the old folder is untouched.
+
+class OutputError(ScenarioError):
+    """A folder or file that closedchain will not write into (it would lose something closedchain did not write)."""
+
+
+def read_manifest(folder: Path) -> dict | None:
+    """The manifest of a folder closedchain wrote, or None."""
+    path = Path(folder) / MANIFEST
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and data.get("writer") == "closedchain" else None
+
+
+def _listing(names: list[str], limit: int = 5) -> str:
+    shown = ", ".join(sorted(names)[:limit])
+    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
+
+
+def check_output_folder(out_dir: Path, *, overwrite: bool = False, option: str = "--out") -> None:
+    """Refuse a folder that writing into could lose something; raise :class:`OutputError` saying what to do.
+
+    A missing or empty folder is fine. A folder closedchain wrote (it holds a manifest) is replaced only with
+    ``overwrite``, and then only the entries its manifest lists; anything else in it is kept. Any other
+    non-empty folder, or a path that is not a folder, is refused.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{option} {out}: is a file, not a folder; choose a folder (nothing was written)")
+    for parent in out.parents:
+        if parent.exists() and not parent.is_dir():
+            raise OutputError(f"{option} {out}: {parent} is a file, so no folder can be made below it")
+    if not out.is_dir():
+        return
+    entries = [p.name for p in out.iterdir()]
+    if not entries:
+        return
+    manifest = read_manifest(out)
+    if manifest is None:
+        raise OutputError(
+            f"{option} {out}: the folder is not empty ({_listing(entries)}) and closedchain did not write it; "
+            f"choose another folder (nothing was changed)"
+        )
+    if not overwrite:
+        raise OutputError(
+            f"{option} {out}: holds earlier closedchain results ({manifest.get('what', 'results')}, written "
+            f"{manifest.get('written', '?')}); add --overwrite to replace them (files that closedchain did not "
+            f"write there are kept), or choose another folder"
+        )
+
+
+@contextmanager
+def staged_folder(out_dir: Path, *, overwrite: bool = False, what: str = "results") -> Iterator[Path]:
+    """Yield a temporary folder beside ``out_dir``; on success its entries are moved into ``out_dir``.
+
+    ``out_dir`` is checked first (:func:`check_output_folder`). With ``overwrite``, the entries of an earlier
+    closedchain folder that its manifest lists go; entries it does not list (a user's notes) stay. The new
+    content gets a manifest naming what it holds (``what``). On an exception nothing of the new content
+    appears and the old folder is untouched.
     """
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
+    check_output_folder(out_dir, overwrite=overwrite)
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
+    except OSError as exc:
+        raise OutputError(f"--out {out_dir}: cannot write there ({exc.strerror or exc})") from None
     umask = os.umask(0)
     os.umask(umask)
     tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; results are ordinary folders
     try:
         yield tmp
-        if replace and out_dir.exists():
-            shutil.rmtree(out_dir)
-        if not out_dir.exists():
-            tmp.rename(out_dir)
-            return
-        for path in sorted(tmp.iterdir()):
-            target = out_dir / path.name
-            if target.is_dir() and not target.is_symlink():
-                shutil.rmtree(target)
-            path.replace(target)
+        names = sorted(p.name for p in tmp.iterdir())
+        manifest = {"writer": "closedchain", "version": _version(), "what": what,
+                    "written": time.strftime("%Y-%m-%d %H:%M:%S"), "entries": names}
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+        _move_in(tmp, out_dir, overwrite=overwrite)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _move_in(tmp: Path, out_dir: Path, *, overwrite: bool) -> None:
+    if not out_dir.exists():
+        tmp.rename(out_dir)
+        return
+    check_output_folder(out_dir, overwrite=overwrite)  # again: the folder may have changed while we ran
+    old = read_manifest(out_dir)
+    ours = set(old.get("entries", [])) | {MANIFEST} if old else set()
+    new = [p.name for p in tmp.iterdir()]
+    clash = [n for n in new if (out_dir / n).exists() and n not in ours]
+    if clash:
+        raise OutputError(f"--out {out_dir}: would replace {_listing(clash)}, which closedchain did not write there; "
+                          "move it away or choose another folder (nothing was changed)")
+    for name in sorted(ours):
+        target = out_dir / name
+        if target.is_dir() and not target.is_symlink():
+            shutil.rmtree(target)
+        elif target.exists() or target.is_symlink():
+            target.unlink()
+    for name in new:
+        (tmp / name).replace(out_dir / name)
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("closedchain")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def write_run(result: SimResult, system: System, out_dir: Path, *, figures: bool = True,
-              extra: dict[str, Any] | None = None, controller: Any = None) -> dict[str, Any]:
+              extra: dict[str, Any] | None = None, controller: Any = None, overwrite: bool = False) -> dict[str, Any]:
     """Write a run folder; returns the metrics written.
 
     Everything goes into a temporary folder beside ``out_dir`` and is moved into place at the end. For a
     neural compensator (``controller`` with ``initial`` weights and a final state holding weights) the net is
     saved too: ``nn_weights_initial.npz`` (what the run started from: reloading it with the same settings
-    repeats the run exactly) and ``nn_weights.npz`` (what it ended with).
+    repeats the run exactly) and ``nn_weights.npz`` (what it ended with). An existing folder is replaced only
+    if closedchain wrote it and ``overwrite`` is given (see :func:`staged_folder`).
     """
     from .figures import save_figures
     from .metrics import compute_metrics
@@ -163,7 +254,7 @@ def write_run(result: SimResult, system: System, out_dir: Path, *, figures: bool
     metrics = compute_metrics(result)
     if extra:
         metrics.update(extra)
-    with staged_folder(out_dir) as tmp:
+    with staged_folder(out_dir, overwrite=overwrite, what=f"run of {system.scenario.name}") as tmp:
         names, table = trajectory_columns(result)
         np.savetxt(tmp / "trajectory.csv", table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

@@ -59,9 +59,10 @@ def reproduce_paper(
     duration: float | None = None,
     overrides: list[str] | None = None,
     mujoco_check: bool = True,
+    overwrite: bool = False,
     progress: Callable[[str, float], None] | None = None,
 ) -> Path:
-    """Run the reproduction and write its folder (replaced as a whole at the end); returns the report path.
+    """Run the reproduction and write its folder; returns the report path.
 
     Args:
         out_dir: the folder to write (default of the CLI: results/paper).
@@ -70,13 +71,15 @@ def reproduce_paper(
         overrides: extra ``key=value`` settings applied to all three scenarios.
         mujoco_check: also run the half-model CT and the NN trials with MuJoCo as the plant (real Coulomb
             friction, soft contacts), in ``mujoco/``.
+        overwrite: replace an earlier reproduction in ``out_dir`` (only what closedchain wrote there; see
+            :func:`closedchain.output.staged_folder`); without it an existing non-empty folder is refused.
         progress: called with (label, fraction done) while running; labels as :func:`stages` lists them.
     """
     if trials < 1:
         raise ScenarioError(f"--trials must be at least 1 (got {trials})")
     systems = _systems(duration, overrides or [])
     out_dir = Path(out_dir)
-    with staged_folder(out_dir, replace=True) as tmp:
+    with staged_folder(out_dir, overwrite=overwrite, what="reproduction of the paper") as tmp:
         runs, learned = _run_set(systems, ("ct-perfect", "ct-half"), trials, tmp, "", progress)
         if mujoco_check:
             mj = _systems(duration, [*(overrides or []), "simulation.plant='mujoco'"])

@@ -19,6 +19,7 @@ import itertools
 import json
 import math
 import re
+import shutil
 import time
 import tomllib
 from collections.abc import Callable, Iterator
@@ -176,6 +177,22 @@ class SweepError(ScenarioError):
     """A sweep that cannot be started or resumed as asked."""
 
 
+def _claim_sweep_folder(out_dir: Path) -> None:
+    """Make ``out_dir`` a sweep folder, or refuse it: a non-empty folder must be one closedchain wrote."""
+    from .output import MANIFEST, OutputError, check_output_folder, read_manifest
+
+    manifest = read_manifest(out_dir)
+    if not (out_dir / "sweep.json").is_file() and not (manifest and str(manifest.get("what", "")).startswith("sweep")):
+        check_output_folder(out_dir)  # a new or empty folder
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        if read_manifest(out_dir) is None:
+            manifest = {"writer": "closedchain", "what": "sweep (running)", "entries": ["sweep.json", "partial.csv"]}
+            (out_dir / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+    except OSError as exc:
+        raise OutputError(f"--out {out_dir}: cannot write there ({exc.strerror or exc})") from None
+
+
 def _read_partial(path: Path) -> dict[int, dict[str, Any]]:
     if not path.is_file():
         return {}
@@ -230,7 +247,7 @@ def run_sweep(
     definition = {"scenario": scenario, "base": base, "vary": [v.as_dict() for v in varies], "n": n, "seed": seed,
                   "runs": len(table)}
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    _claim_sweep_folder(out_dir)
     def_path = out_dir / "sweep.json"
     partial_path = out_dir / "partial.csv"
     if fresh:
@@ -312,7 +329,8 @@ def finish_sweep(out_dir: Path, scenario: str, base: dict, varies: list[Vary], t
                 metric_cols.append(col)
     columns = ["run", *keys, *metric_cols]
     records = [{"run": i, **table[i], **done[i]} for i in sorted(done)]
-    with staged_folder(out_dir) as tmp:
+    with staged_folder(out_dir, overwrite=True, what=f"sweep of {scenario}") as tmp:
+        shutil.copy2(out_dir / "sweep.json", tmp / "sweep.json")  # the definition stays with the table
         with open(tmp / "runs.csv", "w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
             writer.writeheader()
@@ -328,7 +346,6 @@ def finish_sweep(out_dir: Path, scenario: str, base: dict, varies: list[Vary], t
                 raise SweepError(f"--keep-trajectories: run {i} does not exist (0 ... {len(table) - 1})")
             system = compile_scenario(validate(apply_overrides(base, _overrides(table[i])), scenario))
             write_run(run_system(system), system, tmp / "runs" / str(i))
-    (out_dir / "partial.csv").unlink(missing_ok=True)
     return summary
 
 

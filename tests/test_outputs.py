@@ -1,0 +1,79 @@
+"""Nothing a user wrote is ever lost: output folders are refused, or replaced only where closedchain wrote them."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from closedchain.cli import app
+from closedchain.output import MANIFEST, read_manifest
+
+runner = CliRunner()
+REPRO = ["reproduce", "paper", "--trials", "1", "--duration", "0.1", "--no-mujoco", "-q"]
+RUN = ["run", "paper", "--set", "simulation.duration=0.05", "-q"]
+
+
+def test_a_folder_closedchain_did_not_write_is_refused_and_left_alone(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "NOTES.txt").write_text("my notes")
+    result = runner.invoke(app, [*REPRO, "--out", str(out)])
+    assert result.exit_code == 2
+    assert "NOTES.txt" in result.output and "did not write" in result.output
+    assert [p.name for p in out.iterdir()] == ["NOTES.txt"] and (out / "NOTES.txt").read_text() == "my notes"
+    # --overwrite does not change that: closedchain replaces only what it wrote
+    result = runner.invoke(app, [*REPRO, "--out", str(out), "--overwrite"])
+    assert result.exit_code == 2 and [p.name for p in out.iterdir()] == ["NOTES.txt"]
+    assert not list(tmp_path.glob(".mine-*"))  # no staging folder left behind
+
+
+def test_earlier_results_are_replaced_only_on_request_and_a_users_file_in_them_survives(tmp_path):
+    out = tmp_path / "paper"
+    assert runner.invoke(app, [*REPRO, "--out", str(out)]).exit_code == 0
+    manifest = read_manifest(out)
+    assert manifest and "report.md" in manifest["entries"] and "ct-half" in manifest["entries"]
+    (out / "NOTES.txt").write_text("what I saw")
+    before = (out / "report.md").stat().st_mtime_ns
+    again = runner.invoke(app, [*REPRO, "--out", str(out)])
+    assert again.exit_code == 2 and "--overwrite" in again.output
+    assert (out / "report.md").stat().st_mtime_ns == before
+    assert runner.invoke(app, [*REPRO, "--out", str(out), "--overwrite"]).exit_code == 0
+    assert (out / "NOTES.txt").read_text() == "what I saw"  # not closedchain's: kept
+    assert (out / "report.md").stat().st_mtime_ns != before and (out / MANIFEST).is_file()
+
+
+def test_a_file_that_closedchain_did_not_write_is_never_replaced(tmp_path):
+    out = tmp_path / "run"
+    assert runner.invoke(app, [*RUN, "--out", str(out)]).exit_code == 0
+    manifest = json.loads((out / MANIFEST).read_text())
+    manifest["entries"].remove("metrics.json")  # as if the user had put their own metrics.json there
+    (out / MANIFEST).write_text(json.dumps(manifest))
+    (out / "metrics.json").write_text("{}")
+    result = runner.invoke(app, [*RUN, "--out", str(out), "--overwrite"])
+    assert result.exit_code == 2 and "metrics.json" in result.output
+    assert (out / "metrics.json").read_text() == "{}"
+
+
+@pytest.mark.parametrize("make", ["file", "below_file"])
+def test_an_output_path_that_cannot_be_a_folder_is_refused(tmp_path, make):
+    blocker = tmp_path / "x"
+    blocker.write_text("not a folder")
+    out = blocker if make == "file" else blocker / "deeper"
+    result = runner.invoke(app, [*RUN, "--out", str(out)])
+    assert result.exit_code == 2 and "file" in result.output
+    assert blocker.read_text() == "not a folder"
+
+
+def test_default_folders_of_different_commands_do_not_collide(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert runner.invoke(app, RUN).exit_code == 0
+    assert runner.invoke(app, ["table", "paper", "--set", "simulation.duration=0.05", "-q"]).exit_code == 0
+    assert runner.invoke(app, REPRO).exit_code == 0
+    folders = {p.as_posix() for p in Path("results").glob("**/") if (p / MANIFEST).is_file()}
+    assert {"results/runs/paper", "results/table/paper", "results/paper"} <= folders
+    # each command's results are its own: the reproduction did not take over the single run's folder
+    assert read_manifest(Path("results/runs/paper"))["what"] == "run of paper"
+    assert read_manifest(Path("results/paper"))["what"] == "reproduction of the paper"
