@@ -474,14 +474,20 @@ def sweep(
         if bar is not None:
             bar.stop()
     rate = summary.get("grasp_kept_rate")
-    pos = summary.get("max_position_error_percentiles", {})
-    console.print(
-        f"{summary['runs']} runs ({summary['invalid_runs']} invalid): grasp kept in "
-        f"{'-' if rate is None else f'{rate * 100:.1f} %'}; max position error median "
-        f"{pos.get('p50', float('nan')) * 1e3:.3f} mm, 95th percentile {pos.get('p95', float('nan')) * 1e3:.3f} mm "
-        f"-> {out}",
-        highlight=False,
-    )
+    pos = summary.get("max_position_error_percentiles")
+    parts = [f"{summary['runs']} runs ({summary['invalid_runs']} invalid"]
+    if summary.get("diverged_runs"):
+        parts[0] += f", {summary['diverged_runs']} ended in NaN"
+    parts[0] += ")"
+    parts.append(f"grasp kept in {'-' if rate is None else f'{rate * 100:.1f} %'}")
+    if pos:
+        parts.append(f"max position error median {pos['p50'] * 1e3:.3f} mm, 95th percentile {pos['p95'] * 1e3:.3f} mm")
+    else:
+        parts.append("no run without NaN to give error percentiles")
+    console.print("; ".join(parts) + f" -> {out}", highlight=False)
+    if summary.get("figures_error"):
+        err_console.print(f"[yellow]warning:[/] the figures could not be drawn ({summary['figures_error']}); "
+                          "the table and summary are complete", highlight=False)
 
 
 def main() -> None:  # pragma: no cover

@@ -134,6 +134,7 @@ def flatten_metrics(metrics: dict) -> dict[str, Any]:
         row[f"contact_range_{arm}_min"] = lo
         row[f"contact_range_{arm}_max"] = hi
     events = metrics["events"]
+    row["ended_in_nan"] = any(ev["kind"] == "nan" for ev in events)
     row["n_events"] = len(events)
     row["first_event"] = events[0]["kind"] if events else ""
     row["first_event_t"] = events[0]["t"] if events else None
@@ -339,8 +340,11 @@ def finish_sweep(out_dir: Path, scenario: str, base: dict, varies: list[Vary], t
         arrays = {c: [rec.get(c) for rec in records] for c in columns}
         pq.write_table(pa.table(arrays), tmp / "runs.parquet")
         summary = summarize(records, keys)
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        save_sweep_figures(records, keys, tmp)
+        try:
+            save_sweep_figures(records, keys, tmp)
+        except Exception as exc:  # a figure must never cost the table: say so in the summary instead
+            summary["figures_error"] = f"{type(exc).__name__}: {exc}"
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n")
         for i in keep:
             if not 0 <= i < len(table):
                 raise SweepError(f"--keep-trajectories: run {i} does not exist (0 ... {len(table) - 1})")
@@ -355,8 +359,17 @@ def _csv(value: Any) -> Any:
     return "" if value is None else value
 
 
+def diverged(row: dict) -> bool:
+    """Whether a sweep row's run ended in a non-finite state (its error metrics then describe the blow-up)."""
+    return bool(row.get("ended_in_nan"))
+
+
 def summarize(records: list[dict], keys: list[str]) -> dict[str, Any]:
-    """Success rate of keeping the grasp and percentiles of the errors over the valid runs."""
+    """Success rate of keeping the grasp and percentiles of the errors over the valid runs.
+
+    Runs that ended in NaN are counted (``diverged_runs``) and left out of the percentiles, whose values they
+    would swamp; non-finite metric values are counted per metric and left out too.
+    """
     ok = [r for r in records if r["status"] == "ok"]
     out: dict[str, Any] = {"runs": len(records), "valid_runs": len(ok), "invalid_runs": len(records) - len(ok),
                            "varied": keys}
@@ -364,12 +377,16 @@ def summarize(records: list[dict], keys: list[str]) -> dict[str, Any]:
         return out
     out["grasp_kept_rate"] = sum(bool(r["contact_held"]) for r in ok) / len(ok)
     out["completed_rate"] = sum(bool(r["completed"]) for r in ok) / len(ok)
-    pos = np.array([r["max_position_error"] for r in ok])
-    out["max_position_error_percentiles"] = _percentiles(pos)
-    for key in ("max_abs_internal_force_error", "min_friction_margin", "max_constraint_residual"):
-        vals = np.array([r[key] for r in ok if r.get(key) is not None], dtype=float)
-        if vals.size:
-            out[f"{key}_percentiles"] = _percentiles(vals)
+    out["diverged_runs"] = sum(diverged(r) for r in ok)
+    steady = [r for r in ok if not diverged(r)]
+    out["non_finite_values"] = {}
+    for key in ("max_position_error", "max_abs_internal_force_error", "min_friction_margin", "max_constraint_residual"):
+        vals = np.array([r[key] for r in steady if r.get(key) is not None], dtype=float)
+        finite = vals[np.isfinite(vals)]
+        if vals.size - finite.size:
+            out["non_finite_values"][key] = int(vals.size - finite.size)
+        if finite.size:
+            out[f"{key}_percentiles"] = _percentiles(finite)
     return out
 
 

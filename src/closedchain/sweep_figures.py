@@ -19,12 +19,32 @@ def _values(records: list[dict], fn) -> np.ndarray:
     return np.array([np.nan if fn(r) is None else fn(r) for r in records], dtype=float)
 
 
-def plot_histograms(records: list[dict]) -> Figure:
-    """Histogram of each outcome over the valid runs; runs that lost the grasp in red."""
+def _shown(records: list[dict]) -> tuple[list[dict], int]:
+    """The valid runs that did not end in NaN (drawn), and how many did (left out, their numbers describe the
+    blow-up)."""
     ok = [r for r in records if r["status"] == "ok"]
+    steady = [r for r in ok if not r.get("ended_in_nan")]
+    return steady, len(ok) - len(steady)
+
+
+def _bins(values: np.ndarray) -> np.ndarray:
+    """Histogram bin edges for finite values; one bin, a millionth of their size wide, where their spread is
+    below the values' own resolution."""
+    count = min(30, max(5, values.size // 5))
+    try:
+        return np.histogram_bin_edges(values, bins=count)
+    except ValueError:  # e.g. identical values of 1e16: numpy's unit-wide default bin cannot be represented
+        centre = float(np.mean(values))
+        half = max(abs(centre) * 1e-6, 1e-12)
+        return np.array([centre - half, centre + half])
+
+
+def plot_histograms(records: list[dict]) -> Figure:
+    """Histogram of each outcome over the valid runs that did not end in NaN; runs that lost the grasp in red."""
+    ok, n_diverged = _shown(records)
     fig = Figure(figsize=(12, 3.6), layout="constrained")
     axes = fig.subplots(1, len(OUTCOMES))
-    held = np.array([bool(r["contact_held"]) for r in ok])
+    held = np.array([bool(r["contact_held"]) for r in ok], dtype=bool)
     for ax, (label, fn) in zip(axes, OUTCOMES, strict=True):
         vals = _values(ok, fn)
         finite = np.isfinite(vals)
@@ -32,22 +52,26 @@ def plot_histograms(records: list[dict]) -> Figure:
             ax.text(0.5, 0.5, "not defined for this scenario", ha="center", va="center", transform=ax.transAxes)
             ax.set_xlabel(label)
             continue
-        bins = np.histogram_bin_edges(vals[finite], bins=min(30, max(5, finite.sum() // 5)))
+        bins = _bins(vals[finite])
         ax.hist(vals[finite & held], bins=bins, color="tab:blue", alpha=0.8, label="grasp kept")
         ax.hist(vals[finite & ~held], bins=bins, color="tab:red", alpha=0.7, label="grasp lost")
         ax.set_xlabel(label)
         ax.set_ylabel("runs")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(f"{len(ok)} runs: grasp kept in {held.sum()} ({held.mean() * 100 if len(ok) else 0:.1f} %)")
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=8)
+    title = f"{len(ok)} runs: grasp kept in {held.sum()} ({held.mean() * 100 if len(ok) else 0:.1f} %)"
+    if n_diverged:
+        title += f"; {n_diverged} more ended in NaN (not shown)"
+    fig.suptitle(title)
     return fig
 
 
 def plot_against(records: list[dict], key: str) -> Figure:
-    """Each outcome against the varied key ``key``; grasp kept in blue, lost in red."""
-    ok = [r for r in records if r["status"] == "ok"]
-    x = np.array([float(r[key]) for r in ok])
-    held = np.array([bool(r["contact_held"]) for r in ok])
+    """Each outcome against the varied key ``key``; grasp kept in blue, lost in red; runs that ended in NaN left out."""
+    ok, n_diverged = _shown(records)
+    x = np.array([float(r[key]) for r in ok], dtype=float)
+    held = np.array([bool(r["contact_held"]) for r in ok], dtype=bool)
     fig = Figure(figsize=(12, 3.6), layout="constrained")
     axes = fig.subplots(1, len(OUTCOMES), sharex=True)
     for ax, (label, fn) in zip(axes, OUTCOMES, strict=True):
@@ -57,8 +81,9 @@ def plot_against(records: list[dict], key: str) -> Figure:
         ax.set_xlabel(key)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(f"outcome against {key}")
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize=8)
+    fig.suptitle(f"outcome against {key}" + (f" ({n_diverged} runs that ended in NaN not shown)" if n_diverged else ""))
     return fig
 
 

@@ -1,0 +1,38 @@
+"""Runs that diverge are data: a sweep still finishes with its table, summary and figures."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+
+from closedchain.sweep import parse_vary, run_sweep
+from closedchain.sweep_figures import save_sweep_figures
+
+
+def test_a_sweep_whose_runs_end_in_nan_still_writes_everything(tmp_path):
+    # amplitude 3 m is out of the arms' reach: the state blows up; amplitude 0.3 m is the paper's motion
+    summary = run_sweep("paper", [parse_vary("trajectory.amplitude=[3.0, 0.3]")], tmp_path / "s", n=1,
+                        overrides=["simulation.duration=0.5"])
+    out = tmp_path / "s"
+    for name in ("runs.csv", "runs.parquet", "summary.json", "histograms.png", "vs_trajectory.amplitude.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert not (out / "partial.csv").exists()
+    rows = list(csv.DictReader(open(out / "runs.csv")))
+    assert [r["ended_in_nan"] for r in rows] == ["True", "False"]
+    assert summary["diverged_runs"] == 1 and "figures_error" not in summary
+    # the percentiles describe the run that did not diverge, not the blow-up
+    steady = float(rows[1]["max_position_error"])
+    assert summary["max_position_error_percentiles"]["max"] == steady < 0.01
+    assert json.loads((out / "summary.json").read_text()) == summary
+
+
+def test_figures_draw_identical_huge_values_and_missing_metrics(tmp_path):
+    base = {"status": "ok", "contact_held": False, "ended_in_nan": False, "k": 1.0,
+            "max_abs_internal_force_error": None, "min_friction_margin": float("nan")}
+    records = [base | {"run": i, "max_position_error": 2.0e13} for i in range(3)]
+    paths = save_sweep_figures(records, ["k"], tmp_path)
+    assert [p.name for p in paths] == ["histograms.png", "vs_k.png"]
+    assert all(p.stat().st_size > 0 for p in paths)
+    assert np.isnan(records[0]["min_friction_margin"])
