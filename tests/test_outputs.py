@@ -77,3 +77,25 @@ def test_default_folders_of_different_commands_do_not_collide(tmp_path, monkeypa
     # each command's results are its own: the reproduction did not take over the single run's folder
     assert read_manifest(Path("results/runs/paper"))["what"] == "run of paper"
     assert read_manifest(Path("results/paper"))["what"] == "reproduction of the paper"
+
+
+def test_a_saved_scenario_reproduces_its_run_from_any_working_directory(tmp_path, monkeypatch):
+    project = tmp_path / "project"
+    project.mkdir()
+    monkeypatch.chdir(project)
+    short = ["--set", "simulation.duration=0.2", "-q"]
+    assert runner.invoke(app, ["train", "paper-half-model", "--trials", "2", "--out", "results/train", *short]).exit_code == 0
+    frozen = ["run", "paper-half-model", "--nn-weights", "results/train/nn_weights.npz", "--set",
+              "controller.nn.train=false", "--out", "results/frozen", *short]
+    assert runner.invoke(app, frozen).exit_code == 0
+    sibling = tmp_path / "sibling"
+    sibling.mkdir()
+    monkeypatch.chdir(sibling)
+    again = runner.invoke(app, ["run", "../project/results/frozen/scenario.toml", "--out", "again", "-q"])
+    assert again.exit_code == 0, again.output
+    assert (sibling / "again" / "trajectory.csv").read_text() == (project / "results/frozen/trajectory.csv").read_text()
+    # every trial's folder repeats that trial, not the first one
+    trial = runner.invoke(app, ["run", "../project/results/train/trial-2/scenario.toml", "--out", "trial2", "-q"])
+    assert trial.exit_code == 0, trial.output
+    assert (sibling / "trial2" / "trajectory.csv").read_text() == \
+        (project / "results/train/trial-2/trajectory.csv").read_text()

@@ -90,6 +90,13 @@ def trajectory_columns(result: SimResult) -> tuple[list[str], np.ndarray]:
     return names, np.column_stack(cols)
 
 
+def with_weights_file(scenario: Scenario, path: str) -> Scenario:
+    """The scenario with its net's initial weights read from ``path`` (relative to the scenario file)."""
+    ctrl = scenario.controller
+    nn = ctrl.nn.model_copy(update={"weights": path})
+    return scenario.model_copy(update={"controller": ctrl.model_copy(update={"nn": nn})})
+
+
 def resolved_scenario_toml(scenario: Scenario) -> str:
     """The scenario with every default filled in, as TOML."""
     return tomli_w.dumps(scenario.model_dump(mode="json", exclude_none=True))
@@ -258,11 +265,13 @@ def write_run(result: SimResult, system: System, out_dir: Path, *, figures: bool
         names, table = trajectory_columns(result)
         np.savetxt(tmp / "trajectory.csv", table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        (tmp / "scenario.toml").write_text(resolved_scenario_toml(system.scenario))
+        scenario = system.scenario
         final = getattr(result.ctrl_state, "weights", None)
         if controller is not None and final is not None and getattr(controller, "initial", None) is not None:
             save_weights(tmp / "nn_weights_initial.npz", controller.initial, controller.meta)
             save_weights(tmp / "nn_weights.npz", final, controller.meta)
+            scenario = with_weights_file(scenario, "nn_weights_initial.npz")  # the folder holds what it needs
+        (tmp / "scenario.toml").write_text(resolved_scenario_toml(scenario))
         if figures:
             size = system.scenario.object.size
             save_figures(result, tmp, object_size=tuple(size) if size else None)

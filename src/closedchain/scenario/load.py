@@ -46,6 +46,22 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+FILE_FIELDS = (("controller", "nn", "weights"),)
+"""Fields that name files; in a scenario file a relative path is relative to that file's folder."""
+
+
+def _resolve_file_paths(data: dict[str, Any], folder: Path) -> None:
+    """Make the relative file paths of a scenario file's own fields relative to where the file is."""
+    for keys in FILE_FIELDS:
+        node: Any = data
+        for k in keys[:-1]:
+            node = node.get(k) if isinstance(node, dict) else None
+        if isinstance(node, dict) and isinstance(node.get(keys[-1]), str):
+            value = Path(node[keys[-1]])
+            if not value.is_absolute():
+                node[keys[-1]] = str(folder / value)
+
+
 def raw_scenario(name_or_path: str | Path, _seen: tuple[str, ...] = ()) -> dict[str, Any]:
     """The scenario as a plain dict after resolving ``extends`` (no validation yet)."""
     key = str(name_or_path)
@@ -56,6 +72,7 @@ def raw_scenario(name_or_path: str | Path, _seen: tuple[str, ...] = ()) -> dict[
         if not path.is_file():
             raise ScenarioError(f"scenario file {key!r} does not exist")
         data = _parse_toml(path.read_text(), key)
+        _resolve_file_paths(data, path.parent)
     elif key in builtin_names():
         data = _parse_toml(_builtin_text(key), f"built-in scenario {key!r}")
     else:
