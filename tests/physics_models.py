@@ -1,6 +1,6 @@
 """Hand-built :class:`~closedchain.model.Model` instances for the physics tests (no scenario files).
 
-* :func:`paper_model`: the paper system exactly as MODEL.md section 2 fixes it (two 3-R palms on a disc).
+* :func:`paper_model`: the paper system exactly as docs/model.md §2 fixes it (two 3-R palms on a disc).
 * :func:`random_palm_pair_model`: the same structure (2 arms x 3 links, rolling palms, so the task-space
   formulation applies) with every symmetry and zero broken: perturbed geometry and masses, lateral centre
   of mass offsets, base angles, joint damping, tilted gravity.
@@ -28,7 +28,7 @@ from closedchain.model import (
 from closedchain.taskspace import closed_form_z, task_velocity_map
 
 PAPER_ALPHA = np.deg2rad(2.25)
-"""Palm tilt alpha [rad] (MODEL.md section 2)."""
+"""Palm tilt alpha [rad] (docs/model.md §2)."""
 PAPER_PHI0 = np.array([np.pi / 2 + PAPER_ALPHA, np.pi / 2 - PAPER_ALPHA])
 """(2,) initial palm angles [rad]."""
 PAPER_P0 = np.array([0.0, 1.7033, 0.0, PAPER_PHI0[0], PAPER_PHI0[1]])
@@ -36,10 +36,10 @@ PAPER_P0 = np.array([0.0, 1.7033, 0.0, PAPER_PHI0[0], PAPER_PHI0[1]])
 PAPER_ELBOW = (-1.0, 1.0)
 """Signs of q_12 and q_22 (elbows outward)."""
 PAPER_Q0 = np.array([2.13770304, -1.48914534, 0.96150853, 1.00388961, 1.48914534, -0.96150853])
-"""(6,) initial joint angles as printed in MODEL.md section 2 (8 decimals) [rad]."""
+"""(6,) initial joint angles as printed in docs/model.md §2 (8 decimals) [rad]."""
 PAPER_PD0 = np.array([-0.6 * np.pi, -0.6 * np.pi, 0.0, 0.0, 0.0])
 """(5,) initial task velocity on the trajectory [m/s, rad/s]: p_d'(0) = sgn A omega (1, 1, 0, 0, 0), sgn = -1,
-A = 0.3 m, omega = 2 pi rad/s (MODEL.md section 6)."""
+A = 0.3 m, omega = 2 pi rad/s (docs/model.md §6)."""
 
 
 def _model(
@@ -115,7 +115,7 @@ def _model(
 
 
 def paper_model(est_scale: float = 1.0) -> Model:
-    """The paper system of MODEL.md section 2; ``est_scale`` multiplies every inertial parameter (0.5: estimate).
+    """The paper system of docs/model.md §2; ``est_scale`` multiplies every inertial parameter (0.5: estimate).
 
     Uniform rods l = (1, 1, 0.5) m, m = (2, 1.5, 0.5) kg; bases at (-0.4, 0) and (0.4, 0); disc R = 0.15 m,
     m_o = 0.3 kg, I_o = m_o R^2 / 2; palm sides sigma = (-1, +1); contacts at mid-palm (d0 = 0.25 m) at the

@@ -46,7 +46,7 @@ def test_perfect_model_torques_realise_the_command(system_of, name):
 
 
 def test_hold_sets_the_error_floor(system_of):
-    # MODEL.md section 5: with a perfect model the 10 ms hold, not the model, limits accuracy
+    # docs/model.md §5: with a perfect model the 10 ms hold, not the model, limits accuracy
     slow = compute_metrics(run_system(system_of("paper")))
     fast = compute_metrics(run_system(system_of("paper", "simulation.dt_ctrl=0.001")))
     for key in ("x", "y"):
@@ -62,7 +62,7 @@ def test_half_model_is_worse_and_keeps_its_internal_force_close(system_of):
     # the squeeze is set kinematically (null space of the grasp map), so F12 stays near 40 N either way
     assert perfect["max_abs_internal_force_error"] < 0.2
     assert half["max_abs_internal_force_error"] < 1.0
-    # MODEL.md section 2: the contact stays near mid-palm, d in [0.23, 0.29] m in every closed-loop run
+    # docs/model.md §2: the contact stays near mid-palm, d in [0.23, 0.29] m in every closed-loop run
     for run in (perfect, half):
         for lo, hi in run["contact_range"].values():
             assert 0.23 <= lo and hi <= 0.29

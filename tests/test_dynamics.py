@@ -29,10 +29,10 @@ def test_passive_run_conserves_energy_and_closure(system_of, name, overrides):
     assert result.t[-1] == pytest.approx(5.0)
     energy = _energy(system, result)
     if name == "paper-passive":
-        assert energy[0] == pytest.approx(0.0248, abs=5e-5)  # MODEL.md section 8: E0 = 0.0248 J
+        assert energy[0] == pytest.approx(0.0248, abs=5e-5)  # docs/model.md §8: E0 = 0.0248 J
     # RK4 at 1 ms on a smooth, conservative system: the drift is round-off level (seen: ~1e-14 and ~1e-12)
     assert np.max(np.abs(energy - energy[0])) / energy[0] < 1e-8
-    assert np.nanmax(result.rec.res[:, 0]) < 1e-9  # MODEL.md: |g| < 1e-9 m is a loose bound
+    assert np.nanmax(result.rec.res[:, 0]) < 1e-9  # docs/model.md: |g| < 1e-9 m is a loose bound
     assert np.nanmax(result.rec.res[:, 1]) < 1e-8  # |A zd| < 1e-8 m/s
 
 

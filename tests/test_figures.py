@@ -101,7 +101,7 @@ def test_drawn_arm_matches_kinematics_and_contact(paper_result):
             n_i = model.palm_sigma[a] * np.array([-np.sin(phi), np.cos(phi)])
             C = z[nq : nq + 2] - model.obj_radius * n_i
             W = P[-2]
-            # |g| stays below ~1e-9 m in these runs (MODEL.md section 8 bound); 1e-8 leaves room
+            # |g| stays below ~1e-9 m in these runs (docs/model.md §8 bound); 1e-8 leaves room
             r = C - W
             assert abs(u[0] * r[1] - u[1] * r[0]) < 1e-8
             assert abs(r @ u - paper_result.rec.contact[j, a, 2]) < 1e-8

@@ -157,7 +157,7 @@ def test_mass_matrix_symmetric_positive_definite(model, z, zd):
 
 @pytest.mark.parametrize(("model", "z", "zd"), ALL_CASES)
 def test_mass_matrix_and_bias_equal_newton_euler(model, z, zd):
-    """Arm blocks of M and h (body Jacobians, MODEL.md 4.1) against recursive Newton-Euler, per arm.
+    """Arm blocks of M and h (body Jacobians, docs/model.md 4.1) against recursive Newton-Euler, per arm.
 
     Both are exact double-precision computations of sums of a few dozen O(10) terms: they agree to
     ~1e-14 relative; 1e-12 leaves room.

@@ -62,7 +62,7 @@ def test_initial_weights_follow_model_md():
 @pytest.mark.parametrize("name", ["paper-half-model", "rolling-three-arm", "weld-two-arm"])
 def test_training_signal_realises_the_error_in_the_model(system_of, name):
     # G^ maps [v; e_F] to torques that, in the controller's model at rest and without gravity, produce
-    # task acceleration v and internal force e_F (MODEL.md section 7: D delta_tau = U^ v)
+    # task acceleration v and internal force e_F (docs/model.md §7: D delta_tau = U^ v)
     system = system_of(name)
     est = system.est_model._replace(gravity=np.zeros(2), baumgarte=0.0, joint_damping=np.zeros(system.model.nq))
     rng = np.random.default_rng(4)
@@ -87,7 +87,7 @@ def test_zero_output_weights_without_learning_is_plain_computed_torque(system_of
 
 
 def test_updates_per_trial(system_of):
-    # MODEL.md section 7: updates at samples 1 ... K-1, so 199 in a 2 s trial
+    # docs/model.md §7: updates at samples 1 ... K-1, so 199 in a 2 s trial
     result = run_system(system_of("paper-nn"))
     assert result.ctrl_state.n_updates == 199
 

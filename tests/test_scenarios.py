@@ -35,7 +35,7 @@ def test_builtin_runs_short_horizon(system_of, name):
 
 
 def test_paper_start_pose_matches_model_md(system_of):
-    # MODEL.md section 2 lists the closed-form start pose to 8 decimals
+    # docs/model.md §2 lists the closed-form start pose to 8 decimals
     z0 = system_of("paper").z0
     np.testing.assert_allclose(z0[:3], [2.13770304, -1.48914534, 0.96150853], atol=5e-9)
     np.testing.assert_allclose(z0[3:6], [1.00388961, 1.48914534, -0.96150853], atol=5e-9)
@@ -45,7 +45,7 @@ def test_paper_start_pose_matches_model_md(system_of):
 def test_paper_start_velocity_is_on_trajectory(system_of):
     system = system_of("paper")
     pd0 = system.model.task_P @ system.zd0
-    # MODEL.md section 6: p_dot(0) = (-A w, -A w, 0, 0, 0) with A w = 0.3 * 2 pi
+    # docs/model.md §6: p_dot(0) = (-A w, -A w, 0, 0, 0) with A w = 0.3 * 2 pi
     np.testing.assert_allclose(pd0, [-0.6 * np.pi, -0.6 * np.pi, 0, 0, 0], atol=1e-12)
 
 

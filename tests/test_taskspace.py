@@ -1,6 +1,6 @@
-"""Formulation 2 (the paper's task-space equations, MODEL.md 4.2) against formulation 1 (KKT, MODEL.md 4.1).
+"""Formulation 2 (the paper's task-space equations, docs/model.md 4.2) against formulation 1 (KKT, docs/model.md 4.1).
 
-* The closed-form parametrisation z = Z(p) lies on the constraint manifold, reproduces MODEL.md's start
+* The closed-form parametrisation z = Z(p) lies on the constraint manifold, reproduces the model's start
   pose, and its velocity map T satisfies A T = 0 to machine precision and T = dZ/dp.
 * Recursive Newton-Euler obeys the power balance d/dt (kinetic + potential energy) = qd . (tau - b qd).
 * The task-space matrices are the projections of the full-coordinate ones: U = T^T M T, D = T^T S,
@@ -9,7 +9,7 @@
   equations give the same task accelerations and contact forces, and the task-space forces satisfy the
   point-contact moment identity and the object's own Newton-Euler equations.
 
-Models: the paper's (MODEL.md section 2) and random two-palm models with every symmetry broken
+Models: the paper's (docs/model.md §2) and random two-palm models with every symmetry broken
 (tests/physics_models.py). Random p lie within 0.05 m / 0.05 rad of the paper start pose.
 """
 
@@ -40,7 +40,7 @@ from closedchain.taskspace import (
 
 AGREE_RTOL = 1e-9
 """Formulation 1 vs 2: both are direct solves of well-conditioned systems (condition numbers ~1e3), so
-they agree to ~1e-13; 1e-9 relative is the project's stated bound (MODEL.md 4.2)."""
+they agree to ~1e-13; 1e-9 relative is the project's stated bound (docs/model.md 4.2)."""
 
 
 def _models():
@@ -63,7 +63,7 @@ def _random_task_state(rng):
 
 def test_paper_start_pose_matches_model_md():
     z, zd = paper_initial_state()
-    # MODEL.md prints q0 to 8 decimals: rounding error at most 5e-9 rad
+    # docs/model.md prints q0 to 8 decimals: rounding error at most 5e-9 rad
     assert np.max(np.abs(z[0:6] - PAPER_Q0)) <= 5e-9
     assert np.array_equal(z[6:9], [0.0, 1.7033, 0.0])
     model = paper_model()
@@ -140,7 +140,7 @@ def test_rnea_power_balance(seed):
 
 @pytest.mark.parametrize("model", MODELS)
 def test_task_space_matrices_are_projections(model):
-    """U = T^T M T, D = T^T S and b = T^T (M Tdot pd + h) (MODEL.md section 5) with formulation 1's M, h."""
+    """U = T^T M T, D = T^T S and b = T^T (M Tdot pd + h) (docs/model.md §5) with formulation 1's M, h."""
     rng = np.random.default_rng(33)
     S = np.vstack([np.eye(6), np.zeros((3, 6))])
     for _ in range(3):

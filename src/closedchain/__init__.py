@@ -6,6 +6,9 @@ constrained dynamics (KKT, RK4), controls object motion and internal force by co
 compensates model error with an online-trained neural network.
 """
 
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _package_version
+
 from .control import (
     CompiledController,
     ComputedTorque,
@@ -24,6 +27,11 @@ from .monitor import Event
 from .plants import RigidPlant
 from .scenario import ScenarioError, System, builtin_names, compile_scenario, load_scenario
 from .sim import RECORD_ALL, RECORD_NONE, SimResult, replay, run_system, simulate
+
+try:
+    __version__ = _package_version("closedchain")
+except PackageNotFoundError:  # run from a source tree that was not installed
+    __version__ = "0.0.0+unknown"
 
 __all__ = [
     "RECORD_ALL",
@@ -52,4 +60,5 @@ __all__ = [
     "run_system",
     "run_trials",
     "simulate",
+    "__version__",
 ]

@@ -1,6 +1,6 @@
 """Grasp constraints, contact forces and internal forces (compiled kernels).
 
-Rolling palm (MODEL.md section 3), arm i with palm angle phi, wrist W (start of the last link), palm side
+Rolling palm (docs/model.md §3), arm i with palm angle phi, wrist W (start of the last link), palm side
 sigma and disc radius R: the contact point C = W + d u(phi) = O - R sigma v(phi) with the arc length
 d = c + R sigma (phi - psi) (no-slip rolling is integrable), so
 

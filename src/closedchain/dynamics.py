@@ -1,4 +1,4 @@
-"""Constrained forward dynamics in full coordinates (MODEL.md section 4.1), compiled.
+"""Constrained forward dynamics in full coordinates (docs/model.md §4.1), compiled.
 
     M(z) zdd + h(z, zd) = S tau + A^T lam,
     A zdd = -Adot zd - 2 w_b A zd - w_b^2 g(z)          (Baumgarte, w_b = model.baumgarte),

@@ -5,7 +5,7 @@ Each ``plot_*`` function takes a :class:`closedchain.sim.SimResult` and returns 
 :func:`save_figures` writes the three of them as PNG files.
 
 Units on the plots: task errors e = p_d - p in mm (x, y) and mrad (every angle); forces in N, moments in
-N m, positions in m. Internal forces are the model's own (MODEL.md section 1): for two rolling palms the
+N m, positions in m. Internal forces are the model's own (docs/model.md §1): for two rolling palms the
 paper's squeeze F12 = lam_1 . e12; in general the virtual-linkage members ``int_probe`` (a squeeze F_ij
 between grasps i and j [N], or a moment M_k at weld grasp k [N m]). Friction is checked, not enforced,
 so the friction margin mu N_i - |T_i| [N] may go negative; such stretches are shaded red.
@@ -247,7 +247,7 @@ def plot_contact_forces(result: SimResult, *, title: str | None = None) -> Figur
 def arm_points(model: Model, z: np.ndarray, a: int) -> tuple[np.ndarray, np.ndarray]:
     """Absolute link angles (n_links,) [rad] and joint positions (n_links + 1, 2) [m] of arm a at z.
 
-    Row 0 is the base, row n_links the tip of the last link (MODEL.md section 1: absolute angle =
+    Row 0 is the base, row n_links the tip of the last link (docs/model.md §1: absolute angle =
     base angle + cumulative sum of the relative joint angles).
     """
     q0, nl = int(model.arm_q0[a]), int(model.arm_nl[a])
@@ -306,7 +306,7 @@ def draw_arm(ax: Axes, model: Model, z: np.ndarray, a: int, alpha: float) -> Non
     nq = model.nq
     O, psi = z[nq : nq + 2], z[nq + 2]
     if model.grasp_type[a] == ROLLING:
-        # contact point C_i = O - R n_i, n_i = sigma_i v(phi_i) (MODEL.md section 1)
+        # contact point C_i = O - R n_i, n_i = sigma_i v(phi_i) (docs/model.md §1)
         phi = theta[-1]
         n_i = model.palm_sigma[a] * np.array([-np.sin(phi), np.cos(phi)])
         C = O - model.obj_radius * n_i

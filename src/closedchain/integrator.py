@@ -2,7 +2,7 @@
 
 The state is (z, zd); the torque is constant over the interval. Row k of every record is taken at the
 start of plant step k, with the torque of that step: the contact forces are those of RK4's first stage
-(MODEL.md section 8).
+(docs/model.md §8).
 
 Every work array of a run lives in an :class:`RK4Workspace` from :func:`rk4_workspace`, allocated once per
 run: a plant step allocates nothing.

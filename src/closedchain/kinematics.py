@@ -10,7 +10,7 @@ A point r fixed on link k has the Jacobian column perp(r - P_j) for every joint 
     Jdot qd = -sum_{j<k} l_j u(theta_j) omega_j^2 - omega_k^2 (r - P_k),
 
 with omega_j the absolute angular velocity of link j. The arm mass matrix and bias follow from the
-link Jacobians (MODEL.md section 4.1):
+link Jacobians (docs/model.md §4.1):
 
     M = sum_k m_k J_k^T J_k + I_k 1_k^T 1_k,   h = sum_k m_k J_k^T (Jdot_k qd - g) + b qd.
 

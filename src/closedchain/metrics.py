@@ -1,4 +1,4 @@
-"""Run metrics (MODEL.md section 8) as JSON-ready dicts, read from a run's :class:`closedchain.monitor.Summary`.
+"""Run metrics (docs/model.md §8) as JSON-ready dicts, read from a run's :class:`closedchain.monitor.Summary`.
 
 The summary is filled by the loop at every plant step (whatever the recording stride), with the definitions of
 :mod:`closedchain.monitor`: kinematic metrics over all state rows, force metrics over the force rows (where a

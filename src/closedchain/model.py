@@ -37,7 +37,7 @@ GRASP_ROWS = {ROLLING: 2, WELD: 3}
 
 # Internal-force definitions (``int_mode``).
 INT_NONE = 0  # one arm, or no internal force
-INT_F12 = 1  # two point contacts: F12 = lam_1 . e12 (MODEL.md section 1)
+INT_F12 = 1  # two point contacts: F12 = lam_1 . e12 (docs/model.md §1)
 INT_LINKAGE = 2  # general: coefficients of lam in a virtual-linkage basis of the grasp map's null space
 
 

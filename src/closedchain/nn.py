@@ -1,4 +1,4 @@
-"""A three-layer feed-forward net trained online by back-propagation (MODEL.md section 7, paper eqs. 19-23).
+"""A three-layer feed-forward net trained online by back-propagation (docs/model.md §7, paper eqs. 19-23).
 
     a = W1 [X; 1],   S = 0.9 (2 / (1 + exp(-a)) - 1),   y = W2 [S; 1],   tau_NN = tau_s y
 

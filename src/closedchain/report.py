@@ -61,7 +61,7 @@ def write_report(folder: Path, *, trials: int) -> Path:
     metrics = {key: json.loads((folder / key / "metrics.json").read_text()) for key, _ in runs}
     lines = ["# Reproduction of Pajaziti & Kopacek (IFAC 1998)", ""]
     lines += [
-        "Two planar 3-R arms hold a disc between their flat palms (MODEL.md). The object follows a straight-line",
+        "Two planar 3-R arms hold a disc between their flat palms (docs/model.md). The object follows a straight-line",
         "simple harmonic motion of 0.3 m amplitude at 1 Hz while the squeeze F12 is held at 40 N. Three controllers",
         "are compared: computed torque (CT) with a perfect model; CT with every inertial parameter at half its",
         f"true value; and the same half-model CT with the online back-propagation compensator, over {trials} trials",
@@ -184,7 +184,7 @@ def _assessment(runs: list[tuple[str, str]], metrics: dict, claim_pos: float, cl
         out.append(
             f"* **Perfect model.** The largest position error is {_mm(_pos(perfect))} mm "
             f"({_pos(perfect) / paper.AMPLITUDE_M * 100:.2f} % of the amplitude): with the 10 ms zero-order hold even the exact "
-            "model lags the fast trajectory, so the hold, not the model, sets this floor (MODEL.md section 9)."
+            "model lags the fast trajectory, so the hold, not the model, sets this floor (docs/model.md §9)."
         )
     if half:
         held = "keep" if half["contact_held"] else "do not keep"

@@ -1,4 +1,4 @@
-"""The paper's task-space ("object-space") formulation of two 3-R palms rolling on a disc (MODEL.md section 4.2).
+"""The paper's task-space ("object-space") formulation of two 3-R palms rolling on a disc (docs/model.md §4.2).
 
 This is formulation 2, an independent second computation of the dynamics that
 :mod:`closedchain.dynamics` solves in full coordinates (formulation 1, KKT). It is written in plain numpy
@@ -24,7 +24,7 @@ F_i is the wrench arm i applies to the object, referred to the wrist W_i and con
 contact it equals [lam_i; d_i v(phi_i) . lam_i], with lam_i the contact force on the object. The arm
 mass matrix A_i and bias b_i come from a planar recursive Newton-Euler routine (:func:`rnea`).
 
-Conventions as in MODEL.md section 1: u(t) = (cos t, sin t), v(t) = (-sin t, cos t), planar cross product
+Conventions as in docs/model.md §1: u(t) = (cos t, sin t), v(t) = (-sin t, cos t), planar cross product
 a x b = a_x b_y - a_y b_x, contact arc length d_i = c_i + R sigma_i (phi_i - psi). Angles are absolute
 here: phi_i = arm_base_angle_i + q_i1 + q_i2 + q_i3 (the task matrix ``model.task_P`` drops the constant
 base angle; velocities and accelerations are the same).
@@ -194,7 +194,7 @@ def _two_link_ik(model: Model, a: int, wrist: np.ndarray, elbow: float) -> tuple
 
 
 def closed_form_z(model: Model, p: np.ndarray, elbow: tuple[float, float]) -> np.ndarray:
-    """Generalised coordinates z = Z(p) on the constraint manifold (MODEL.md section 3.3).
+    """Generalised coordinates z = Z(p) on the constraint manifold (docs/model.md §3.3).
 
     Singular where an arm's elbow is straight or folded (sin q_i2 = 0); raises where a wrist is out of reach.
 
@@ -261,7 +261,7 @@ def _task_coordinates(model: Model, z: np.ndarray) -> np.ndarray:
 
 
 def task_velocity_map(model: Model, p: np.ndarray, elbow: tuple[float, float]) -> np.ndarray:
-    """The velocity map T(p) of z = Z(p): z' = T p' (MODEL.md section 3.3).
+    """The velocity map T(p) of z = Z(p): z' = T p' (docs/model.md §3.3).
 
     Object rows I_3; arm rows J_i^-1 Gamma_i. Singular where sin q_i2 = 0.
 
@@ -284,7 +284,7 @@ def task_velocity_map(model: Model, p: np.ndarray, elbow: tuple[float, float]) -
 
 
 def task_space_dynamics(model: Model, z: np.ndarray, zd: np.ndarray, tau: np.ndarray) -> TaskSpaceDynamics:
-    """Task accelerations and contact forces by the paper's task-space equations (MODEL.md 4.2, eqs. 6-8).
+    """Task accelerations and contact forces by the paper's task-space equations (docs/model.md 4.2, eqs. 6-8).
 
     The state must satisfy the constraints (g(z) = 0, A z' = 0); the task velocity is p' = P z'.
 

@@ -1,4 +1,4 @@
-"""Desired task trajectories (MODEL.md section 6 and a general form).
+"""Desired task trajectories (docs/model.md §6 and a general form).
 
 Each task coordinate follows either ``offset + sum_k a_k sin(w_k t + phase_k)`` or a minimum-jerk move
 ``start + (goal - start) s(tau)``, s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5, tau = clip((t - t0)/T, 0, 1).

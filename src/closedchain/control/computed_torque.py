@@ -1,4 +1,4 @@
-"""Computed-torque position + internal-force control in object space (MODEL.md section 5, paper eq. 11-13).
+"""Computed-torque position + internal-force control in object space (docs/model.md §5, paper eq. 11-13).
 
     u = pdd_d + Kd (pd_d - pd) + Kp (p_d - p)
 
@@ -113,7 +113,7 @@ def computed_torque(model, z, zd, u, f_d, tau, lam, zdd):
 
 @kernel
 def computed_torque_linear(model, z, v, e_f, tau):
-    """The linear part G^ of the computed-torque law at z: tau = G^ [v; e_f] (MODEL.md section 7).
+    """The linear part G^ of the computed-torque law at z: tau = G^ [v; e_f] (docs/model.md §7).
 
     Solves [A; P] zdd = [0; v], then [[S, A^T], [0, C^T]] [tau; lam] = [M^ zdd; e_f]: the law without
     Adot zd and h^. It depends on z only. D tau = U^ v holds exactly.
@@ -175,7 +175,7 @@ register_step(CTSettings, step)
 
 
 class ComputedTorque(CompiledController):
-    """Computed-torque position and internal-force control on the estimated model (MODEL.md section 5)."""
+    """Computed-torque position and internal-force control on the estimated model (docs/model.md §5)."""
 
     step_kernel = staticmethod(step)
     name = "computed_torque"

@@ -1,4 +1,4 @@
-"""Computed torque plus an online-trained neural compensator (MODEL.md section 7, paper Fig. 2).
+"""Computed torque plus an online-trained neural compensator (docs/model.md §7, paper Fig. 2).
 
     tau = tau_CT(estimated model) + tau_NN,   tau_NN = tau_s W2 [S(W1 [X; 1]); 1]
 
@@ -88,7 +88,7 @@ TRAINING_ERRORS = {"feedback": 0, "motion": 1, "force": 2}
 
 @kernel
 def training_signal(model, f_d, error_mode, dt, pend_u, pend_pd, pend_z, z, zd, lam_prev, delta):
-    """delta_tau = G^(z_{k-1}) [v_k; e_F] (MODEL.md section 7); delta: (nq,) output [N m].
+    """delta_tau = G^(z_{k-1}) [v_k; e_F] (docs/model.md §7); delta: (nq,) output [N m].
 
     v_k = u_{k-1} - (P zd_k - P zd_{k-1}) / dt and e_F = f_d - C(z_k)^T lam(t_k^-); error_mode 1 drops e_F,
     2 drops v.

@@ -1,5 +1,5 @@
 """Our own plant: ideal rolling and welds as hard constraints (KKT with Baumgarte), integrated with RK4
-(MODEL.md section 4.1). These are the kernels the compiled loop calls; this class offers them to the
+(docs/model.md §4.1). These are the kernels the compiled loop calls; this class offers them to the
 Python-level loop."""
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ class Link(_Strict):
 
 
 class RollingGrasp(_Strict):
-    """The last link is a flat palm rolling without slip on the disc object (MODEL.md section 3)."""
+    """The last link is a flat palm rolling without slip on the disc object (docs/model.md §3)."""
 
     type: Literal["rolling_palm"] = "rolling_palm"
     palm_side: Literal[-1, 1] = Field(
@@ -168,7 +168,7 @@ class Trajectory(_Strict):
     """Desired task trajectory.
 
     ``shm``: the paper's straight-line simple harmonic motion, x_d = x0 + sign A sin(w t) and the same in y
-    (MODEL.md section 6); every other task coordinate holds its initial value. ``general``: per task
+    (docs/model.md §6); every other task coordinate holds its initial value. ``general``: per task
     coordinate (names as in the outputs: x, y, psi, phi_<arm>, q_<arm>_<joint>) a `CoordinateMotion`;
     unnamed coordinates hold their initial value.
     """
@@ -191,7 +191,7 @@ class EstimatedModel(_Strict):
 
 
 class NeuralNet(_Strict):
-    """The online back-propagation compensator added to the computed torque (MODEL.md section 7, paper Fig. 2).
+    """The online back-propagation compensator added to the computed torque (docs/model.md §7, paper Fig. 2).
 
     Inputs: for every coordinate in ``inputs`` its desired offset, velocity and acceleration, each scaled to
     [-1, 1] and multiplied by ``input_gain``; then, with ``force_input``, every desired internal force over
@@ -220,14 +220,14 @@ class NeuralNet(_Strict):
     train: bool = Field(True, description="update the weights online (false: a fixed, e.g. loaded, net)")
     training_error: Literal["feedback", "motion", "force"] = Field(
         "feedback",
-        description="what trains the net: feedback = the motion error v and the force error e_F (MODEL.md), "
+        description="what trains the net: feedback = the motion error v and the force error e_F (docs/model.md), "
         "motion = v only, force = e_F only",
     )
     weights: str | None = Field(None, description="file of initial weights (.npz written by closedchain)")
 
 
 class Controller(_Strict):
-    """Computed-torque position + internal-force control in object space (MODEL.md section 5)."""
+    """Computed-torque position + internal-force control in object space (docs/model.md §5)."""
 
     type: Literal["computed_torque", "computed_torque_nn", "zero_torque"] = Field(
         "computed_torque",
