@@ -293,6 +293,28 @@ def _estimated_model(sc: Scenario, model: Model) -> Model:
     return est._replace(**updates)
 
 
+def _check_grasp_physics(sc: Scenario, model: Model, f_d: np.ndarray) -> None:
+    """Refuse settings that a rolling grasp cannot physically have."""
+    rolling = [a for a in range(model.n_arms) if model.grasp_type[a] == ROLLING]
+    if not rolling:
+        return
+    if sc.contact.mu <= 0.0:
+        raise ScenarioError(
+            "contact.mu: must be > 0 with rolling palms (got 0): the rolling model has no slip, which takes friction "
+            "at the contacts; without it a palm cannot carry any tangential load"
+        )
+    for k in range(model.n_int):
+        i, j = int(model.int_probe[k, 0]), int(model.int_probe[k, 1])
+        squeeze_between_palms = j >= 0 and model.grasp_type[i] == ROLLING and model.grasp_type[j] == ROLLING
+        commanded = sc.controller.type != "zero_torque"  # a passive run commands no squeeze at all
+        if commanded and squeeze_between_palms and not f_d[k] > 0.0:
+            which = "" if model.n_int == 1 else f"[{k}]"
+            raise ScenarioError(
+                f"controller.f_d{which}: must be > 0 for palms (got {f_d[k]:g} N): a palm can only push, so the "
+                f"desired squeeze between palms {i + 1} and {j + 1} must press them onto the object"
+            )
+
+
 def compile_scenario(sc: Scenario) -> System:
     """Build the :class:`System` for a validated scenario; raise :class:`ScenarioError` on a bad set-up."""
     model = _plant_model(sc)
@@ -326,6 +348,7 @@ def compile_scenario(sc: Scenario) -> System:
     kp = _vector(ctrl.kp, model.n_task, "controller.kp", "1/s^2")
     kd = _vector(ctrl.kd, model.n_task, "controller.kd", "1/s")
     f_d = _vector(ctrl.f_d, model.n_int, "controller.f_d", "N") if model.n_int else np.zeros(0)
+    _check_grasp_physics(sc, model, f_d)
     sim = sc.simulation
     if sim.start == "trajectory":
         pd0 = traj.evaluate(0.0)[1]

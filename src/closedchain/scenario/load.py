@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import difflib
 import re
 import tomllib
 from importlib import resources
@@ -145,28 +146,66 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     return out
 
 
+# pydantic names the member of a union that it tried (``float``, ``list[float]``, ``rolling_palm``) in an error's
+# location; those are not keys a user wrote
+_UNION_TAG = re.compile(r"^(float|int|bool|str|list\[.*\]|tuple\[.*\]|function-.*|constrained-.*|rolling_palm|weld)$")
+
+
 def _location(loc: tuple[Any, ...]) -> str:
     out = ""
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part in ("rolling_palm", "weld"):  # pydantic's tag of a discriminated union: not a user key
+        elif _UNION_TAG.match(str(part)):
             continue
         else:
             out += f".{part}" if out else str(part)
     return out or "(top level)"
 
 
+def _fields_at(loc: tuple[Any, ...]) -> list[str]:
+    """The field names a scenario allows at the table that holds ``loc``'s last key."""
+    from typing import get_args
+
+    from pydantic import BaseModel
+
+    def models(annotation) -> list[type[BaseModel]]:
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            return [annotation]
+        return [m for arg in get_args(annotation) for m in models(arg)]
+
+    current = [Scenario]
+    for part in loc[:-1]:
+        if isinstance(part, int) or _UNION_TAG.match(str(part)):
+            continue
+        current = [m for model in current if part in model.model_fields
+                   for m in models(model.model_fields[part].annotation)]
+    return sorted({name for model in current for name in model.model_fields})
+
+
+def _message(err: dict) -> str:
+    msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        allowed = _fields_at(tuple(err["loc"]))
+        close = difflib.get_close_matches(str(err["loc"][-1]), allowed, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        return f"unknown field; {hint}allowed here: {', '.join(allowed)}"
+    if "input" in err and err["type"] not in ("missing",) and not isinstance(err["input"], dict | list):
+        return f"{msg} (got {err['input']!r})"
+    return msg
+
+
 def format_validation_error(exc: ValidationError, origin: str) -> str:
     lines = [f"invalid scenario {origin}:"]
+    seen: dict[str, list[str]] = {}
     for err in exc.errors():
         where = _location(err["loc"])
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown field (check the spelling; `closedchain show paper` lists the fields)"
-        elif "input" in err and err["type"] not in ("missing",) and not isinstance(err["input"], dict | list):
-            msg = f"{msg} (got {err['input']!r})"
-        lines.append(f"  {where}: {msg}")
+        msg = _message(err)
+        if msg not in seen.setdefault(where, []):
+            seen[where].append(msg)
+    for where, msgs in seen.items():
+        # a union field (a number or a list) reports each member's complaint; one line says both
+        lines.append(f"  {where}: " + "; or ".join(msgs))
     return "\n".join(lines)
 
 

@@ -9,11 +9,22 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
-PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
-NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+def _not_a_boolean(value):
+    # pydantic would read true as 1 and false as 0: a number field must be given a number
+    if isinstance(value, bool):
+        raise ValueError(f"must be a number, not {str(value).lower()}")
+    return value
+
+
+NoBool = BeforeValidator(_not_a_boolean)
+PositiveFloat = Annotated[float, NoBool, Field(gt=0.0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, NoBool, Field(ge=0.0, allow_inf_nan=False)]
+Finite = Annotated[float, NoBool, Field(allow_inf_nan=False)]
+Count = Annotated[int, NoBool]
+Sign = Annotated[Literal[-1, 1], NoBool]
 
 
 class _Strict(BaseModel):
@@ -37,7 +48,7 @@ class RollingGrasp(_Strict):
     """The last link is a flat palm rolling without slip on the disc object (docs/model.md §3)."""
 
     type: Literal["rolling_palm"] = "rolling_palm"
-    palm_side: Literal[-1, 1] = Field(
+    palm_side: Sign = Field(
         description="palm side sigma: +1 the left-hand side of the last link (seen from its joint), -1 the right-hand side [-]"
     )
     phi0: Finite = Field(description="initial absolute palm angle (direction of the last link) [rad]")
@@ -60,7 +71,7 @@ class Arm(_Strict):
 
     base: tuple[Finite, Finite] = Field(description="base position [m]")
     base_angle: Finite = Field(0.0, description="direction from which the first joint angle is measured [rad]")
-    elbow: Literal[-1, 1] = Field(
+    elbow: Sign = Field(
         description="elbow branch for the start pose: sign of the middle one of the last three joint angles (q_2 of a 3-link arm) [-]"
     )
     posture: list[Finite] = Field(
@@ -176,7 +187,7 @@ class Trajectory(_Strict):
     type: Literal["shm", "general", "hold"] = Field("shm", description="shm, general or hold (every coordinate constant)")
     amplitude: Finite = Field(0.3, description="shm amplitude A [m]")
     omega: NonNegFloat = Field(2 * math.pi, description="shm angular frequency [rad/s]")
-    sign: Literal[-1, 1] = Field(-1, description="shm sign: -1 starts down-left (the paper's form)")
+    sign: Sign = Field(-1, description="shm sign: -1 starts down-left (the paper's form)")
     coordinates: dict[str, CoordinateMotion] = Field(default_factory=dict, description="general: motion per coordinate")
 
 
@@ -198,10 +209,10 @@ class NeuralNet(_Strict):
     ``force_scale``. One hidden layer of bipolar sigmoids limited to +-0.9; linear outputs, one per joint torque.
     """
 
-    hidden: int = Field(20, ge=1, le=10000, description="hidden units n_H [-]")
-    eta: float = Field(0.05, gt=0.0, lt=1.0, description="learning rate eta, in (0, 1) [-]")
+    hidden: Count = Field(20, ge=1, le=10000, description="hidden units n_H [-]")
+    eta: Finite = Field(0.05, gt=0.0, lt=1.0, description="learning rate eta, in (0, 1) [-]")
     tau_scale: PositiveFloat = Field(10.0, description="output scale tau_s: tau_NN = tau_s W2 [S; 1] [N m]")
-    seed: int = Field(0, ge=0, description="seed of numpy.random.default_rng for the hidden weights [-]")
+    seed: Count = Field(0, ge=0, description="seed of numpy.random.default_rng for the hidden weights [-]")
     init_range: NonNegFloat = Field(1.0, description="hidden weights drawn uniformly from [-init_range, init_range] [-]")
     inputs: list[str] = Field(
         default_factory=lambda: ["x", "y"],
@@ -253,17 +264,17 @@ class MujocoSettings(_Strict):
     contact_solref: tuple[PositiveFloat, PositiveFloat] = Field(
         (0.002, 1.0), description="palm-disc contact solref (time constant [s], damping ratio [-])"
     )
-    contact_solimp: tuple[float, float, float] = Field(
+    contact_solimp: tuple[Finite, Finite, Finite] = Field(
         (0.99, 0.999, 0.001), description="palm-disc contact solimp (d0 [-], d_width [-], width [m])"
     )
     weld_solref: tuple[PositiveFloat, PositiveFloat] = Field(
         (0.002, 1.0), description="weld solref (time constant [s], damping ratio [-])"
     )
-    weld_solimp: tuple[float, float, float] = Field(
+    weld_solimp: tuple[Finite, Finite, Finite] = Field(
         (0.9999, 0.9999, 0.001), description="weld solimp (d0 [-], d_width [-], width [m])"
     )
     cone: Literal["elliptic", "pyramidal"] = Field("elliptic", description="MuJoCo friction cone")
-    noslip_iterations: int = Field(20, ge=0, le=1000, description="MuJoCo noslip iterations (removes contact creep)")
+    noslip_iterations: Count = Field(20, ge=0, le=1000, description="MuJoCo noslip iterations (removes contact creep)")
     impratio: PositiveFloat = Field(
         1.0, description="ratio of frictional to normal constraint impedance (elliptic cones; > 1 makes friction harder) [-]"
     )

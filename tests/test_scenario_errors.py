@@ -1,0 +1,68 @@
+"""Bad scenario values are refused with a message that names the field and says what is allowed."""
+
+from __future__ import annotations
+
+import pytest
+
+from closedchain import ScenarioError, compile_scenario, load_scenario
+from closedchain.output import resolved_scenario_toml
+
+
+def _numeric_leaves(data, prefix=""):
+    """An override that puts ``true`` in place of each number of a resolved scenario (a list of numbers is set
+    whole, since a default list need not be in the scenario file to index into)."""
+    if isinstance(data, dict):
+        for key, value in data.items():
+            yield from _numeric_leaves(value, f"{prefix}.{key}" if prefix else key)
+    elif isinstance(data, list) and data and all(isinstance(v, int | float) for v in data):
+        for i in range(len(data)):
+            items = ["true" if k == i else repr(v) for k, v in enumerate(data)]
+            yield f"{prefix}=[{', '.join(items)}]"
+    elif isinstance(data, list):
+        for i, value in enumerate(data):
+            yield from _numeric_leaves(value, f"{prefix}[{i}]")
+    elif isinstance(data, int | float) and not isinstance(data, bool):
+        yield f"{prefix}=true"
+
+
+@pytest.mark.parametrize("name", ["paper-nn", "weld-two-arm"])
+def test_a_boolean_is_never_taken_for_a_number(name):
+    import tomllib
+
+    data = tomllib.loads(resolved_scenario_toml(load_scenario(name)))
+    keys = list(_numeric_leaves(data))
+    assert len(keys) > 40  # every leaf of a full scenario: links, object, gains, settings, net, MuJoCo
+    for key in keys:
+        with pytest.raises(ScenarioError) as info:
+            load_scenario(name, [key])
+        text = str(info.value)
+        assert "not true" in text and "float" not in text.split(":", 1)[1].split("\n")[0], (key, text)
+
+
+def test_unknown_fields_get_a_suggestion_and_the_allowed_names():
+    with pytest.raises(ScenarioError, match=r"simulation\.duraton: unknown field; did you mean 'duration'\?"):
+        load_scenario("paper", ["simulation.duraton=1.0"])
+    with pytest.raises(ScenarioError, match=r"allowed here: .*length.*mass"):
+        load_scenario("paper", ["arms[0].links[1].lenght=1.0"])
+
+
+def test_a_union_field_says_what_it_accepts_without_pydantic_internals():
+    with pytest.raises(ScenarioError) as info:
+        load_scenario("paper", ["controller.f_d='x'"])
+    text = str(info.value)
+    assert "controller.f_d:" in text and ".float" not in text and ".list" not in text
+    assert "number" in text and "list" in text
+
+
+@pytest.mark.parametrize(("override", "field"), [("controller.f_d=-5.0", "controller.f_d"),
+                                                  ("controller.f_d=0.0", "controller.f_d"),
+                                                  ("contact.mu=0.0", "contact.mu")])
+def test_physically_meaningless_grasp_settings_are_refused_with_the_reason(override, field):
+    with pytest.raises(ScenarioError, match=rf"^{field}: must be > 0") as info:
+        compile_scenario(load_scenario("paper", [override]))
+    assert "palm" in str(info.value)
+
+
+def test_welds_take_any_sign_of_internal_force_and_no_friction():
+    system = compile_scenario(load_scenario("weld-two-arm", ["contact.mu=0.0", "controller.f_d=-3.0"]))
+    assert system.f_d.min() == -3.0
