@@ -83,8 +83,8 @@ def test_an_event_in_the_last_plant_step_completes_the_run():
 
 
 def test_a_run_that_ends_in_nan_agrees_and_says_so():
-    # a desired motion far out of reach drives the arms through a singularity until the state is not finite
-    system = compile_scenario(load_scenario("paper", ["trajectory.amplitude=3.0", "simulation.duration=1.0"]))
+    # a velocity gain far too high for the 10 ms hold (kd dt = 50 > 2) makes the sampled loop unstable
+    system = compile_scenario(load_scenario("paper", ["controller.kd=5000.0", "simulation.duration=1.0"]))
     single = run_system(system)
     (batched,) = run_batch_full([system])
     _agree(batched, single)

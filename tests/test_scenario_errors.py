@@ -66,3 +66,23 @@ def test_physically_meaningless_grasp_settings_are_refused_with_the_reason(overr
 def test_welds_take_any_sign_of_internal_force_and_no_friction():
     system = compile_scenario(load_scenario("weld-two-arm", ["contact.mu=0.0", "controller.f_d=-3.0"]))
     assert system.f_d.min() == -3.0
+
+
+@pytest.mark.parametrize(("override", "what"), [("trajectory.amplitude=3.0", "out of reach"),
+                                                ("trajectory.reach_margin=0.99", "near a singular pose")])
+def test_a_desired_motion_the_arms_cannot_follow_is_refused_when_compiled(override, what):
+    with pytest.raises(ScenarioError, match=rf"^trajectory: the desired motion .*{what} at t = ") as info:
+        compile_scenario(load_scenario("paper", [override]))
+    assert "arms[0]" in str(info.value) or "arms[1]" in str(info.value)
+
+
+def test_a_run_that_ends_in_nan_says_so_and_prints_no_error_numbers(tmp_path):
+    from typer.testing import CliRunner
+
+    from closedchain.cli import app
+
+    result = CliRunner().invoke(app, ["run", "paper", "--set", "controller.kd=5000.0", "--set", "simulation.duration=0.5",
+                                      "--out", str(tmp_path / "r"), "-q"])
+    assert result.exit_code == 1
+    assert "non-finite at t = " in result.output and "ended in NaN" in result.output
+    assert "on_event" not in result.output and "max |e_x|" not in result.output

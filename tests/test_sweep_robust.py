@@ -12,11 +12,11 @@ from closedchain.sweep_figures import save_sweep_figures
 
 
 def test_a_sweep_whose_runs_end_in_nan_still_writes_everything(tmp_path):
-    # amplitude 3 m is out of the arms' reach: the state blows up; amplitude 0.3 m is the paper's motion
-    summary = run_sweep("paper", [parse_vary("trajectory.amplitude=[3.0, 0.3]")], tmp_path / "s", n=1,
+    # kd = 5000 1/s is far too high for the 10 ms hold: the state blows up; kd = 20 1/s is the paper's gain
+    summary = run_sweep("paper", [parse_vary("controller.kd=[5000.0, 20.0]")], tmp_path / "s", n=1,
                         overrides=["simulation.duration=0.5"])
     out = tmp_path / "s"
-    for name in ("runs.csv", "runs.parquet", "summary.json", "histograms.png", "vs_trajectory.amplitude.png"):
+    for name in ("runs.csv", "runs.parquet", "summary.json", "histograms.png", "vs_controller.kd.png"):
         assert (out / name).stat().st_size > 0, name
     assert not (out / "partial.csv").exists()
     rows = list(csv.DictReader(open(out / "runs.csv")))

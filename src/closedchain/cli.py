@@ -176,7 +176,21 @@ def _run_and_write(system, out: Path, quiet: bool, label: str, overwrite: bool =
     return result, metrics
 
 
+def _nan_event(metrics: dict) -> dict | None:
+    return next((ev for ev in metrics["events"] if ev["kind"] == "nan"), None)
+
+
+NAN_CAUSES = ("a desired motion the arms cannot follow (out of reach or through a singular pose), gains too high "
+              "for the control interval, or a time step too large for the model")
+"""What usually makes a run's state blow up, for the message of a run that ends in NaN."""
+
+
 def _summary(name: str, metrics: dict, out: Path) -> str:
+    nan = _nan_event(metrics)
+    if nan is not None:
+        # the errors before a blow-up describe the blow-up, not the controller: no numbers from it
+        return (f"{name}: the state became non-finite at t = {nan['t']:.3f} s and the run ended there; likely "
+                f"causes: {NAN_CAUSES}; contact held: no -> {out}")
     err = metrics["max_abs_error"]
     parts = [f"{name}: max |e_x| {err['x'] * 1e3:.3f} mm, max |e_y| {err['y'] * 1e3:.3f} mm"]
     if metrics["max_abs_internal_force_error"] is not None:
@@ -204,6 +218,10 @@ def _metrics_table(title: str, first_column: str, rows: list[tuple[str, dict]]) 
         err = m["max_abs_error"]
         force = m["max_abs_internal_force_error"]
         margin = m["min_friction_margin"]
+        nan = _nan_event(m)
+        if nan is not None:
+            tab.add_row(label, f"NaN at t = {nan['t']:.3f} s", "", "", "", "", "no")
+            continue
         tab.add_row(
             label, f"{err['x'] * 1e3:.3f}", f"{err['y'] * 1e3:.3f}", f"{err['psi'] * 1e3:.3f}",
             "-" if force is None else f"{force:.4f}", "-" if margin is None else f"{margin:.3f}",
@@ -247,7 +265,11 @@ def run(
     _report_events(metrics)
     console.print(_summary(system.scenario.name, metrics, out), highlight=False)
     if not result.completed:
-        _fail(f"the run stopped at t = {result.t[-1]:.3f} s (simulation.on_event = 'stop'); see metrics.json", 1)
+        if _nan_event(metrics) is not None:
+            _fail(f"the run ended in NaN at t = {metrics['t_end']:.3f} s; see metrics.json", 1)
+        first = metrics["events"][0]
+        _fail(f"the run stopped at t = {metrics['t_end']:.3f} s at its first event ({first['kind']}), as "
+              "simulation.on_event = 'stop' asks; see metrics.json", 1)
 
 
 @app.command()

@@ -195,6 +195,62 @@ def _arm_ik(sc: Scenario, model: Model, i: int) -> np.ndarray:
     return np.array([*q, q_a, q_b, q_last])
 
 
+def _check_desired_path(sc: Scenario, model: Model, traj: TaskTrajectory, settings: RunSettings) -> None:
+    """Refuse a desired motion that takes an arm out of reach or too near a singular pose (``trajectory.*``).
+
+    The desired task coordinates fix each arm's wrist (from the object pose, the palm angle and the rolling arc
+    length, or the weld's grasp point) and its posture joints; the two links before the wrist must reach it,
+    with the elbow bent by at least ``trajectory.reach_margin`` (|sin| of its angle). Checked at every plant step.
+    """
+    names = task_names(model)
+    t = np.arange(settings.n_steps + 1) * settings.h
+    p_d = traj.evaluate(t)[0]
+    O = p_d[:, :2]
+    psi = p_d[:, 2]
+    margin = sc.trajectory.reach_margin
+    for i, arm in enumerate(sc.arms):
+        nl = len(arm.links)
+        lengths = [lk.length for lk in arm.links]
+        posture = np.column_stack([p_d[:, names.index(f"q_{i + 1}_{j + 1}")] for j in range(nl - 3)]) \
+            if nl > 3 else np.zeros((len(t), 0))
+        if arm.grasp.type == "rolling_palm":
+            phi = p_d[:, names.index(f"phi_{i + 1}")] if f"phi_{i + 1}" in names else np.full(len(t), arm.grasp.phi0)
+            rs = model.obj_radius * model.palm_sigma[i]
+            d = model.palm_c[i] + rs * (phi - psi)
+            u = np.column_stack([np.cos(phi), np.sin(phi)])
+            v = np.column_stack([-np.sin(phi), np.cos(phi)])
+            wrist = O - rs * v - d[:, None] * u
+        else:
+            phi = psi + arm.grasp.angle
+            c, sn = np.cos(psi), np.sin(psi)
+            r = model.weld_r[i]
+            tip = O + np.column_stack([c * r[0] - sn * r[1], sn * r[0] + c * r[1]])
+            local = model.weld_tip[i]
+            wrist = tip - local[0] * np.column_stack([np.cos(phi), np.sin(phi)]) \
+                - local[1] * np.column_stack([-np.sin(phi), np.cos(phi)])
+        pos = np.tile(np.array(arm.base, dtype=float), (len(t), 1))
+        ang = np.full(len(t), arm.base_angle)
+        for k in range(nl - 3):
+            ang = ang + posture[:, k]
+            pos = pos + lengths[k] * np.column_stack([np.cos(ang), np.sin(ang)])
+        l1, l2 = lengths[nl - 3], lengths[nl - 2]
+        dist = np.hypot(*(wrist - pos).T)
+        cos_b = (dist**2 - l1**2 - l2**2) / (2 * l1 * l2)
+        sin_b = np.sqrt(np.clip(1.0 - cos_b**2, 0.0, None))
+        bad = np.flatnonzero((np.abs(cos_b) > 1.0) | (sin_b < margin))
+        if bad.size:
+            j = int(bad[0])
+            where = (f"the desired motion takes arm {i + 1} (arms[{i}]) out of reach at t = {t[j]:.3f} s: its wrist "
+                     f"would be {dist[j]:.3f} m from joint {nl - 2}, and links {nl - 2} and {nl - 1} reach "
+                     f"{abs(l1 - l2):.3f} ... {l1 + l2:.3f} m") if abs(cos_b[j]) > 1.0 else (
+                     f"the desired motion brings arm {i + 1} (arms[{i}]) near a singular pose at t = {t[j]:.3f} s: "
+                     f"|sin| of its elbow angle falls to {sin_b[j]:.3f}, below trajectory.reach_margin = {margin:g}")
+            raise ScenarioError(
+                f"trajectory: {where}; make the motion smaller (trajectory.amplitude, trajectory.coordinates) or move "
+                "the object (object.x, object.y)"
+            )
+
+
 def _constraint_jacobian(model: Model, z0: np.ndarray) -> np.ndarray:
     nz, nc = model.nz, model.nc
     g = np.empty(nc)
@@ -365,4 +421,5 @@ def compile_scenario(sc: Scenario) -> System:
     est = _estimated_model(sc, model)
     settings = RunSettings.make(sim.duration, sim.h, sim.dt_ctrl, project=sim.project, on_event=sim.on_event,
                                 residual_tol=sim.residual_tol, singular_tol=sim.singular_tol, slip_tol=sc.mujoco.slip_tol)
+    _check_desired_path(sc, model, traj, settings)
     return System(sc, model, est, z0, zd0, p0, traj, settings, kp, kd, f_d)

@@ -189,6 +189,10 @@ class Trajectory(_Strict):
     omega: NonNegFloat = Field(2 * math.pi, description="shm angular frequency [rad/s]")
     sign: Sign = Field(-1, description="shm sign: -1 starts down-left (the paper's form)")
     coordinates: dict[str, CoordinateMotion] = Field(default_factory=dict, description="general: motion per coordinate")
+    reach_margin: Annotated[float, NoBool, Field(ge=0.0, lt=1.0, allow_inf_nan=False)] = Field(
+        0.05, description="smallest |sin| of each arm's elbow angle allowed along the desired path, checked when the "
+        "scenario is compiled (0: only reach is checked) [-]",
+    )
 
 
 class EstimatedModel(_Strict):
