@@ -86,3 +86,16 @@ def test_a_run_that_ends_in_nan_says_so_and_prints_no_error_numbers(tmp_path):
     assert result.exit_code == 1
     assert "non-finite at t = " in result.output and "ended in NaN" in result.output
     assert "on_event" not in result.output and "max |e_x|" not in result.output
+
+
+def test_a_list_replaced_by_extends_is_explained(tmp_path):
+    mine = tmp_path / "mine.toml"
+    mine.write_text('extends = "paper"\nname = "mine"\n\n[[arms]]\nelbow = -1\n')
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(str(mine))
+    text = str(info.value)
+    assert "arms[0].base: Field required" in text
+    assert "replaced paper's whole list" in text and '--set "arms[0].' in text
+    # and the way it suggests works: one item changed, the rest kept
+    sc = load_scenario("paper", ["arms[0].links[1].length=1.1"])
+    assert sc.arms[0].links[1].length == 1.1 and sc.arms[1].links[1].length == 1.0

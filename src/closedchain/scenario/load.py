@@ -36,15 +36,25 @@ def _parse_toml(text: str, origin: str) -> dict[str, Any]:
         raise ScenarioError(f"{origin}: not valid TOML: {exc}") from None
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    """Deep merge: tables merge key by key, every other value (lists included) replaces."""
+def _merge(base: dict[str, Any], over: dict[str, Any], replaced: list[str] | None = None,
+           prefix: str = "") -> dict[str, Any]:
+    """Deep merge: tables merge key by key, every other value (lists included) replaces.
+
+    ``replaced`` collects the keys of lists that ``over`` replaced as a whole (for error messages).
+    """
     out = copy.deepcopy(base)
     for key, value in over.items():
+        path = f"{prefix}.{key}" if prefix else key
         if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
+            out[key] = _merge(out[key], value, replaced, path)
         else:
+            if replaced is not None and isinstance(value, list) and isinstance(out.get(key), list):
+                replaced.append(path)
             out[key] = copy.deepcopy(value)
     return out
+
+
+_REPLACED = "__replaced_lists__"  # where raw_scenario notes, for validate's messages, the lists extends replaced
 
 
 FILE_FIELDS = (("controller", "nn", "weights"),)
@@ -86,7 +96,13 @@ def raw_scenario(name_or_path: str | Path, _seen: tuple[str, ...] = ()) -> dict[
             raise ScenarioError(f"{key}: extends must be a scenario name or file (a string)")
         if not Path(parent).is_absolute() and path.is_file() and (path.parent / parent).is_file():
             parent = str(path.parent / parent)
-        data = _merge(raw_scenario(parent, (*_seen, key)), data)
+        parent_data = raw_scenario(parent, (*_seen, key))
+        notes = list(parent_data.pop(_REPLACED, []))
+        found: list[str] = []
+        data = _merge(parent_data, data, found)
+        notes += [(p, key, str(parent)) for p in found]
+        if notes:
+            data[_REPLACED] = notes
     return data
 
 
@@ -210,11 +226,24 @@ def format_validation_error(exc: ValidationError, origin: str) -> str:
 
 
 def validate(data: dict[str, Any], origin: str = "") -> Scenario:
-    """Validate a scenario dict; raise :class:`ScenarioError` naming every bad field."""
+    """Validate a scenario dict; raise :class:`ScenarioError` naming every bad field.
+
+    If a bad field lies in a list that an ``extends`` chain replaced as a whole, the message says so and how to
+    change one item instead.
+    """
+    data = dict(data)
+    notes = data.pop(_REPLACED, [])
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(format_validation_error(exc, origin or data.get("name", "scenario"))) from None
+        text = format_validation_error(exc, origin or data.get("name", "scenario"))
+        bad = {_location(err["loc"]) for err in exc.errors()}
+        for path, child, parent in notes:
+            if any(loc == path or loc.startswith((path + ".", path + "[")) for loc in bad):
+                text += (f"\n  note: {child} extends {parent}, and its `{path}` replaced {parent}'s whole list (extends "
+                         "merges tables key by key but replaces lists); give every item in full, or change one item "
+                         f"with --set, e.g. --set \"{path}[0].<field>=<value>\" (see `closedchain show {parent}`)")
+        raise ScenarioError(text) from None
 
 
 def load_scenario(name_or_path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
