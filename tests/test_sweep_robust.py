@@ -36,3 +36,25 @@ def test_figures_draw_identical_huge_values_and_missing_metrics(tmp_path):
     assert [p.name for p in paths] == ["histograms.png", "vs_k.png"]
     assert all(p.stat().st_size > 0 for p in paths)
     assert np.isnan(records[0]["min_friction_margin"])
+
+
+import pytest  # noqa: E402
+from typer.testing import CliRunner  # noqa: E402
+
+from closedchain.cli import app  # noqa: E402
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["--vary", "=uniform(0.2,0.5)"], "key before '=' is missing"),
+    (["--vary", "object.mass=normal(0.3,inf)"], "finite numbers"),
+    (["--vary", "object.mass=linspace(0.2,0.5,1e9)"], "whole number k from 1 to"),
+    (["--vary", "object.mass=range(0,1e12,1)"], "at most"),
+    (["--vary", "object.mass=uniform(0.2,0.5)", "--n", "1000000000"], "at most"),
+    (["--vary", "object.mass=uniform(0.2,0.5)", "--seed", "-1"], "--seed must be 0 or more"),
+    (["--vary", "object.mass=gauss(1,2)"], "a list [a, b, ...]"),
+])
+def test_bad_sweep_specs_and_options_are_refused_at_once_with_what_is_allowed(tmp_path, args, says):
+    out = tmp_path / "s"
+    result = CliRunner().invoke(app, ["sweep", "paper", *args, "--out", str(out)])
+    assert result.exit_code == 2 and says in result.output, result.output
+    assert not out.exists()

@@ -36,6 +36,8 @@ from .sim import RECORD_NONE, run_system
 
 _CALL = re.compile(r"^\s*([A-Za-z_-]+)\s*\((.*)\)\s*$")
 DISTRIBUTIONS = ("uniform", "normal", "loguniform")
+MAX_RUNS = 10_000_000
+"""The most runs one sweep may have (its table of values lives in memory) [-]."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,8 @@ def parse_vary(text: str) -> Vary:
         raise ScenarioError(f"--vary {text!r}: expected KEY=SPEC, e.g. object.mass=uniform(0.2,0.5)")
     key, _, spec = text.partition("=")
     key, spec = key.strip(), spec.strip()
+    if not key:
+        raise ScenarioError(f"--vary {text!r}: the key before '=' is missing, e.g. object.mass=uniform(0.2,0.5)")
     allowed = "a list [a, b, ...], linspace(a, b, k), range(a, b, step), uniform(a, b), normal(mean, std) or loguniform(a, b)"
     if spec.startswith("["):
         try:
@@ -74,11 +78,18 @@ def parse_vary(text: str) -> Vary:
         args = tuple(float(a) for a in m.group(2).split(",") if a.strip())
     except ValueError:
         raise ScenarioError(f"--vary {key}: the arguments of {spec!r} must be numbers") from None
-    if name == "linspace" and len(args) == 3 and args[2] >= 1 and args[2] == int(args[2]):
+    if not all(math.isfinite(a) for a in args):
+        raise ScenarioError(f"--vary {key}: the arguments of {spec!r} must be finite numbers")
+    if name == "linspace" and len(args) == 3 and 1 <= args[2] <= MAX_RUNS and args[2] == int(args[2]):
         return Vary(key, tuple(float(v) for v in np.linspace(args[0], args[1], int(args[2]))))
+    if name == "linspace" and len(args) == 3:
+        raise ScenarioError(f"--vary {key}: linspace(a, b, k) needs a whole number k from 1 to {MAX_RUNS:,} "
+                            f"(got {args[2]:g})")
     if name == "range" and len(args) == 3 and args[2] != 0:
         # like Python's range (stop excluded), robust to the rounding of float steps
         count = max(0, math.ceil((args[1] - args[0]) / args[2] - 1e-9))
+        if count > MAX_RUNS:
+            raise ScenarioError(f"--vary {key}: {spec} holds {count:.3g} values; at most {MAX_RUNS:,} are allowed")
         values = tuple(args[0] + i * args[2] for i in range(count))
         if not values:
             raise ScenarioError(f"--vary {key}: {spec} holds no values")
@@ -231,6 +242,8 @@ def run_sweep(
     """
     if n < 1:
         raise SweepError(f"--n must be at least 1 (got {n})")
+    if seed < 0:
+        raise SweepError(f"--seed must be 0 or more (got {seed})")
     if backend not in ("local", "ray"):
         raise SweepError(f"--backend {backend!r}: allowed are local and ray")
     base = apply_overrides(raw_scenario(scenario), list(overrides or []))
@@ -238,6 +251,10 @@ def run_sweep(
     keys = [v.key for v in varies]
     if len(set(keys)) != len(keys):
         raise SweepError("--vary: each key may be varied once")
+    grid = math.prod(len(v.values) for v in varies if v.dist is None)
+    total = grid * (n if any(v.dist is not None for v in varies) else 1)
+    if total > MAX_RUNS:
+        raise SweepError(f"the sweep would have {total:,} runs; at most {MAX_RUNS:,} are allowed (fewer --n or grid values)")
     table = run_table(varies, n, seed)
     for key in keys:  # a key that names no field fails here, before anything runs
         try:
