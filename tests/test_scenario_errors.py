@@ -99,3 +99,43 @@ def test_a_list_replaced_by_extends_is_explained(tmp_path):
     # and the way it suggests works: one item changed, the rest kept
     sc = load_scenario("paper", ["arms[0].links[1].length=1.1"])
     assert sc.arms[0].links[1].length == 1.1 and sc.arms[1].links[1].length == 1.0
+
+
+@pytest.mark.parametrize("kind", ["utf16", "random", "deep", "long_name", "chain", "grasp_tag", "weights"])
+def test_hostile_scenario_inputs_end_in_a_message_not_a_traceback(tmp_path, kind):
+    from typer.testing import CliRunner
+
+    from closedchain.cli import app
+
+    args = ["show"]
+    if kind == "utf16":
+        path = tmp_path / "s.toml"
+        path.write_text('name = "x"', encoding="utf-16")
+        args += [str(path)]
+    elif kind == "random":
+        path = tmp_path / "s.toml"
+        path.write_bytes(bytes(range(256)) * 4)
+        args += [str(path)]
+    elif kind == "deep":
+        path = tmp_path / "s.toml"
+        path.write_text("a = " + "[" * 5000 + "]" * 5000)
+        args += [str(path)]
+    elif kind == "long_name":
+        args += ["x" * 5000 + ".toml"]
+    elif kind == "chain":
+        for i in range(40):
+            (tmp_path / f"s{i}.toml").write_text(f'extends = "s{i + 1}.toml"\n' if i < 39 else 'extends = "paper"\n')
+        args += [str(tmp_path / "s0.toml")]
+    elif kind == "grasp_tag":
+        args += ["paper", "--set", "arms[0].grasp.type=1"]
+    else:
+        path = tmp_path / "w.npz"
+        path.write_bytes(b"PK\x03\x04 truncated")
+        args = ["run", "paper-nn", "--nn-weights", str(path), "--out", str(tmp_path / "out")]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith("error:") and "Traceback" not in result.output
+    if kind == "grasp_tag":
+        assert "arms[0].grasp.type" in result.output
+    if kind == "weights":
+        assert "controller.nn.weights" in result.output and not (tmp_path / "out").exists()

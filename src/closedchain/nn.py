@@ -14,6 +14,7 @@ both gradient steps on 0.5 |t - y|^2 for the target t = y + eps (W2 taken before
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import NamedTuple
 
@@ -102,6 +103,6 @@ def load_weights(path: Path) -> tuple[Weights, dict]:
             W1 = np.array(data["W1"], dtype=float)
             W2 = np.array(data["W2"], dtype=float)
             meta = json.loads(str(data["meta"]))
-    except (OSError, KeyError, ValueError) as exc:
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"controller.nn.weights: {path} is not a closedchain weights file ({exc})") from None
     return Weights(W1, W2), meta

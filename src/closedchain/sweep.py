@@ -256,6 +256,9 @@ def run_sweep(
     if total > MAX_RUNS:
         raise SweepError(f"the sweep would have {total:,} runs; at most {MAX_RUNS:,} are allowed (fewer --n or grid values)")
     table = run_table(varies, n, seed)
+    for i in keep_trajectories or []:  # before anything runs: a bad run number must not leave files behind
+        if not 0 <= i < len(table):
+            raise SweepError(f"--keep-trajectories: run {i} does not exist (the sweep has runs 0 ... {len(table) - 1})")
     for key in keys:  # a key that names no field fails here, before anything runs
         try:
             validate(apply_overrides(base, _overrides({key: table[0][key]})), scenario)

@@ -29,11 +29,30 @@ def _builtin_text(name: str) -> str:
     return (resources.files("closedchain") / "scenarios" / f"{name}.toml").read_text()
 
 
+MAX_EXTENDS = 16
+"""The longest chain of ``extends`` a scenario may have [-]."""
+
+
 def _parse_toml(text: str, origin: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{origin}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{origin}: not a scenario: its arrays or tables are nested too deeply") from None
+
+
+def _read_scenario_file(path: Path, origin: str) -> str:
+    """The text of a scenario file, or a clear ScenarioError (unreadable, not UTF-8)."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"scenario file {origin!r}: cannot be read ({exc.strerror or exc})") from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"scenario file {origin!r}: is not UTF-8 text (byte {exc.start}); TOML files are "
+                            "UTF-8") from None
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any], replaced: list[str] | None = None,
@@ -78,11 +97,18 @@ def raw_scenario(name_or_path: str | Path, _seen: tuple[str, ...] = ()) -> dict[
     key = str(name_or_path)
     if key in _seen:
         raise ScenarioError(f"extends: circular chain {' -> '.join((*_seen, key))}")
+    if len(_seen) >= MAX_EXTENDS:
+        raise ScenarioError(f"extends: the chain {_seen[0]} -> ... is longer than {MAX_EXTENDS} files")
     path = Path(key)
-    if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
+    try:
+        is_file = path.is_file()
+        looks_like_file = path.suffix == ".toml" or path.exists()
+    except OSError as exc:  # e.g. a name too long for the file system
+        raise ScenarioError(f"scenario {key[:80]!r}: not a usable file name ({exc.strerror or exc})") from None
+    if looks_like_file:
+        if not is_file:
             raise ScenarioError(f"scenario file {key!r} does not exist")
-        data = _parse_toml(path.read_text(), key)
+        data = _parse_toml(_read_scenario_file(path, key), key)
         _resolve_file_paths(data, path.parent)
     elif key in builtin_names():
         data = _parse_toml(_builtin_text(key), f"built-in scenario {key!r}")
@@ -217,6 +243,10 @@ def format_validation_error(exc: ValidationError, origin: str) -> str:
     for err in exc.errors():
         where = _location(err["loc"])
         msg = _message(err)
+        if err["type"] == "union_tag_invalid":  # a discriminated union: the bad value is the discriminator field
+            ctx = err.get("ctx", {})
+            where += "." + str(ctx.get("discriminator", "type")).strip("'")
+            msg = f"allowed are {ctx.get('expected_tags', '')} (got {ctx.get('tag', '')!r})"
         if msg not in seen.setdefault(where, []):
             seen[where].append(msg)
     for where, msgs in seen.items():
