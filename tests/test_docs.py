@@ -43,3 +43,21 @@ def test_licence_citation_changelog_and_version():
     assert (ROOT / "CHANGELOG.md").read_text().startswith("# Changelog")
     result = CliRunner().invoke(app, ["--version"])
     assert result.exit_code == 0 and result.output.strip() == f"closedchain {project['version']}"
+
+
+def test_the_field_reference_is_the_schema():
+    from typer.testing import CliRunner
+
+    from closedchain.cli import app
+    from closedchain.scenario.fields import field_rows, fields_markdown
+
+    # docs/scenarios.md is generated: regenerate it with fields_markdown() when the schema changes
+    assert (ROOT / "docs" / "scenarios.md").read_text() == fields_markdown()
+    keys = {r.key for r in field_rows()}
+    for key in ("arms[i].grasp.palm_side", "arms[i].grasp.phi0", "simulation.baumgarte",
+                "arms[i].links[i].com_lateral", "controller.nn.init_range"):
+        row = next(r for r in field_rows() if r.key == key)
+        assert key in keys and row.description and "[" in row.description  # a meaning and a unit
+    result = CliRunner().invoke(app, ["fields", "controller.nn"])
+    assert result.exit_code == 0 and "controller.nn.eta" in result.output and "simulation" not in result.output
+    assert CliRunner().invoke(app, ["fields", "nonsense"]).exit_code == 2

@@ -241,6 +241,22 @@ def list_scenarios() -> None:
 
 
 @app.command()
+def fields(prefix: Annotated[str, typer.Argument(help="only keys that start with this, e.g. controller.nn")] = "") -> None:
+    """List every scenario field: key, type, default, allowed values and meaning (with its unit)."""
+    from .scenario.fields import field_rows
+
+    rows = field_rows(prefix)
+    if not rows:
+        _fail(f"no scenario field starts with {prefix!r}; `closedchain fields` lists them all")
+    tab = Table(box=box.SIMPLE_HEAD)
+    for col in ("key", "type", "default", "allowed", "description"):
+        tab.add_column(col, overflow="fold")
+    for row in rows:
+        tab.add_row(*(escape(str(c)) for c in row))
+    console.print(tab)
+
+
+@app.command()
 def show(scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")], set_: SetOption = None) -> None:
     """Print the resolved scenario (every default filled in) as TOML."""
     try:

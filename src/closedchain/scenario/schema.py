@@ -47,7 +47,8 @@ class Link(_Strict):
 class RollingGrasp(_Strict):
     """The last link is a flat palm rolling without slip on the disc object (docs/model.md §3)."""
 
-    type: Literal["rolling_palm"] = "rolling_palm"
+    type: Literal["rolling_palm"] = Field("rolling_palm", description="the grasp: rolling_palm (a flat palm rolling "
+                                         "without slip on a disc) or weld (the last link fixed to the object)")
     palm_side: Sign = Field(
         description="palm side sigma: +1 the left-hand side of the last link (seen from its joint), -1 the right-hand side [-]"
     )
@@ -58,7 +59,8 @@ class RollingGrasp(_Strict):
 class WeldGrasp(_Strict):
     """The last link is rigidly attached to the object (three constraints)."""
 
-    type: Literal["weld"] = "weld"
+    type: Literal["weld"] = Field("weld", description="the grasp: rolling_palm (a flat palm rolling without slip on "
+                                  "a disc) or weld (the last link fixed to the object)")
     point: tuple[Finite, Finite] = Field(description="grasp point in the object frame [m]")
     angle: Finite = Field(description="last link's absolute angle minus the object angle psi [rad]")
     tip: tuple[Finite, Finite] | None = Field(
