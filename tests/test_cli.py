@@ -176,3 +176,10 @@ def test_reproduce_progress_reaches_the_end_only_when_everything_is_written(tmp_
     assert order == sorted(order) and set(order) == set(range(len(labels)))  # every stage, in order
     assert calls[-1][:2] == ("figures", 1.0) and calls[-1][2]  # the end comes once the report is written
     assert not any(written for _, _, written in calls[:-1])
+
+
+def test_help_texts_are_plain_and_show_the_forms_they_quote():
+    sweep_help = runner.invoke(app, ["sweep", "--help"]).output
+    assert "[a, b, ...]" in sweep_help and "<list[str]>" not in sweep_help and "KEY=SPEC" in sweep_help
+    top = runner.invoke(app, ["--help"]).output
+    assert "``" not in top and "<bool>" not in top

@@ -43,7 +43,10 @@ from .sim import replay as replay_run
 from .sim import run_system
 from .sweep import parse_vary, run_sweep
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
+# help texts are plain text (they quote forms such as [a, b, ...], which rich markup would swallow)
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
+                  help="closedchain: simulate and control closed-chain multi-robot systems (several arms holding one "
+                       "object).")
 console = Console(soft_wrap=True)
 if not console.is_terminal:  # piped or captured output: do not squeeze tables to 80 columns
     console = Console(width=120, soft_wrap=True)
@@ -68,7 +71,7 @@ def _main(
 
 SetOption = Annotated[
     list[str] | None,
-    typer.Option("--set", help="override one value, e.g. --set controller.est_scale=0.5 (repeatable)"),
+    typer.Option("--set", metavar="KEY=VALUE", help="override one value, e.g. --set controller.est_scale=0.5 (repeatable)"),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar, only the summary line")]
 OverwriteOption = Annotated[
@@ -475,7 +478,7 @@ def sweep(
     scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
     vary: Annotated[
         list[str] | None,
-        typer.Option("--vary", help="KEY=SPEC: [a, b, ...], linspace(a,b,k), range(a,b,step), uniform(a,b), "
+        typer.Option("--vary", metavar="KEY=SPEC", help="KEY=SPEC: [a, b, ...], linspace(a,b,k), range(a,b,step), uniform(a,b), "
                      "normal(mean,std), loguniform(a,b) (repeatable)"),
     ] = None,
     n: Annotated[int, typer.Option("--n", help="runs per grid point for sampled keys")] = 100,
