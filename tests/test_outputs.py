@@ -99,3 +99,22 @@ def test_a_saved_scenario_reproduces_its_run_from_any_working_directory(tmp_path
     assert trial.exit_code == 0, trial.output
     assert (sibling / "trial2" / "trajectory.csv").read_text() == \
         (project / "results/train/trial-2/trajectory.csv").read_text()
+
+
+def test_a_run_that_ends_at_its_first_step_keeps_its_files_and_says_why_it_has_no_figures(tmp_path):
+    import numpy as np
+
+    from closedchain import build_controller, compile_scenario, load_scenario
+    from closedchain.nn import Weights, save_weights
+
+    system = compile_scenario(load_scenario("paper-nn", ["simulation.duration=0.1"]))
+    ctrl = build_controller(system)
+    save_weights(tmp_path / "nan.npz", Weights(np.full_like(ctrl.initial.W1, np.nan), np.full_like(ctrl.initial.W2, np.nan)),
+                 ctrl.meta)
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["run", "paper-nn", "--nn-weights", str(tmp_path / "nan.npz"), "--set",
+                                 "simulation.duration=0.1", "--out", str(out), "-q"])
+    assert result.exit_code == 1 and "non-finite at t = 0.000 s" in result.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["t_end"] == 0.0 and not metrics["completed"] and "figures_error" in metrics
+    assert (out / "trajectory.csv").read_text().count("\n") == 2  # the header and the start state

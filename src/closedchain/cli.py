@@ -185,8 +185,8 @@ def _nan_event(metrics: dict) -> dict | None:
     return next((ev for ev in metrics["events"] if ev["kind"] == "nan"), None)
 
 
-NAN_CAUSES = ("a desired motion the arms cannot follow (out of reach or through a singular pose), gains too high "
-              "for the control interval, or a time step too large for the model")
+NAN_CAUSES = ("gains too high for the control interval, a time step too large for the model, a controller whose "
+              "torque is not finite (e.g. a net with non-finite weights), or a motion the arms cannot follow")
 """What usually makes a run's state blow up, for the message of a run that ends in NaN."""
 
 
@@ -208,6 +208,9 @@ def _summary(name: str, metrics: dict, out: Path) -> str:
 
 
 def _report_events(metrics: dict) -> None:
+    if metrics.get("figures_error"):
+        err_console.print(f"[yellow]warning:[/] no figures ({escape(metrics['figures_error'])}); the other files are "
+                          "complete", highlight=False)
     for ev in metrics["events"]:
         arm = f" (arm {ev['arm']})" if ev["arm"] else ""
         err_console.print(f"[yellow]event[/] {ev['kind']}{arm} first at t = {ev['t']:.3f} s", highlight=False)

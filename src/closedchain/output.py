@@ -274,7 +274,13 @@ def write_run(result: SimResult, system: System, out_dir: Path, *, figures: bool
         (tmp / "scenario.toml").write_text(resolved_scenario_toml(scenario))
         if figures:
             size = system.scenario.object.size
-            save_figures(result, tmp, object_size=tuple(size) if size else None)
+            try:
+                save_figures(result, tmp, object_size=tuple(size) if size else None)
+            except Exception as exc:  # e.g. a run that ended at its first step: the files stay, the reason too
+                for png in tmp.glob("*.png"):
+                    png.unlink()
+                metrics["figures_error"] = f"{type(exc).__name__}: {exc}"
+                (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     return metrics
 
 
