@@ -118,3 +118,11 @@ def test_a_run_that_ends_at_its_first_step_keeps_its_files_and_says_why_it_has_n
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["t_end"] == 0.0 and not metrics["completed"] and "figures_error" in metrics
     assert (out / "trajectory.csv").read_text().count("\n") == 2  # the header and the start state
+
+
+@pytest.mark.parametrize("name", ["../escaped", "/tmp/abs", ".hidden", "a/b"])
+def test_a_scenario_name_cannot_take_the_default_folder_outside_results(tmp_path, monkeypatch, name):
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(app, [*RUN, "--set", f"name={json.dumps(name)}"])
+    assert result.exit_code == 2 and "name" in result.output
+    assert not any(tmp_path.iterdir())

@@ -227,6 +227,9 @@ def _fields_at(loc: tuple[Any, ...]) -> list[str]:
 
 def _message(err: dict) -> str:
     msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "string_pattern_mismatch":  # the scenario name, which becomes a folder name
+        return ("allowed are letters, digits and _ . + -, starting with a letter or digit, so that it names a folder "
+                f"inside results/ (got {err.get('input')!r})")
     if err["type"] == "extra_forbidden":
         allowed = _fields_at(tuple(err["loc"]))
         close = difflib.get_close_matches(str(err["loc"][-1]), allowed, n=1)

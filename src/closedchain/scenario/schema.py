@@ -291,7 +291,8 @@ class MujocoSettings(_Strict):
 class Scenario(_Strict):
     """A whole closed-chain scenario."""
 
-    name: str = Field("custom", description="scenario name")
+    name: str = Field("custom", min_length=1, max_length=100, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$",
+                      description="scenario name: letters, digits and _ . + - (it names the default output folder)")
     description: str = Field("", description="one line about the scenario")
     simulation: Simulation = Field(default_factory=Simulation)
     gravity: Gravity = Field(default_factory=Gravity)
