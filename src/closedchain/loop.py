@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import inner_kernel, kernel, loop_kernel
+from ._jit import loop_kernel
 from .dynamics import contact_forces
 from .integrator import project_state, rk4_hold, rk4_workspace
 from .model import ROLLING, Model
@@ -100,7 +100,8 @@ class RunState(NamedTuple):
 
     Attributes:
         z, zd: (nz,) state; tau: (nq,) torque of the last interval [N m]; summary: running metrics and
-        events; records: the kept rows (see :class:`closedchain.monitor.Records`).
+        events; records: the kept rows (see :class:`closedchain.monitor.Records`); interval: the rows of the
+        current control interval, which the plant fills and the monitor reads (:func:`interval_records`).
     """
 
     z: np.ndarray
@@ -108,6 +109,7 @@ class RunState(NamedTuple):
     tau: np.ndarray
     summary: Summary
     records: Records
+    interval: Records
 
 
 def kept_rows(n_steps: int, stride: int) -> tuple[int, int]:
@@ -122,7 +124,7 @@ def new_run(problem: Problem, z0: np.ndarray, zd0: np.ndarray) -> RunState:
     m = problem.model
     force_rows, state_rows = kept_rows(problem.settings.n_steps, problem.stride)
     return RunState(np.array(z0, dtype=float), np.array(zd0, dtype=float), np.zeros(m.nq), Summary.allocate(m),
-                    Records.allocate(m, force_rows, state_rows))
+                    Records.allocate(m, force_rows, state_rows), interval_records(m, problem.settings.steps_per_ctrl))
 
 
 def interval_records(model: Model, n_steps: int) -> Records:
@@ -131,21 +133,6 @@ def interval_records(model: Model, n_steps: int) -> Records:
     for a in range(model.n_arms):
         if model.grasp_type[a] == ROLLING:
             sc.slip[:, a] = 0.0
-    return sc
-
-
-@inner_kernel
-def _interval_records(model, n_steps):
-    """Compiled twin of :func:`interval_records`."""
-    nan = np.nan
-    sc = Records(np.full((n_steps, model.nz), nan), np.full((n_steps, model.nz), nan),
-                 np.full((n_steps, model.nc), nan), np.full((n_steps, 2), nan), np.full((n_steps, model.n_int), nan),
-                 np.full((n_steps, model.n_arms, 3), nan), np.full((n_steps, model.n_arms), nan),
-                 np.full((n_steps, model.nq), nan), np.full((n_steps, model.n_arms), nan))
-    for a in range(model.n_arms):
-        if model.grasp_type[a] == ROLLING:
-            for i in range(n_steps):
-                sc.slip[i, a] = 0.0
     return sc
 
 
@@ -175,7 +162,7 @@ def _closed_loop(problem, ctrl_settings, ctrl_state, run, k0, k1):
     z = run.z
     zd = run.zd
     ws = rk4_workspace(model)
-    sc = _interval_records(model, n_sub)
+    sc = run.interval
     lam_sensor = np.zeros(model.nc)
     tau = np.zeros(model.nq)
     for k in range(k0, k1):

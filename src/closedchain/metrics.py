@@ -85,7 +85,7 @@ def squeeze_forces(result: SimResult) -> np.ndarray | None:
     """For two palms (the paper's case): each palm's squeeze along the line of contacts, (rows, 2) [N].
 
     Column 0 is the paper's critical force F12 = lam_1 . e12; column 1 is F21 = -lam_2 . e12, the same squeeze
-    seen at contact 2 (:func:`closedchain.monitor.squeeze_row`). None for other grasp sets.
+    seen at contact 2 (:func:`closedchain.monitor.squeeze_rows`). None for other grasp sets.
     """
     m = result.model
     if m.int_mode != INT_F12:

@@ -96,11 +96,11 @@ class Records(NamedTuple):
             slip=np.full((F, model.n_arms), np.nan),
         )
 
-    def truncated(self, force_rows: int) -> Records:
-        """The first ``force_rows`` force rows and ``force_rows + 1`` state rows."""
-        F = force_rows
-        return Records(self.z[: F + 1], self.zd[: F + 1], self.lam[:F], self.res[: F + 1], self.f_int[:F],
-                       self.contact[:F], self.cond[:F], self.tau[:F], self.slip[:F])
+    def truncated(self, force_rows: int, state_rows: int) -> Records:
+        """The first ``force_rows`` force rows and ``state_rows`` state rows."""
+        F, S = force_rows, state_rows
+        return Records(self.z[:S], self.zd[:S], self.lam[:F], self.res[:S], self.f_int[:F], self.contact[:F],
+                       self.cond[:F], self.tau[:F], self.slip[:F])
 
 
 class Summary(NamedTuple):
@@ -194,7 +194,12 @@ def _event(ev_step, ev_value, kind, arm, step, value):
 
 @inner_kernel
 def _squeeze(arm_base_angle, arm_q0, arm_nl, palm_sigma, radius, grasp_row0, nq, z, lam):
-    """(F12, F21) of two palms at state z and forces lam (see :func:`squeeze_row`) [N]."""
+    """For two palms: F12 = lam_1 . e12 and F21 = -lam_2 . e12 at state z and forces lam, e12 from contact 1 to
+    contact 2 [N].
+
+    F12 is the paper's critical force; F21 is the same squeeze seen at contact 2. They differ by the part of the
+    force that accelerates the object along e12.
+    """
     ex = 0.0
     ey = 0.0
     for a in range(2):
@@ -214,19 +219,8 @@ def _squeeze(arm_base_angle, arm_q0, arm_nl, palm_sigma, radius, grasp_row0, nq,
 
 
 @kernel
-def squeeze_row(model, z, lam, out):
-    """For two palms: F12 = lam_1 . e12 and F21 = -lam_2 . e12 with e12 from contact 1 to contact 2; out (2,) [N].
-
-    F12 is the paper's critical force; F21 is the same squeeze seen at contact 2. They differ by the part of the
-    force that accelerates the object along e12.
-    """
-    out[0], out[1] = _squeeze(model.arm_base_angle, model.arm_q0, model.arm_nl, model.palm_sigma, model.obj_radius,
-                              model.grasp_row0, model.nq, z, lam)
-
-
-@kernel
 def squeeze_rows(model, z, lam, out):
-    """:func:`squeeze_row` for every row: z (n, nz), lam (n, nc), out (n, 2) [N]."""
+    """(F12, F21) of every row (see :func:`_squeeze`): z (n, nz), lam (n, nc), out (n, 2) [N]."""
     for i in range(lam.shape[0]):
         out[i, 0], out[i, 1] = _squeeze(model.arm_base_angle, model.arm_q0, model.arm_nl, model.palm_sigma,
                                         model.obj_radius, model.grasp_row0, model.nq, z[i], lam[i])

@@ -20,7 +20,7 @@ import numpy as np
 from .control.base import CompiledController, Controller, Measurement
 from .control.registry import build_controller
 from .control.torque_replay import TorqueReplay
-from .loop import Problem, RunSettings, RunState, interval_records, kept_rows, new_run, run_intervals
+from .loop import Problem, RunSettings, RunState, kept_rows, new_run, run_intervals
 from .metrics import summary_metrics
 from .model import Model, task_names
 from .monitor import Event, Records, Summary, completed, end_run, events_of, observe_interval
@@ -94,8 +94,7 @@ def _result(problem: Problem, run: RunState, wall: float, ctrl_state: Any) -> Si
     rec = run.records
     if stride > 0:
         F, S = kept_rows(end, stride)
-        rec = Records(rec.z[:S], rec.zd[:S], rec.lam[:F], rec.res[:S], rec.f_int[:F], rec.contact[:F], rec.cond[:F],
-                      rec.tau[:F], rec.slip[:F])
+        rec = rec.truncated(F, S)
         t = np.arange(S) * stride * problem.settings.h
     else:
         t = np.zeros(0)
@@ -110,7 +109,8 @@ def _result(problem: Problem, run: RunState, wall: float, ctrl_state: Any) -> Si
 
 def make_problem(model: Model, settings: RunSettings, trajectory: TaskTrajectory, f_d: np.ndarray | None,
                  stride: int) -> Problem:
-    """The loop's problem; every array C-contiguous float64, so that every run shares one compiled loop."""
+    """The loop's problem; f_d as a C-contiguous float64 array (zeros if None), like the model's arrays, so that
+    every run shares one compiled loop."""
     if stride < 0:
         raise ValueError(f"the recording stride must be >= 0 (got {stride})")
     f = np.zeros(model.n_int) if f_d is None else np.ascontiguousarray(f_d, dtype=float)
@@ -182,7 +182,7 @@ def _python_loop(problem: Problem, controller: Controller, state: Any, run: RunS
     model = problem.model
     st = problem.settings
     n_sub = st.steps_per_ctrl
-    sc = interval_records(model, n_sub)
+    sc = run.interval
     z, zd = run.z, run.zd
     for k in range(st.n_ctrl):
         if controller.uses_force_sensor and k > 0:

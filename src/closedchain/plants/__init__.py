@@ -1,7 +1,7 @@
 """Plants: the interface, our rigid plant, MuJoCo (with the MJCF exporter), and a factory."""
 
 from .base import Plant
-from .factory import PLANTS, make_plant
+from .factory import make_plant
 from .rigid import RigidPlant
 
-__all__ = ["PLANTS", "Plant", "RigidPlant", "make_plant"]
+__all__ = ["Plant", "RigidPlant", "make_plant"]

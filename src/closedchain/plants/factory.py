@@ -6,9 +6,6 @@ from ..scenario.compile import System
 from .base import Plant
 from .rigid import RigidPlant
 
-PLANTS = ("rigid", "mujoco")
-
-
 def make_plant(system: System) -> Plant:
     """Our rigid plant, or MuJoCo on the exported model."""
     if system.scenario.simulation.plant == "mujoco":

@@ -27,10 +27,11 @@ class FieldRow(NamedTuple):
     description: str
 
 
-def _models(annotation) -> list[type[BaseModel]]:
+def models_in(annotation) -> list[type[BaseModel]]:
+    """The schema models a field's annotation holds (itself, or inside a list, union or Optional)."""
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
         return [annotation]
-    return [m for arg in typing.get_args(annotation) for m in _models(arg)]
+    return [m for arg in typing.get_args(annotation) for m in models_in(arg)]
 
 
 def _type_name(annotation) -> str:
@@ -81,7 +82,7 @@ def field_rows(prefix: str = "") -> list[FieldRow]:
         for name, info in model.model_fields.items():
             key = f"{base}.{name}" if base else name
             annotation = info.annotation
-            nested = _models(annotation)
+            nested = models_in(annotation)
             if nested and typing.get_origin(annotation) is not dict:
                 list_like = typing.get_origin(annotation) is list
                 for sub in nested:

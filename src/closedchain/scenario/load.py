@@ -207,21 +207,14 @@ def _location(loc: tuple[Any, ...]) -> str:
 
 def _fields_at(loc: tuple[Any, ...]) -> list[str]:
     """The field names a scenario allows at the table that holds ``loc``'s last key."""
-    from typing import get_args
-
-    from pydantic import BaseModel
-
-    def models(annotation) -> list[type[BaseModel]]:
-        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-            return [annotation]
-        return [m for arg in get_args(annotation) for m in models(arg)]
+    from .fields import models_in
 
     current = [Scenario]
     for part in loc[:-1]:
         if isinstance(part, int) or _UNION_TAG.match(str(part)):
             continue
         current = [m for model in current if part in model.model_fields
-                   for m in models(model.model_fields[part].annotation)]
+                   for m in models_in(model.model_fields[part].annotation)]
     return sorted({name for model in current for name in model.model_fields})
 
 
