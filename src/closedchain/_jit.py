@@ -12,10 +12,12 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
+import types
 from pathlib import Path
 
 import numba
 from numba.core import event
+from numba.core.registry import CPUDispatcher
 
 
 def _source_hash() -> str:
@@ -73,9 +75,42 @@ def announce_compilation(stream=None) -> None:
     _announcer.stream = stream
 
 
+_OPTIONS = dict(cache=True, fastmath=False, error_model="numpy")
+
+
+class _InnerDispatcher(CPUDispatcher):
+    """A kernel compiled without a Python wrapper, for calls from other kernels.
+
+    numba gives every compiled function a wrapper that converts each argument from Python objects, field by
+    field for a NamedTuple (a Model has some 30 arrays). Generating it costs more compile time than many of the
+    kernels themselves, and a kernel called only from other kernels never uses it. A call from Python goes to a
+    second, wrapped copy of the same function, compiled (and cached) on the first such call.
+    """
+
+    def __call__(self, *args, **kwargs):
+        entry = self.__dict__.get("_python_entry")
+        if entry is None:
+            fn = self.py_func
+            copy = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__)
+            copy.__qualname__ = fn.__qualname__ + "__from_python"  # its own cache file
+            copy.__doc__, copy.__module__ = fn.__doc__, fn.__module__
+            entry = self._python_entry = numba.njit(**_OPTIONS)(copy)
+        return entry(*args, **kwargs)
+
+
 def kernel(fn):
-    """Compile ``fn`` in nopython mode with on-disk caching (a no-op when the JIT is disabled)."""
-    return numba.njit(cache=True, fastmath=False, error_model="numpy")(fn)
+    """Compile ``fn`` in nopython mode with on-disk caching (a no-op when the JIT is disabled).
+
+    The compiled code called from other kernels has no Python wrapper (see :class:`_InnerDispatcher`); calling
+    the kernel from Python works as usual.
+    """
+    if JIT_DISABLED:
+        return fn
+    options = {k: v for k, v in _OPTIONS.items() if k != "cache"}
+    dispatcher = _InnerDispatcher(py_func=fn, locals={}, targetoptions=dict(
+        options, nopython=True, no_cpython_wrapper=True, no_cfunc_wrapper=True))
+    dispatcher.enable_caching()
+    return dispatcher
 
 
 def loop_kernel(fn):
@@ -84,12 +119,18 @@ def loop_kernel(fn):
 
 
 def inner_kernel(fn):
-    """A small stage that other kernels call once per row or step: inlined into its callers by numba.
+    """A stage that other kernels call from one place, or once per row or step: inlined into its callers by numba.
 
-    Compiled apart, every call would pass each field of each NamedTuple argument (a Model has some 30 arrays)
-    and every stage would get a Python wrapper of its own, which for these arguments costs more to compile than
-    the stage; inlined, neither happens. With the JIT disabled they are plain Python functions like the rest.
+    Compiled apart, a kernel is optimised and turned into machine code once for itself and once more inside
+    every compiled caller, with all it calls (numba links each callee's code into the caller's module). A stage
+    with one caller costs that work twice for nothing, and a small stage called per row passes every field of
+    every NamedTuple argument at each call. Inlined, neither happens. With the JIT disabled they are plain
+    Python functions like the rest.
     """
     if JIT_DISABLED:
         return fn
-    return numba.njit(cache=True, fastmath=False, error_model="numpy", inline="always")(fn)
+    options = {k: v for k, v in _OPTIONS.items() if k != "cache"}
+    dispatcher = _InnerDispatcher(py_func=fn, locals={}, targetoptions=dict(
+        options, nopython=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, inline="always"))
+    dispatcher.enable_caching()
+    return dispatcher

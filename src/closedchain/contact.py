@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import inner_kernel, kernel
 from .kinematics import (
     arm_frames,
     arm_workspace,
@@ -328,7 +328,7 @@ def internal_forces_of(model, z, lam, fw, out):
         linkage_forces(model, lam, fw, out)
 
 
-@kernel
+@inner_kernel
 def contact_quantities(model, z, lam, out):
     """Normal force N_i = lam_i . n_i, tangential force T_i = lam_i . u(phi_i) and arc length d_i.
 

@@ -14,10 +14,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import kernel
-from .contact import ForceWorkspace, contact_quantities, f12_force, force_workspace, linkage_forces, prepare_force_map
+from ._jit import inner_kernel, kernel
+from .contact import ForceWorkspace, constraints, contact_quantities, grasp_points, f12_force, force_workspace, linkage_forces, prepare_force_map
 from .dynamics import KKTWorkspace, kkt_assemble, kkt_factor, kkt_solve, kkt_workspace, model_terms
-from .kinematics import arm_conditioning_of_frames
+from .kinematics import arm_conditioning, arm_conditioning_of_frames
 from .model import INT_F12, INT_LINKAGE
 
 
@@ -42,7 +42,7 @@ class RK4Workspace(NamedTuple):
     """(n_arms, 3) contact quantities of the step being recorded (see contact_quantities)."""
 
 
-@kernel
+@inner_kernel
 def rk4_workspace(model):
     """An :class:`RK4Workspace` for ``model``: allocate once per run, pass to every rk4_hold / rk4_steps call."""
     nz = model.nz
@@ -98,7 +98,7 @@ def _rk4_update(z, zd, h, ws):
     return finite
 
 
-@kernel
+@inner_kernel
 def rk4_hold(model, z, zd, tau, h, n_steps, ws, rec_z, rec_zd, rec_lam, rec_res, rec_fint, rec_contact, rec_cond):
     """Advance (z, zd) in place by ``n_steps`` RK4 steps of size h under the constant torque tau.
 
@@ -144,7 +144,7 @@ def rk4_hold(model, z, zd, tau, h, n_steps, ws, rec_z, rec_zd, rec_lam, rec_res,
     return n_steps
 
 
-@kernel
+@inner_kernel
 def _record_step(model, k, ws, rec_lam, rec_res, rec_fint, rec_contact, rec_cond):
     """Row k of the records from RK4's first stage: its terms are in ws.kkt, its forces in ws.lam, ws.f_int
     and ws.contact."""
@@ -219,4 +219,23 @@ def project_state(model, z, zd, iterations, tol):
     kkt_solve(model, ws, zero, ws.vel, dx, mu)
     for i in range(model.nz):
         zd[i] -= dx[i]
+    return res
+
+
+@kernel
+def start_pose(model, z, iterations, tol, A, g_pts, cond):
+    """Close the chain at a start pose and measure it there, in one compiled call.
+
+    Projects z (at rest) onto g(z) = 0 in place (:func:`project_state`), then fills, at the projected pose, the
+    constraint Jacobian A (nc, nz), the grasp points g_pts (n_arms, 2) [m] and each arm's conditioning
+    cond (n_arms,) [-]. Returns the residual max |g| met before the last correction [m].
+    """
+    zd = np.zeros(model.nz)
+    res = project_state(model, z, zd, iterations, tol)
+    g = np.empty(model.nc)
+    ad = np.empty(model.nc)
+    constraints(model, z, zd, g, A, ad)
+    grasp_points(model, z, g_pts)
+    for a in range(model.n_arms):
+        cond[a] = arm_conditioning(model, z, a)
     return res

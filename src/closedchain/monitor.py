@@ -329,7 +329,7 @@ def _rewind(z, zd, sc, i):
         zd[c] = sc.zd[i, c]
 
 
-@kernel
+@inner_kernel
 def observe_interval(problem, summ, records, k, done, tau, sc, z_after, zd_after):
     """Watch control interval k: its ``done`` completed plant steps are rows 0 ... done-1 of ``sc``.
 

@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import kernel
+from .._jit import inner_kernel, kernel
 from ..contact import constraints, internal_force_map
 from ..dynamics import solve_inplace
 from ..kinematics import mass_and_bias
@@ -26,7 +26,7 @@ from ..trajectory import TaskTrajectory, desired_at
 from .base import CompiledController
 
 
-@kernel
+@inner_kernel
 def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd):
     """The two solves of the computed-torque law; without bias terms (Adot zd, h) when ``with_bias`` is False."""
     nz = model.nz
@@ -76,7 +76,7 @@ def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd):
     return min(piv1, piv2)
 
 
-@kernel
+@inner_kernel
 def task_command(model, offset, sines, minjerk, is_minjerk, kp, kd, t, z, zd, u):
     """u = pdd_d + Kd (pd_d - P zd) + Kp (p_d - P z) at time t (paper eq. 12); u: (n_task,) output."""
     n = model.n_task
@@ -93,7 +93,7 @@ def task_command(model, offset, sines, minjerk, is_minjerk, kp, kd, t, z, zd, u)
         u[r] = pdd_d[r] + kd[r] * (pd_d[r] - pd) + kp[r] * (p_d[r] - p)
 
 
-@kernel
+@inner_kernel
 def computed_torque(model, z, zd, u, f_d, tau, lam, zdd):
     """The computed-torque law of the model ``model`` at state (z, zd).
 
@@ -111,7 +111,7 @@ def computed_torque(model, z, zd, u, f_d, tau, lam, zdd):
     return _ct_solve(model, z, zd, u, f_d, True, tau, lam, zdd)
 
 
-@kernel
+@inner_kernel
 def computed_torque_linear(model, z, v, e_f, tau):
     """The linear part G^ of the computed-torque law at z: tau = G^ [v; e_f] (docs/model.md §7).
 
@@ -162,7 +162,7 @@ def ct_state(est: Model) -> CTState:
     return CTState(np.zeros(est.n_task), np.zeros(est.nc), np.zeros(est.nz))
 
 
-@kernel
+@inner_kernel
 def step(settings, state, k, t, z, zd, lam_sensor, tau):
     """tau = the computed-torque law on the estimated model at (z, zd), for u of paper eq. 12 at t."""
     tr = settings.traj

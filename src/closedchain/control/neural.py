@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import kernel
+from .._jit import inner_kernel, kernel
 from ..contact import internal_forces
 from ..loop import register_step
 from ..nn import Weights, backprop_step, forward, initial_weights, load_weights
@@ -54,7 +54,7 @@ class NetInputs(NamedTuple):
         return 3 * len(self.idx) + (n_int if self.force_input else 0)
 
 
-@kernel
+@inner_kernel
 def net_features(offset, sines, minjerk, is_minjerk, t, idx, in_offset, in_scale, f_d, force_scale, gain,
                  force_input, X):
     """The net's inputs X at time t (see :class:`NetInputs`); X: (n_in,) output."""
@@ -73,7 +73,7 @@ def net_features(offset, sines, minjerk, is_minjerk, t, idx, in_offset, in_scale
             X[3 * n_sel + m] = gain * (f_d[m] / force_scale)
 
 
-@kernel
+@inner_kernel
 def task_rates(model, zd, out):
     """Task velocity P zd (n_task,) [m/s, rad/s]."""
     for r in range(model.n_task):
@@ -86,7 +86,7 @@ def task_rates(model, zd, out):
 TRAINING_ERRORS = {"feedback": 0, "motion": 1, "force": 2}
 
 
-@kernel
+@inner_kernel
 def training_signal(model, f_d, error_mode, dt, pend_u, pend_pd, pend_z, z, zd, lam_prev, delta):
     """delta_tau = G^(z_{k-1}) [v_k; e_F] (docs/model.md §7); delta: (nq,) output [N m].
 
@@ -165,7 +165,7 @@ class NNState(NamedTuple):
         return int(self.counts[1])
 
 
-@kernel
+@inner_kernel
 def step(settings, state, k, t, z, zd, lam_sensor, tau):
     """Computed torque plus tau_NN; trains first on the interval that just ended (feedback-error learning)."""
     ct_step(settings.ct, state.ct, k, t, z, zd, lam_sensor, tau)

@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import kernel
+from .._jit import inner_kernel, kernel
 from ..loop import register_step
 from .base import CompiledController
 
@@ -24,7 +24,7 @@ class ReplayState(NamedTuple):
     unused: np.ndarray
 
 
-@kernel
+@inner_kernel
 def step(settings, state, k, t, z, zd, lam_sensor, tau):
     for i in range(settings.tau.shape[1]):
         tau[i] = settings.tau[k, i]

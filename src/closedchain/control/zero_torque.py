@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import kernel
+from .._jit import inner_kernel, kernel
 from ..loop import register_step
 from ..scenario.compile import System
 from .base import CompiledController
@@ -25,7 +25,7 @@ class ZeroState(NamedTuple):
     unused: np.ndarray
 
 
-@kernel
+@inner_kernel
 def step(settings, state, k, t, z, zd, lam_sensor, tau):
     for i in range(settings.nq):
         tau[i] = 0.0

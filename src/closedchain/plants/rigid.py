@@ -4,7 +4,8 @@ Python-level loop."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -20,10 +21,11 @@ class RigidPlant:
     """The project's own constrained rigid-body plant."""
 
     model: Model
-    _ws: tuple = field(init=False, repr=False, compare=False)
 
-    def __post_init__(self):
-        object.__setattr__(self, "_ws", rk4_workspace(self.model))
+    @cached_property
+    def _ws(self):
+        """The plant's work arrays, made on first use (a compiled run never needs them here)."""
+        return rk4_workspace(self.model)
 
     def advance(self, z: np.ndarray, zd: np.ndarray, tau: np.ndarray, h: float, n_steps: int, rec: Records) -> int:
         for a in range(self.model.n_arms):

@@ -8,9 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..contact import constraints, grasp_points, internal_force_map
-from ..integrator import project_state
-from ..kinematics import arm_conditioning
+from ..contact import internal_force_map
+from ..integrator import start_pose
 from ..loop import RunSettings
 from ..model import INT_F12, INT_LINKAGE, INT_NONE, ROLLING, WELD, Model, build_task_matrix, task_names, with_inertial_scale
 from ..trajectory import TaskTrajectory
@@ -251,15 +250,6 @@ def _check_desired_path(sc: Scenario, model: Model, traj: TaskTrajectory, settin
             )
 
 
-def _constraint_jacobian(model: Model, z0: np.ndarray) -> np.ndarray:
-    nz, nc = model.nz, model.nc
-    g = np.empty(nc)
-    A = np.empty((nc, nz))
-    ad = np.empty(nc)
-    constraints(model, z0, np.zeros(nz), g, A, ad)
-    return A
-
-
 def _choose_internal_members(model: Model, z0: np.ndarray, A: np.ndarray) -> Model:
     n = model.n_arms
     if model.n_int == 0:
@@ -377,16 +367,15 @@ def compile_scenario(sc: Scenario) -> System:
     names = task_names(model)
     p0 = _initial_task(sc)
     z0 = np.concatenate([_arm_ik(sc, model, i) for i in range(len(sc.arms))] + [[sc.object.x, sc.object.y, sc.object.psi]])
-    res = project_state(model, z0, np.zeros(model.nz), 20, 1e-14)
+    A = np.empty((model.nc, model.nz))
+    g_pts = np.empty((model.n_arms, 2))
+    conditioning = np.empty(model.n_arms)
+    res = start_pose(model, z0, 20, 1e-14, A, g_pts, conditioning)
     if res > 1e-10:
         raise ScenarioError(f"the start pose does not close the chain (residual {res:.3g} m)")
-    A = _constraint_jacobian(model, z0)
     model = _choose_internal_members(model, z0, A)
-    if model.int_mode == INT_F12:
-        g_pts = np.empty((2, 2))
-        grasp_points(model, z0, g_pts)
-        if np.hypot(*(g_pts[1] - g_pts[0])) < 1e-9:
-            raise ScenarioError("arms: singular grasp: the two contact points coincide, so the squeeze direction e12 is undefined")
+    if model.int_mode == INT_F12 and np.hypot(*(g_pts[1] - g_pts[0])) < 1e-9:
+        raise ScenarioError("arms: singular grasp: the two contact points coincide, so the squeeze direction e12 is undefined")
     AP = np.vstack([A, model.task_P])
     if np.linalg.cond(AP) > 1e10:
         raise ScenarioError(
@@ -394,10 +383,9 @@ def compile_scenario(sc: Scenario) -> System:
             "(an arm is stretched or two grasps are redundant)"
         )
     for a in range(model.n_arms):
-        cond = arm_conditioning(model, z0, a)
-        if cond < sc.simulation.singular_tol:
+        if conditioning[a] < sc.simulation.singular_tol:
             raise ScenarioError(
-                f"arms[{a}]: singular at the start pose (conditioning {cond:.2e} < simulation.singular_tol)"
+                f"arms[{a}]: singular at the start pose (conditioning {conditioning[a]:.2e} < simulation.singular_tol)"
             )
     traj = _trajectory(sc, names, p0)
     ctrl = sc.controller
