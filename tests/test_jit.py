@@ -39,3 +39,34 @@ def test_a_real_compilation_is_announced_on_stderr_before_it_runs(tmp_path):
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     lines = done.stderr.splitlines()
     assert lines[0] == "before" and "compiling the simulation kernels" in lines[1] and lines[-1] == "after"
+
+
+def test_every_module_with_compiled_code_and_every_module_it_reads_constants_from_keys_the_cache():
+    import importlib
+    import pkgutil
+    from pathlib import Path
+
+    import closedchain
+    from numba.core.dispatcher import Dispatcher
+
+    hashed = {Path(p).resolve() for p in _jit.compiled_sources()}
+    for info in pkgutil.walk_packages(closedchain.__path__, "closedchain."):
+        module = importlib.import_module(info.name)
+        dispatchers = [v for v in vars(module).values() if isinstance(v, Dispatcher) and v.py_func.__module__ == info.name]
+        if not dispatchers:
+            continue
+        assert Path(module.__file__).resolve() in hashed, info.name
+        # the globals a kernel reads (constants, callees) come from modules that key the cache too
+        for d in dispatchers:
+            for name in d.py_func.__code__.co_names:
+                value = d.py_func.__globals__.get(name)
+                owner = getattr(value, "__module__", None) if callable(value) else None
+                if isinstance(value, Dispatcher):
+                    owner = value.py_func.__module__
+                if owner and owner.startswith("closedchain."):
+                    assert Path(importlib.import_module(owner).__file__).resolve() in hashed, (info.name, name, owner)
+
+
+def test_the_figures_and_the_command_line_do_not_key_the_cache():
+    names = {p.name for p in _jit.compiled_sources()}
+    assert not names & {"cli.py", "figures.py", "report.py", "sweep.py", "output.py"}

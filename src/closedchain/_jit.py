@@ -1,16 +1,19 @@
 """Numba set-up shared by every compiled kernel.
 
 numba's on-disk cache does not notice edits to functions that a cached function calls from another
-module, so the cache directory is keyed on a hash of the package sources: any edit anywhere in the
-package starts a fresh cache. ``NUMBA_CACHE_DIR`` set by the user still wins.
+module, so the cache directory is keyed on a hash of the sources that compiled code depends on
+(:func:`compiled_sources`): an edit to any of them starts a fresh cache, while an edit to the command line,
+the figures or the reports keeps it. ``NUMBA_CACHE_DIR`` set by the user still wins.
 
 ``NUMBA_DISABLE_JIT=1`` runs every kernel as plain Python with identical results (used by the tests).
 """
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import os
+import re
 import sys
 import types
 from pathlib import Path
@@ -20,10 +23,40 @@ from numba.core import event
 from numba.core.registry import CPUDispatcher
 
 
+_DEFINES_KERNELS = re.compile(r"^@(inner_|loop_)?kernel\b|\bloop_kernel\(", re.M)
+
+
+def _imported_modules(path: Path, root: Path) -> set[Path]:
+    """The package's modules that ``path`` imports names from (relative imports; packages' __init__ left out)."""
+    package = path.relative_to(root.parent).parent.parts
+    found = set()
+    for node in ast.parse(path.read_bytes()).body:
+        if isinstance(node, ast.ImportFrom) and node.level:
+            base = root.parent.joinpath(*package[: len(package) - node.level + 1])
+            names = [node.module] if node.module else [alias.name for alias in node.names]
+            for name in names:
+                candidate = base.joinpath(*name.split(".")).with_suffix(".py")
+                if candidate.exists():
+                    found.add(candidate)
+    return found
+
+
+def compiled_sources() -> list[Path]:
+    """The modules that compiled code depends on: those that define kernels and the package modules they
+    import from (numba freezes imported constants such as ``model.ROLLING`` into the kernels)."""
+    root = Path(__file__).parent
+    kernels = {path for path in root.rglob("*.py") if _DEFINES_KERNELS.search(path.read_text(encoding="utf-8"))}
+    sources = {Path(__file__)} | kernels
+    for path in kernels:
+        sources |= _imported_modules(path, root)
+    return sorted(sources)
+
+
 def _source_hash() -> str:
     digest = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.rglob("*.py")):
-        digest.update(path.name.encode())
+    root = Path(__file__).parent
+    for path in compiled_sources():
+        digest.update(path.relative_to(root).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
 
