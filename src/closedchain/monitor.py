@@ -52,6 +52,10 @@ N_STATE_ROWS, END, ENDED_BY_NAN = range(3)
 _K = np.arange(len(EVENT_KINDS), dtype=np.int64)
 
 
+_STATE_FIELDS = ("z", "zd", "res")
+"""The Records fields with one row per state (J + 1 rows); the others have one per applied torque (J)."""
+
+
 class Records(NamedTuple):
     """Per-plant-step records kept by a run (state row j at t = j h; force row j at the start of step j).
 
@@ -95,6 +99,13 @@ class Records(NamedTuple):
             tau=np.full((F, model.nq), np.nan),
             slip=np.full((F, model.n_arms), np.nan),
         )
+
+    @classmethod
+    def nbytes_of(cls, model: Model, force_rows: int, state_rows: int) -> int:
+        """Bytes that :meth:`allocate` would take for these rows (computed without allocating them)."""
+        one = cls.allocate(model, 1, 1)
+        return sum(arr.nbytes * (state_rows if name in _STATE_FIELDS else force_rows)
+                   for name, arr in zip(cls._fields, one))
 
     def truncated(self, force_rows: int, state_rows: int) -> Records:
         """The first ``force_rows`` force rows and ``state_rows`` state rows."""

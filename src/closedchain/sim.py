@@ -10,6 +10,7 @@ way the result holds the same records, summary, events and metrics.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,6 +26,7 @@ from .metrics import summary_metrics
 from .model import Model, task_names
 from .monitor import Event, Records, Summary, completed, end_run, events_of, observe_interval
 from .plants import Plant, RigidPlant, make_plant
+from .scenario import ScenarioError
 from .scenario.compile import System
 from .trajectory import TaskTrajectory
 
@@ -145,6 +147,7 @@ def simulate(
         progress: called with the fraction done, a few times a second.
     """
     problem = make_problem(model, settings, trajectory, f_d, stride)
+    check_record_size(model, settings, stride)
     run = new_run(problem, z0, zd0)
     state = controller.init()
     start = time.perf_counter()
@@ -156,6 +159,30 @@ def simulate(
     if progress is not None:
         progress(1.0)
     return _result(problem, run, wall, state)
+
+
+def memory_limit() -> int:
+    """Bytes a run's records may take: half of this machine's physical memory (4 GiB where it is unknown)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 2
+    except (AttributeError, ValueError, OSError):
+        return 4 * 2**30
+
+
+def check_record_size(model: Model, settings: RunSettings, stride: int) -> None:
+    """Refuse, before anything is allocated, a run whose kept records would not fit in memory."""
+    if stride <= 0:
+        return
+    need = Records.nbytes_of(model, *kept_rows(settings.n_steps, stride))
+    limit = memory_limit()
+    if need <= limit:
+        return
+    coarser = stride * -(-need // limit)
+    raise ScenarioError(
+        f"simulation.record_every = {stride}: the run would keep {kept_rows(settings.n_steps, stride)[1]:,} rows of "
+        f"records, {need / 2**30:.1f} GiB, more than half of this machine's memory ({2 * limit / 2**30:.1f} GiB); "
+        f"keep fewer rows with simulation.record_every = {coarser} or more, or shorten simulation.duration"
+    )
 
 
 def _compiled_loop(problem: Problem, controller: CompiledController, state: Any, run: RunState,
@@ -203,8 +230,11 @@ def _python_loop(problem: Problem, controller: Controller, state: Any, run: RunS
 
 
 def run_system(system: System, *, controller: Controller | None = None, plant: Plant | None = None,
-               stride: int = RECORD_ALL, progress: Callable[[float], None] | None = None) -> SimResult:
-    """Run a compiled scenario with its own controller and plant (or the ones given)."""
+               stride: int | None = None, progress: Callable[[float], None] | None = None) -> SimResult:
+    """Run a compiled scenario with its own controller and plant (or the ones given).
+
+    ``stride`` (what the records keep) defaults to the scenario's ``simulation.record_every``.
+    """
     return simulate(
         system.model,
         controller or build_controller(system),
@@ -214,7 +244,7 @@ def run_system(system: System, *, controller: Controller | None = None, plant: P
         system.trajectory,
         f_d=system.f_d,
         plant=plant if plant is not None else make_plant(system),
-        stride=stride,
+        stride=system.scenario.simulation.record_every if stride is None else stride,
         progress=progress,
     )
 

@@ -20,11 +20,36 @@ def _not_a_boolean(value):
 
 
 NoBool = BeforeValidator(_not_a_boolean)
-PositiveFloat = Annotated[float, NoBool, Field(gt=0.0, allow_inf_nan=False)]
-NonNegFloat = Annotated[float, NoBool, Field(ge=0.0, allow_inf_nan=False)]
-Finite = Annotated[float, NoBool, Field(allow_inf_nan=False)]
+
+
+def _quantity(*, gt=None, ge=None, lt=None, le=None):
+    return Annotated[float, NoBool, Field(gt=gt, ge=ge, lt=lt, le=le, allow_inf_nan=False)]
+
+
+# Physical ranges. They are wide (a crane to a micro-manipulator), but they keep every value in the range
+# where float64 kinematics and dynamics mean something: 1e30 m or 1e308 kg is a typing error, not a robot.
+MAX_LENGTH = 1e3
+"""Largest length or position [m]."""
+MAX_ANGLE = 1e3
+"""Largest angle [rad] (about 160 turns)."""
+Length = _quantity(gt=0.0, le=MAX_LENGTH)
+NonNegLength = _quantity(ge=0.0, le=MAX_LENGTH)
+Position = _quantity(ge=-MAX_LENGTH, le=MAX_LENGTH)
+Angle = _quantity(ge=-MAX_ANGLE, le=MAX_ANGLE)
+Mass = _quantity(gt=0.0, le=1e6)
+Inertia = _quantity(gt=0.0, le=1e9)
+Damping = _quantity(ge=0.0, le=1e6)
+Gain = _quantity(ge=0.0, le=1e8)
+Force = _quantity(ge=-1e6, le=1e6)
+Rate = _quantity(ge=0.0, le=1e6)
+Velocity = _quantity(ge=-1e3, le=1e3)
+Duration = _quantity(gt=0.0, le=1e5)
+Scale = _quantity(gt=0.0, le=1e6)
+Fraction = _quantity(gt=0.0, lt=1.0)
 Count = Annotated[int, NoBool]
 Sign = Annotated[Literal[-1, 1], NoBool]
+MAX_PLANT_STEPS = 10**9
+"""Most plant steps one run may take (duration / h): about two hours of compute at 150,000 steps/s."""
 
 
 class _Strict(BaseModel):
@@ -34,14 +59,14 @@ class _Strict(BaseModel):
 class Link(_Strict):
     """One rigid link of a planar serial arm, with the revolute joint that drives it."""
 
-    length: PositiveFloat = Field(description="link length [m]")
-    mass: PositiveFloat = Field(description="link mass [kg]")
-    com: Finite | None = Field(None, description="centre of mass along the link from its joint [m]; default length/2")
-    com_lateral: Finite = Field(0.0, description="centre of mass offset to the link's left [m]")
-    inertia: PositiveFloat | None = Field(
+    length: Length = Field(description="link length [m]")
+    mass: Mass = Field(description="link mass [kg]")
+    com: Position | None = Field(None, description="centre of mass along the link from its joint [m]; default length/2")
+    com_lateral: Position = Field(0.0, description="centre of mass offset to the link's left [m]")
+    inertia: Inertia | None = Field(
         None, description="rotational inertia about the centre of mass [kg m^2]; default mass*length^2/12 (uniform rod)"
     )
-    damping: NonNegFloat = Field(0.0, description="viscous friction of the joint in the plant [N m s/rad]")
+    damping: Damping = Field(0.0, description="viscous friction of the joint in the plant [N m s/rad]")
 
 
 class RollingGrasp(_Strict):
@@ -52,8 +77,8 @@ class RollingGrasp(_Strict):
     palm_side: Sign = Field(
         description="palm side sigma: +1 the left-hand side of the last link (seen from its joint), -1 the right-hand side [-]"
     )
-    phi0: Finite = Field(description="initial absolute palm angle (direction of the last link) [rad]")
-    d0: NonNegFloat = Field(description="initial contact point, distance from the last joint along the palm [m]")
+    phi0: Angle = Field(description="initial absolute palm angle (direction of the last link) [rad]")
+    d0: NonNegLength = Field(description="initial contact point, distance from the last joint along the palm [m]")
 
 
 class WeldGrasp(_Strict):
@@ -61,9 +86,9 @@ class WeldGrasp(_Strict):
 
     type: Literal["weld"] = Field("weld", description="the grasp: rolling_palm (a flat palm rolling without slip on "
                                   "a disc) or weld (the last link fixed to the object)")
-    point: tuple[Finite, Finite] = Field(description="grasp point in the object frame [m]")
-    angle: Finite = Field(description="last link's absolute angle minus the object angle psi [rad]")
-    tip: tuple[Finite, Finite] | None = Field(
+    point: tuple[Position, Position] = Field(description="grasp point in the object frame [m]")
+    angle: Angle = Field(description="last link's absolute angle minus the object angle psi [rad]")
+    tip: tuple[Position, Position] | None = Field(
         None, description="grasp point in the last link's frame (along, lateral) [m]; default (length, 0), the link tip"
     )
 
@@ -71,16 +96,16 @@ class WeldGrasp(_Strict):
 class Arm(_Strict):
     """A planar serial arm of revolute joints ending in one grasp."""
 
-    base: tuple[Finite, Finite] = Field(description="base position [m]")
-    base_angle: Finite = Field(0.0, description="direction from which the first joint angle is measured [rad]")
+    base: tuple[Position, Position] = Field(description="base position [m]")
+    base_angle: Angle = Field(0.0, description="direction from which the first joint angle is measured [rad]")
     elbow: Sign = Field(
         description="elbow branch for the start pose: sign of the middle one of the last three joint angles (q_2 of a 3-link arm) [-]"
     )
-    posture: list[Finite] = Field(
+    posture: list[Angle] = Field(
         default_factory=list,
         description="initial angles of the leading joints that the grasp leaves free (arms with more joints than needed) [rad]",
     )
-    links: list[Link] = Field(min_length=3, description="links from base to palm (at least 3)")
+    links: list[Link] = Field(min_length=3, max_length=32, description="links from base to palm (3 to 32)")
     grasp: RollingGrasp | WeldGrasp = Field(discriminator="type", description="how the last link holds the object")
 
 
@@ -88,15 +113,15 @@ class ObjectSpec(_Strict):
     """The rigid object held by the arms."""
 
     shape: Literal["disc", "box"] = Field("disc", description="disc (needed for rolling palms) or box")
-    mass: PositiveFloat = Field(description="object mass [kg]")
-    inertia: PositiveFloat | None = Field(
+    mass: Mass = Field(description="object mass [kg]")
+    inertia: Inertia | None = Field(
         None, description="rotational inertia about the centre [kg m^2]; default from the shape (uniform)"
     )
-    radius: PositiveFloat | None = Field(None, description="disc radius [m]")
-    size: tuple[PositiveFloat, PositiveFloat] | None = Field(None, description="box width and height [m]")
-    x: Finite = Field(0.0, description="initial centre x [m]")
-    y: Finite = Field(0.0, description="initial centre y [m]")
-    psi: Finite = Field(0.0, description="initial rotation, counter-clockwise [rad]")
+    radius: Length | None = Field(None, description="disc radius [m]")
+    size: tuple[Length, Length] | None = Field(None, description="box width and height [m]")
+    x: Position = Field(0.0, description="initial centre x [m]")
+    y: Position = Field(0.0, description="initial centre y [m]")
+    psi: Angle = Field(0.0, description="initial rotation, counter-clockwise [rad]")
 
     @model_validator(mode="after")
     def _shape_fields(self):
@@ -108,25 +133,25 @@ class ObjectSpec(_Strict):
 
 
 class Gravity(_Strict):
-    magnitude: NonNegFloat = Field(9.81, description="gravitational acceleration [m/s^2]; 0 switches gravity off")
-    direction: Finite = Field(-90.0, description="direction of gravity from the +x axis [deg]; -90 points down (-y)")
+    magnitude: _quantity(ge=0.0, le=1e3) = Field(9.81, description="gravitational acceleration [m/s^2]; 0 switches gravity off")
+    direction: _quantity(ge=-360.0, le=360.0) = Field(-90.0, description="direction of gravity from the +x axis [deg]; -90 points down (-y)")
 
 
 class Contact(_Strict):
-    mu: NonNegFloat = Field(0.1, description="Coulomb friction coefficient at rolling palms (checked, not enforced) [-]")
+    mu: _quantity(ge=0.0, le=10.0) = Field(0.1, description="Coulomb friction coefficient at rolling palms (checked, not enforced) [-]")
 
 
 class Simulation(_Strict):
-    duration: PositiveFloat = Field(2.0, description="simulated time [s]; a whole number of control intervals")
-    h: PositiveFloat = Field(1e-3, description="RK4 plant step [s]")
-    dt_ctrl: PositiveFloat = Field(1e-2, description="control interval, zero-order hold [s]; a whole number of plant steps")
-    baumgarte: NonNegFloat = Field(20.0, description="Baumgarte rate omega_b [1/s]; 0 switches stabilisation off")
+    duration: Duration = Field(2.0, description="simulated time [s]; a whole number of control intervals")
+    h: _quantity(ge=1e-7, le=1.0) = Field(1e-3, description="RK4 plant step [s]")
+    dt_ctrl: _quantity(ge=1e-7, le=10.0) = Field(1e-2, description="control interval, zero-order hold [s]; a whole number of plant steps")
+    baumgarte: Rate = Field(20.0, description="Baumgarte rate omega_b [1/s]; 0 switches stabilisation off")
     project: bool = Field(False, description="project the state onto the constraint manifold after each control interval")
     start: Literal["trajectory", "rest", "velocity"] = Field(
         "trajectory",
         description="initial task velocity: that of the desired trajectory, zero, or `initial_task_velocity`",
     )
-    initial_task_velocity: list[Finite] = Field(
+    initial_task_velocity: list[Velocity] = Field(
         default_factory=list, description="initial task velocity p_dot(0) for start = 'velocity' [m/s, rad/s]"
     )
     plant: Literal["rigid", "mujoco"] = Field(
@@ -135,9 +160,13 @@ class Simulation(_Strict):
     on_event: Literal["continue", "stop"] = Field(
         "continue", description="what a detected event (lost contact, NaN, drift, ...) does to the run"
     )
-    residual_tol: PositiveFloat = Field(1e-6, description="constraint residual max |g| that counts as drift [m]")
-    singular_tol: PositiveFloat = Field(
+    residual_tol: _quantity(gt=0.0, le=1.0) = Field(1e-6, description="constraint residual max |g| that counts as drift [m]")
+    singular_tol: Fraction = Field(
         1e-3, description="arm conditioning (Hadamard ratio of the wrist Jacobian) below which an arm counts as singular [-]"
+    )
+    record_every: Count = Field(
+        1, ge=1, le=10**6, description="keep every n-th plant step in a run's records and trajectory.csv (1: every "
+        "step; the metrics and events see every step whatever it is) [-]",
     )
 
     @model_validator(mode="after")
@@ -148,25 +177,29 @@ class Simulation(_Strict):
         k = self.duration / self.dt_ctrl
         if abs(k - round(k)) > 1e-9 * max(k, 1.0):
             raise ValueError(f"duration / dt_ctrl must be a whole number (got {k:.6g})")
+        steps = round(self.duration / self.h)
+        if steps > MAX_PLANT_STEPS:
+            raise ValueError(f"duration / h = {steps:.3g} plant steps is more than one run may take ({MAX_PLANT_STEPS:.0e}): "
+                             "shorten the run or take a longer step h")
         return self
 
 
 class SineTerm(_Strict):
-    amplitude: Finite = Field(description="amplitude [m or rad]")
-    omega: NonNegFloat = Field(description="angular frequency [rad/s]")
-    phase: Finite = Field(0.0, description="phase [rad]")
+    amplitude: Position = Field(description="amplitude [m or rad]")
+    omega: _quantity(ge=0.0, le=1e4) = Field(description="angular frequency [rad/s]")
+    phase: Angle = Field(0.0, description="phase [rad]")
 
 
 class MinJerk(_Strict):
-    goal: Finite = Field(description="final value [m or rad]")
-    t0: NonNegFloat = Field(0.0, description="start time of the move [s]")
-    duration: PositiveFloat = Field(description="duration of the move [s]")
+    goal: Position = Field(description="final value [m or rad]")
+    t0: _quantity(ge=0.0, le=1e5) = Field(0.0, description="start time of the move [s]")
+    duration: Duration = Field(description="duration of the move [s]")
 
 
 class CoordinateMotion(_Strict):
     """Desired motion of one task coordinate: offset + sum of sines, or a minimum-jerk move from the start value."""
 
-    offset: Finite | None = Field(None, description="constant part [m or rad]; default the initial value")
+    offset: Position | None = Field(None, description="constant part [m or rad]; default the initial value")
     sines: list[SineTerm] = Field(default_factory=list, description="sine terms added to the offset")
     minjerk: MinJerk | None = Field(None, description="minimum-jerk point-to-point move (instead of sines)")
 
@@ -187,8 +220,8 @@ class Trajectory(_Strict):
     """
 
     type: Literal["shm", "general", "hold"] = Field("shm", description="shm, general or hold (every coordinate constant)")
-    amplitude: Finite = Field(0.3, description="shm amplitude A [m]")
-    omega: NonNegFloat = Field(2 * math.pi, description="shm angular frequency [rad/s]")
+    amplitude: Position = Field(0.3, description="shm amplitude A [m]")
+    omega: _quantity(ge=0.0, le=1e4) = Field(2 * math.pi, description="shm angular frequency [rad/s]")
     sign: Sign = Field(-1, description="shm sign: -1 starts down-left (the paper's form)")
     coordinates: dict[str, CoordinateMotion] = Field(default_factory=dict, description="general: motion per coordinate")
     reach_margin: Annotated[float, NoBool, Field(ge=0.0, lt=1.0, allow_inf_nan=False)] = Field(
@@ -200,11 +233,11 @@ class Trajectory(_Strict):
 class EstimatedModel(_Strict):
     """A full second set of inertial parameters for the controller (overrides est_scale where given)."""
 
-    object_mass: PositiveFloat | None = Field(None, description="estimated object mass [kg]")
-    object_inertia: PositiveFloat | None = Field(None, description="estimated object inertia [kg m^2]")
-    link_mass: list[list[PositiveFloat]] | None = Field(None, description="estimated link masses per arm [kg]")
-    link_inertia: list[list[PositiveFloat]] | None = Field(None, description="estimated link inertias per arm [kg m^2]")
-    joint_damping: list[list[NonNegFloat]] | None = Field(None, description="estimated joint friction per arm [N m s/rad]")
+    object_mass: Mass | None = Field(None, description="estimated object mass [kg]")
+    object_inertia: Inertia | None = Field(None, description="estimated object inertia [kg m^2]")
+    link_mass: list[list[Mass]] | None = Field(None, description="estimated link masses per arm [kg]")
+    link_inertia: list[list[Inertia]] | None = Field(None, description="estimated link inertias per arm [kg m^2]")
+    joint_damping: list[list[Damping]] | None = Field(None, description="estimated joint friction per arm [N m s/rad]")
 
 
 class NeuralNet(_Strict):
@@ -216,22 +249,22 @@ class NeuralNet(_Strict):
     """
 
     hidden: Count = Field(20, ge=1, le=10000, description="hidden units n_H [-]")
-    eta: Finite = Field(0.05, gt=0.0, lt=1.0, description="learning rate eta, in (0, 1) [-]")
-    tau_scale: PositiveFloat = Field(10.0, description="output scale tau_s: tau_NN = tau_s W2 [S; 1] [N m]")
-    seed: Count = Field(0, ge=0, description="seed of numpy.random.default_rng for the hidden weights [-]")
-    init_range: NonNegFloat = Field(1.0, description="hidden weights drawn uniformly from [-init_range, init_range] [-]")
+    eta: Fraction = Field(0.05, description="learning rate eta, in (0, 1) [-]")
+    tau_scale: Scale = Field(10.0, description="output scale tau_s: tau_NN = tau_s W2 [S; 1] [N m]")
+    seed: Count = Field(0, ge=0, le=2**63 - 1, description="seed of numpy.random.default_rng for the hidden weights [-]")
+    init_range: _quantity(ge=0.0, le=1e3) = Field(1.0, description="hidden weights drawn uniformly from [-init_range, init_range] [-]")
     inputs: list[str] = Field(
         default_factory=lambda: ["x", "y"],
         description="task coordinates whose desired offset, velocity and acceleration feed the net",
     )
-    input_scale: tuple[PositiveFloat, PositiveFloat, PositiveFloat] | None = Field(
+    input_scale: tuple[Scale, Scale, Scale] | None = Field(
         None,
         description="scales of offset, velocity and acceleration inputs [m, m/s, m/s^2]; default (A, A w, A w^2) "
         "of an shm trajectory, else the largest value along the trajectory",
     )
-    input_gain: PositiveFloat = Field(0.9, description="inputs are scaled into [-input_gain, input_gain] [-]")
+    input_gain: _quantity(gt=0.0, le=1.0) = Field(0.9, description="inputs are scaled into [-input_gain, input_gain] [-]")
     force_input: bool = Field(True, description="feed the desired internal force(s) to the net")
-    force_scale: PositiveFloat | None = Field(
+    force_scale: Scale | None = Field(
         None, description="scale of the internal-force inputs [N]; default the largest |f_d| (40 N in the paper)"
     )
     train: bool = Field(True, description="update the weights online (false: a fixed, e.g. loaded, net)")
@@ -250,15 +283,15 @@ class Controller(_Strict):
         "computed_torque",
         description="computed_torque, computed_torque_nn (with the neural compensator), or zero_torque (passive runs)",
     )
-    kp: Finite | list[Finite] = Field(100.0, description="position gain per task coordinate [1/s^2]")
-    kd: Finite | list[Finite] = Field(20.0, description="velocity gain per task coordinate [1/s]")
-    est_scale: PositiveFloat = Field(
+    kp: Gain | list[Gain] = Field(100.0, description="position gain per task coordinate [1/s^2]")
+    kd: Gain | list[Gain] = Field(20.0, description="velocity gain per task coordinate [1/s]")
+    est_scale: _quantity(gt=0.0, le=1e3) = Field(
         1.0,
         description="factor on every inertial parameter of the controller's model (joint friction is the plant's "
         "unless `estimate.joint_damping` says otherwise) [-]",
     )
     estimate: EstimatedModel | None = Field(None, description="explicit estimated parameters (instead of est_scale)")
-    f_d: Finite | list[Finite] = Field(
+    f_d: Force | list[Force] = Field(
         40.0, description="desired internal force(s) [N]: F12 for two palms, else one per internal-force member"
     )
     nn: NeuralNet = Field(default_factory=NeuralNet, description="the neural compensator (type computed_torque_nn)")
@@ -267,25 +300,25 @@ class Controller(_Strict):
 class MujocoSettings(_Strict):
     """How a scenario is exported to MuJoCo (the independent plant; see docs/mujoco.md)."""
 
-    contact_solref: tuple[PositiveFloat, PositiveFloat] = Field(
+    contact_solref: tuple[_quantity(ge=1e-6, le=10.0), _quantity(gt=0.0, le=100.0)] = Field(
         (0.002, 1.0), description="palm-disc contact solref (time constant [s], damping ratio [-])"
     )
-    contact_solimp: tuple[Finite, Finite, Finite] = Field(
+    contact_solimp: tuple[Fraction, Fraction, Length] = Field(
         (0.99, 0.999, 0.001), description="palm-disc contact solimp (d0 [-], d_width [-], width [m])"
     )
-    weld_solref: tuple[PositiveFloat, PositiveFloat] = Field(
+    weld_solref: tuple[_quantity(ge=1e-6, le=10.0), _quantity(gt=0.0, le=100.0)] = Field(
         (0.002, 1.0), description="weld solref (time constant [s], damping ratio [-])"
     )
-    weld_solimp: tuple[Finite, Finite, Finite] = Field(
+    weld_solimp: tuple[Fraction, Fraction, Length] = Field(
         (0.9999, 0.9999, 0.001), description="weld solimp (d0 [-], d_width [-], width [m])"
     )
     cone: Literal["elliptic", "pyramidal"] = Field("elliptic", description="MuJoCo friction cone")
     noslip_iterations: Count = Field(20, ge=0, le=1000, description="MuJoCo noslip iterations (removes contact creep)")
-    impratio: PositiveFloat = Field(
+    impratio: _quantity(ge=1e-3, le=1e3) = Field(
         1.0, description="ratio of frictional to normal constraint impedance (elliptic cones; > 1 makes friction harder) [-]"
     )
-    palm_thickness: PositiveFloat = Field(0.02, description="thickness of the palm box behind the palm surface [m]")
-    slip_tol: PositiveFloat = Field(1e-3, description="tangential velocity at a palm counted as slip [m/s]")
+    palm_thickness: _quantity(gt=0.0, le=1.0) = Field(0.02, description="thickness of the palm box behind the palm surface [m]")
+    slip_tol: _quantity(gt=0.0, le=10.0) = Field(1e-3, description="tangential velocity at a palm counted as slip [m/s]")
 
 
 class Scenario(_Strict):
@@ -298,7 +331,7 @@ class Scenario(_Strict):
     gravity: Gravity = Field(default_factory=Gravity)
     contact: Contact = Field(default_factory=Contact)
     object: ObjectSpec
-    arms: list[Arm] = Field(min_length=1, description="the arms, each holding the object")
+    arms: list[Arm] = Field(min_length=1, max_length=16, description="the arms, each holding the object (1 to 16)")
     controller: Controller = Field(default_factory=Controller)
     trajectory: Trajectory = Field(default_factory=Trajectory)
     mujoco: MujocoSettings = Field(default_factory=MujocoSettings, description="export to MuJoCo")
