@@ -139,3 +139,25 @@ def test_hostile_scenario_inputs_end_in_a_message_not_a_traceback(tmp_path, kind
         assert "arms[0].grasp.type" in result.output
     if kind == "weights":
         assert "controller.nn.weights" in result.output and not (tmp_path / "out").exists()
+
+
+def test_a_bad_value_inherited_through_extends_names_the_file_it_came_from(tmp_path):
+    (tmp_path / "base.toml").write_text('extends = "paper"\nname = "base"\n[object]\nmass = -1.0\n')
+    (tmp_path / "child.toml").write_text('extends = "base.toml"\nname = "child"\n[controller]\nkp = 50.0\n')
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(tmp_path / "child.toml")
+    line = next(x for x in str(info.value).splitlines() if "object.mass" in x)
+    assert "base.toml" in line and "extends" in line
+    # the child's own values, and a value the child sets over the parent's, are its own: no note
+    (tmp_path / "fixed.toml").write_text('extends = "base.toml"\nname = "fixed"\n[object]\nmass = -3.0\n')
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(tmp_path / "fixed.toml")
+    assert "base.toml" not in str(info.value)
+    with pytest.raises(ScenarioError, match=r"object.mass: .*\[from the command line\]"):
+        load_scenario("paper", ["object.mass=-2"])
+    # a list the child replaced as a whole is the child's, item by item
+    (tmp_path / "arms.toml").write_text('extends = "base.toml"\nname = "arms"\n[object]\nmass = 0.3\n'
+                                        '[[arms]]\nbase = [0.0, 1e9]\nelbow = 1\n')
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(tmp_path / "arms.toml")
+    assert "arms[0].base" in str(info.value) and "via extends" not in str(info.value)

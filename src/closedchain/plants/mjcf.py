@@ -28,6 +28,10 @@ CONTACT_OVERLAP = 1e-9
 counts as a contact (MuJoCo detects contacts at negative distance only)."""
 
 
+MARKER = "exported by closedchain"
+"""The stamp in every exported file: ``export-mjcf --overwrite`` replaces only a file that holds it."""
+
+
 def _f(*values: float) -> str:
     return " ".join(repr(float(v)) for v in values)
 
@@ -55,6 +59,7 @@ def export_mjcf(system: System) -> str:
     cfg = sc.mujoco
     mu = sc.contact.mu
     root = ET.Element("mujoco", model=sc.name)
+    root.append(ET.Comment(f" {MARKER} from scenario {sc.name!r} "))
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
     option = ET.SubElement(
         root,

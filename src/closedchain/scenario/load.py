@@ -74,6 +74,32 @@ def _merge(base: dict[str, Any], over: dict[str, Any], replaced: list[str] | Non
 
 
 _REPLACED = "__replaced_lists__"  # where raw_scenario notes, for validate's messages, the lists extends replaced
+_ORIGINS = "__origins__"  # where raw_scenario notes which file of an extends chain set each value
+COMMAND_LINE = "the command line"
+"""The origin of a value given with --set (or varied by a sweep)."""
+
+
+def _leaf_locations(value: Any, where: str = "") -> list[str]:
+    """Locations (as error messages write them: ``arms[0].links[1].mass``) of the values in a scenario dict."""
+    if isinstance(value, dict):
+        return [loc for k, v in value.items() for loc in _leaf_locations(v, f"{where}.{k}" if where else str(k))]
+    if isinstance(value, list) and any(isinstance(v, dict | list) for v in value):
+        return [loc for i, v in enumerate(value) for loc in _leaf_locations(v, f"{where}[{i}]")]
+    return [where]
+
+
+def _under(loc: str, path: str) -> bool:
+    return loc == path or loc.startswith((path + ".", path + "["))
+
+
+def _origin_of(loc: str, origins: dict[str, str]) -> str | None:
+    """The origin noted for ``loc`` or for the nearest value that holds it (a list for its items)."""
+    while loc:
+        if loc in origins:
+            return origins[loc]
+        cut = max(loc.rfind("."), loc.rfind("["))
+        loc = loc[:cut] if cut > 0 else ""
+    return None
 
 
 FILE_FIELDS = (("controller", "nn", "weights"),)
@@ -117,6 +143,7 @@ def raw_scenario(name_or_path: str | Path, _seen: tuple[str, ...] = ()) -> dict[
             f"unknown scenario {key!r}: give a .toml file or one of the built-ins: {', '.join(builtin_names())}"
         )
     parent = data.pop("extends", None)
+    own = {loc: key for loc in _leaf_locations(data)}
     if parent is not None:
         if not isinstance(parent, str):
             raise ScenarioError(f"{key}: extends must be a scenario name or file (a string)")
@@ -129,6 +156,10 @@ def raw_scenario(name_or_path: str | Path, _seen: tuple[str, ...] = ()) -> dict[
         notes += [(p, key, str(parent)) for p in found]
         if notes:
             data[_REPLACED] = notes
+        inherited = {loc: origin for loc, origin in parent_data.pop(_ORIGINS, {}).items()
+                     if not any(_under(loc, p) for p in found)}
+        own = {**inherited, **own}
+    data[_ORIGINS] = own
     return data
 
 
@@ -165,6 +196,12 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
             raise ScenarioError(f"--set {item!r}: expected key=value, e.g. controller.est_scale=0.5")
         key, _, text = item.partition("=")
         parts = _split_key(key.strip())
+        origins = out.get(_ORIGINS)
+        if isinstance(origins, dict):
+            where = _location(tuple(parts))
+            for loc in [loc for loc in origins if _under(loc, where)]:
+                del origins[loc]
+            origins[where] = COMMAND_LINE
         node: Any = out
         for depth, part in enumerate(parts[:-1]):
             nxt = parts[depth + 1]
@@ -233,12 +270,17 @@ def _message(err: dict) -> str:
     return msg
 
 
-def format_validation_error(exc: ValidationError, origin: str) -> str:
+def format_validation_error(exc: ValidationError, origin: str, origins: dict[str, str] | None = None,
+                            named: str = "") -> str:
+    """One line per bad field; a value that came from another file of an extends chain (or from --set) says where."""
     lines = [f"invalid scenario {origin}:"]
     seen: dict[str, list[str]] = {}
     for err in exc.errors():
         where = _location(err["loc"])
         msg = _message(err)
+        source = _origin_of(where, origins or {})
+        if source is not None and source != named and err["type"] != "missing":
+            msg += f" [from {source}]" if source == COMMAND_LINE else f" [from {source}, via extends]"
         if err["type"] == "union_tag_invalid":  # a discriminated union: the bad value is the discriminator field
             ctx = err.get("ctx", {})
             where += "." + str(ctx.get("discriminator", "type")).strip("'")
@@ -259,10 +301,11 @@ def validate(data: dict[str, Any], origin: str = "") -> Scenario:
     """
     data = dict(data)
     notes = data.pop(_REPLACED, [])
+    origins = data.pop(_ORIGINS, {})
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        text = format_validation_error(exc, origin or data.get("name", "scenario"))
+        text = format_validation_error(exc, origin or data.get("name", "scenario"), origins, origin)
         bad = {_location(err["loc"]) for err in exc.errors()}
         for path, child, parent in notes:
             if any(loc == path or loc.startswith((path + ".", path + "[")) for loc in bad):
