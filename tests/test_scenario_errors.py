@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from closedchain import ScenarioError, compile_scenario, load_scenario
@@ -101,7 +102,8 @@ def test_a_list_replaced_by_extends_is_explained(tmp_path):
     assert sc.arms[0].links[1].length == 1.1 and sc.arms[1].links[1].length == 1.0
 
 
-@pytest.mark.parametrize("kind", ["utf16", "random", "deep", "long_name", "chain", "grasp_tag", "weights"])
+@pytest.mark.parametrize("kind", ["utf16", "random", "deep", "long_name", "chain", "grasp_tag", "weights",
+                                  "nan_weights"])
 def test_hostile_scenario_inputs_end_in_a_message_not_a_traceback(tmp_path, kind):
     from typer.testing import CliRunner
 
@@ -128,16 +130,28 @@ def test_hostile_scenario_inputs_end_in_a_message_not_a_traceback(tmp_path, kind
         args += [str(tmp_path / "s0.toml")]
     elif kind == "grasp_tag":
         args += ["paper", "--set", "arms[0].grasp.type=1"]
+    elif kind == "nan_weights":  # e.g. the end weights of a run that diverged
+        from closedchain.control.registry import build_controller
+        from closedchain.nn import Weights, save_weights
+
+        ctrl = build_controller(compile_scenario(load_scenario("paper-nn")))
+        path = tmp_path / "w.npz"
+        save_weights(path, Weights(np.full_like(ctrl.initial.W1, np.nan), ctrl.initial.W2), ctrl.meta)
+        args = ["run", "paper-nn", "--nn-weights", str(path), "--out", str(tmp_path / "out")]
     else:
         path = tmp_path / "w.npz"
         path.write_bytes(b"PK\x03\x04 truncated")
         args = ["run", "paper-nn", "--nn-weights", str(path), "--out", str(tmp_path / "out")]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 2, result.output
-    assert result.output.startswith("error:") and "Traceback" not in result.output
+    # (the first compilation in a fresh cache prints a line before it)
+    assert "\nerror:" in "\n" + result.output
+    assert "Traceback" not in result.output
     if kind == "grasp_tag":
         assert "arms[0].grasp.type" in result.output
-    if kind == "weights":
+    if kind == "nan_weights":
+        assert "not finite" in result.output
+    if kind in ("weights", "nan_weights"):
         assert "controller.nn.weights" in result.output and not (tmp_path / "out").exists()
 
 

@@ -58,3 +58,77 @@ def test_bad_sweep_specs_and_options_are_refused_at_once_with_what_is_allowed(tm
     result = CliRunner().invoke(app, ["sweep", "paper", *args, "--out", str(out)])
     assert result.exit_code == 2 and says in result.output, result.output
     assert not out.exists()
+
+
+RESUME = dict(n=6, seed=3, overrides=["simulation.duration=0.2"], chunk_size=4)
+RESUME_VARY = ["object.mass=uniform(0.2, 0.5)", "controller.est_scale=[0.5, 1.0]"]
+
+
+def _partial_lines(text: str) -> list[str]:
+    return [line for line in text.splitlines() if line and not line.startswith("run,")]
+
+
+@pytest.mark.parametrize("damage", ["empty", "no header", "torn last line", "garbage line", "not utf-8"])
+def test_a_partial_file_left_by_a_kill_resumes_to_the_same_table(tmp_path, damage):
+    from closedchain.sweep import parse_vary, run_sweep
+
+    varies = [parse_vary(v) for v in RESUME_VARY]
+    run_sweep("paper", varies, tmp_path / "whole", **RESUME)
+
+    class Stop(Exception):
+        pass
+
+    def interrupt(done, total, rate):
+        if done >= 8:
+            raise Stop
+
+    cut = tmp_path / "cut"
+    with pytest.raises(Stop):
+        run_sweep("paper", varies, cut, progress=interrupt, **RESUME)
+    partial = cut / "partial.csv"
+    lines = _partial_lines(partial.read_text())
+    assert len(lines) == 8
+    if damage == "empty":  # killed before the header reached the disk
+        partial.write_text("")
+    elif damage == "no header":  # the header was lost, rows of a later start were appended
+        partial.write_text("\n".join(lines) + "\n")
+    elif damage == "torn last line":  # SIGKILL in the middle of a write
+        text = partial.read_text()
+        partial.write_text(text[: len(text) - len(lines[-1]) // 2 - 1])
+    elif damage == "garbage line":
+        partial.write_text(partial.read_text() + "this is, not a row\n\x00\x00,{\n")
+    else:
+        partial.write_bytes(partial.read_bytes() + b"\xff\xfe\x00 7,{\"a\n")
+    run_sweep("paper", varies, cut, **RESUME)
+    assert (cut / "runs.csv").read_text() == (tmp_path / "whole" / "runs.csv").read_text()
+
+
+def test_a_sweep_stopped_by_sigterm_twice_says_how_to_resume_and_resumes(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from pathlib import Path
+
+    exe = [str(Path(sys.executable).parent / "closedchain")]
+    args = ["sweep", "paper", "--vary", "object.mass=uniform(0.2,0.5)", "--n", "40", "--chunk", "8",
+            "--set", "simulation.duration=0.5", "--seed", "2", "-q"]
+    out = tmp_path / "cut"
+    for wait in (0.2, 2.0):  # during start-up, then (most likely) while chunks run
+        proc = subprocess.Popen([*exe, *args, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, env=dict(os.environ))
+        time.sleep(wait)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=300)
+        if proc.returncode == 0:
+            break  # it had finished already
+        assert "Traceback" not in err, err
+        if "interrupted" in err:
+            assert proc.returncode == 130 and "resume" in err
+    done = subprocess.run([*exe, *args, "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    whole = subprocess.run([*exe, *args, "--out", str(tmp_path / "whole")], capture_output=True, text=True, timeout=600)
+    assert whole.returncode == 0, whole.stderr
+    assert (out / "runs.csv").read_text() == (tmp_path / "whole" / "runs.csv").read_text()

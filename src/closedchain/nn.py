@@ -105,4 +105,9 @@ def load_weights(path: Path) -> tuple[Weights, dict]:
             meta = json.loads(str(data["meta"]))
     except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"controller.nn.weights: {path} is not a closedchain weights file ({exc})") from None
+    for name, w in (("W1", W1), ("W2", W2)):
+        if not np.all(np.isfinite(w)):
+            raise ValueError(f"controller.nn.weights: {path}: {np.count_nonzero(~np.isfinite(w))} of the {w.size} "
+                             f"weights in {name} are not finite (NaN or infinity); a net needs finite weights (the "
+                             "weights of a run that diverged cannot start another)")
     return Weights(W1, W2), meta

@@ -18,6 +18,7 @@ import csv
 import itertools
 import json
 import math
+import os
 import re
 import shutil
 import time
@@ -205,11 +206,43 @@ def _claim_sweep_folder(out_dir: Path) -> None:
         raise OutputError(f"--out {out_dir}: cannot write there ({exc.strerror or exc})") from None
 
 
-def _read_partial(path: Path) -> dict[int, dict[str, Any]]:
+PARTIAL_FIELDS = ["run", "row"]
+"""Columns of partial.csv: the run number and its flattened metrics as JSON."""
+
+
+def _read_partial(path: Path, n_runs: int) -> dict[int, dict[str, Any]]:
+    """The finished runs in partial.csv, whatever state an interruption left it in.
+
+    A file cut short by a kill (no header yet, a torn last line, a line of someone else's) loses only the lines
+    that cannot be read: those runs are simply run again.
+    """
     if not path.is_file():
         return {}
-    with open(path, newline="") as fh:
-        return {int(r["run"]): json.loads(r["row"]) for r in csv.DictReader(fh)}
+    done: dict[int, dict[str, Any]] = {}
+    with open(path, newline="", encoding="utf-8", errors="replace") as fh:
+        for fields in csv.reader(fh):
+            if fields == PARTIAL_FIELDS or len(fields) != 2:
+                continue
+            try:
+                run, row = int(fields[0]), json.loads(fields[1])
+            except ValueError:  # json.JSONDecodeError is a ValueError
+                continue
+            if 0 <= run < n_runs and isinstance(row, dict):
+                done[run] = row
+    return done
+
+
+def _rewrite_partial(path: Path, done: dict[int, dict[str, Any]]) -> None:
+    """Write partial.csv anew (header and every readable run) in one step, so that appends start clean."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(PARTIAL_FIELDS)
+        for run in sorted(done):
+            writer.writerow([run, json.dumps(done[run])])
+        fh.flush()
+        os.fsync(fh.fileno())
+    tmp.replace(path)
 
 
 def run_sweep(
@@ -280,9 +313,9 @@ def run_sweep(
     else:
         def_path.write_text(json.dumps(definition, indent=2) + "\n")
         partial_path.unlink(missing_ok=True)
-    done = _read_partial(partial_path)
+    done = _read_partial(partial_path, len(table))
+    _rewrite_partial(partial_path, done)
     todo = [i for i in range(len(table)) if i not in done]
-    new_file = not partial_path.exists()
     start = time.perf_counter()
     finished = 0
 
@@ -290,17 +323,16 @@ def run_sweep(
         nonlocal finished
         for i, row in zip(ids, rows, strict=True):
             done[i] = row
-            writer.writerow({"run": i, "row": json.dumps(row)})
+            writer.writerow([i, json.dumps(row)])
         fh.flush()
+        os.fsync(fh.fileno())  # a chunk on disk is a chunk that a resumed sweep does not run again
         finished += len(ids)
         if progress:
             elapsed = max(time.perf_counter() - start, 1e-9)
             progress(len(done), len(table), finished / elapsed)
 
-    with open(partial_path, "a", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=["run", "row"])
-        if new_file:
-            writer.writeheader()
+    with open(partial_path, "a", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
         chunks = list(_chunks(todo, chunk_size))
         if progress:
             progress(len(done), len(table), 0.0)
