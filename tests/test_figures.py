@@ -115,3 +115,109 @@ def test_save_figures_writes_pngs(paper_result, tmp_path):
         data = p.read_bytes()
         assert len(data) > 1000
         assert data[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _numbers(ax):
+    """The snapshot numbers (annotations whose text is a number; their leader lines have none)."""
+    return [t for t in ax.texts if t.get_text().isdigit()]
+
+
+@pytest.mark.parametrize("which", ["paper", "weld"])
+@pytest.mark.parametrize("dpi", [100, 120])
+def test_snapshot_numbers_never_overlap(request, which, dpi):
+    """In 0.1 s the objects barely move, so the numbers at their centres would sit on one another."""
+    result = request.getfixturevalue(f"{which}_result")
+    fig = plot_snapshots(result, n=5)
+    fig.set_dpi(dpi)  # the saved figure's resolution (save_figures uses 120 dpi)
+    fig.draw_without_rendering()
+    ax = fig.axes[0]
+    numbers = _numbers(ax)
+    assert [t.get_text() for t in numbers] == ["1", "2", "3", "4", "5"]
+    circles = [t.get_bbox_patch().get_window_extent() for t in numbers]
+    frame = ax.get_window_extent()
+    for i, a in enumerate(circles):
+        assert frame.x0 <= a.x0 and a.x1 <= frame.x1 and frame.y0 <= a.y0 and a.y1 <= frame.y1
+        for b in circles[i + 1:]:
+            assert not a.overlaps(b)
+    # nor do the legend below and the axis label, or the title and the axes
+    legend = fig.legends[0].get_window_extent()
+    assert not legend.overlaps(ax.xaxis.label.get_window_extent())
+    title = next(t for t in fig.texts if t.get_text() == fig.get_suptitle())
+    assert not title.get_window_extent().overlaps(frame)
+
+
+def test_snapshots_draw_the_desired_path_as_the_legend_shows_it(paper_result):
+    fig = plot_snapshots(paper_result)
+    ax = fig.axes[0]
+    drawn = [ln for ln in ax.lines if np.array_equal(ln.get_xdata(), paper_result.p_d[:, 0])]
+    legend = fig.legends[0]
+    handle = next(h for h, t in zip(legend.legend_handles, legend.get_texts(), strict=True)
+                  if t.get_text() == "desired path")
+    assert len(drawn) == 1
+    for prop in ("linestyle", "color", "linewidth", "alpha"):
+        assert getattr(drawn[0], f"get_{prop}")() == getattr(handle, f"get_{prop}")(), prop
+    # solid: a path that retraces itself (the paper's straight line, back and forth) fills in its own dashes
+    assert drawn[0].get_linestyle() == "-"
+
+
+def test_a_run_that_ended_at_its_first_step_says_so_without_a_matplotlib_warning(paper_result):
+    import dataclasses
+    import warnings
+
+    r = paper_result
+    one = dataclasses.replace(r, t=r.t[:1], rec=r.rec.truncated(0, 1), p=r.p[:1], p_d=r.p_d[:1], e=r.e[:1])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # "identical low and high xlims" would be one
+        for plot in (plot_task_errors, plot_contact_forces):
+            with pytest.raises(ValueError, match=r"ended at its first step \(t = 0 s\)"):
+                plot(one)
+        fig = plot_snapshots(one, n=2)  # the start pose can still be drawn
+        fig.draw_without_rendering()
+
+
+# ------------------------------------------------------------------------------------------------------------
+# sweep figures
+
+
+def _sweep_records():
+    rng = np.random.default_rng(7)
+    out = []
+    for i in range(48):
+        mass, scale = rng.uniform(0.2, 0.5), (0.3, 0.5, 0.7)[i % 3]
+        out.append({"run": i, "object.mass": mass, "controller.est_scale": scale, "status": "ok",
+                    "contact_held": bool(i % 5), "ended_in_nan": False, "max_position_error": 1e-3 * (mass + scale),
+                    "max_abs_internal_force_error": mass, "min_friction_margin": scale})
+    return out
+
+
+def test_sweep_axes_carry_the_units_of_the_scenario_schema():
+    from closedchain.sweep_figures import key_label, plot_against
+
+    assert key_label("object.mass") == "object.mass [kg]"
+    assert key_label("arms[1].links[0].mass") == "arms[1].links[0].mass [kg]"
+    assert key_label("controller.kp") == "controller.kp [1/s^2]"
+    assert key_label("controller.est_scale") == "controller.est_scale [-]"
+    assert key_label("controller.nn.init_range") == "controller.nn.init_range [-]"  # not its range [-a, a]
+    assert key_label("k") == "k"  # not a scenario field: no unit to give
+    fig = plot_against(_sweep_records(), "object.mass")
+    assert [ax.get_xlabel() for ax in fig.axes] == ["object.mass [kg]"] * 3
+
+
+def test_sweep_points_are_coloured_by_the_other_varied_key(tmp_path):
+    from closedchain.sweep_figures import plot_against, save_sweep_figures
+
+    records = _sweep_records()
+    fig = plot_against(records, "object.mass", color_by="controller.est_scale")
+    *panels, bar = fig.axes
+    assert bar.get_ylabel() == "controller.est_scale [-]"
+    by_mass = {r["object.mass"]: r for r in records}
+    for ax in panels:
+        kept, lost = ax.collections
+        for points, held in ((kept, True), (lost, False)):
+            xs = points.get_offsets()[:, 0]
+            assert len(xs) == sum(r["contact_held"] is held for r in records)
+            # each point's colour value is its run's est_scale, on one scale for both markers
+            np.testing.assert_array_equal(points.get_array(), [by_mass[x]["controller.est_scale"] for x in xs])
+            assert points.norm.vmin == 0.3 and points.norm.vmax == 0.7
+    paths = save_sweep_figures(records, ["object.mass", "controller.est_scale"], tmp_path)
+    assert [p.name for p in paths] == ["histograms.png", "vs_object.mass.png", "vs_controller.est_scale.png"]

@@ -102,22 +102,25 @@ def test_a_saved_scenario_reproduces_its_run_from_any_working_directory(tmp_path
 
 
 def test_a_run_that_ends_at_its_first_step_keeps_its_files_and_says_why_it_has_no_figures(tmp_path):
+    """A net whose weights are all NaN (the command line refuses such a file; the API takes any Weights) puts
+    out a NaN torque at t = 0: the run ends there, and its folder still gets its table and metrics."""
     import numpy as np
 
-    from closedchain import build_controller, compile_scenario, load_scenario
-    from closedchain.nn import Weights, save_weights
+    from closedchain import build_controller, compile_scenario, load_scenario, run_system
+    from closedchain.nn import Weights
+    from closedchain.output import write_run
 
     system = compile_scenario(load_scenario("paper-nn", ["simulation.duration=0.1"]))
-    ctrl = build_controller(system)
-    save_weights(tmp_path / "nan.npz", Weights(np.full_like(ctrl.initial.W1, np.nan), np.full_like(ctrl.initial.W2, np.nan)),
-                 ctrl.meta)
+    start = build_controller(system).initial
+    ctrl = build_controller(system, weights=Weights(np.full_like(start.W1, np.nan), np.full_like(start.W2, np.nan)))
+    result = run_system(system, controller=ctrl)
+    assert not result.completed and result.t_end == 0.0 and [ev.kind for ev in result.events] == ["nan"]
     out = tmp_path / "run"
-    result = runner.invoke(app, ["run", "paper-nn", "--nn-weights", str(tmp_path / "nan.npz"), "--set",
-                                 "simulation.duration=0.1", "--out", str(out), "-q"])
-    assert result.exit_code == 1 and "non-finite at t = 0.000 s" in result.output
+    write_run(result, system, out)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["t_end"] == 0.0 and not metrics["completed"] and "figures_error" in metrics
+    assert metrics["t_end"] == 0.0 and not metrics["completed"] and "first step" in metrics["figures_error"]
     assert (out / "trajectory.csv").read_text().count("\n") == 2  # the header and the start state
+    assert not (out / "errors.png").exists()
 
 
 @pytest.mark.parametrize("name", ["../escaped", "/tmp/abs", ".hidden", "a/b"])

@@ -181,7 +181,8 @@ def test_object_path_and_deviation(runs):
         np.testing.assert_array_equal(line.get_xdata(), r.p[:, 0])
         np.testing.assert_array_equal(line.get_ydata(), r.p[:, 1])
     desired = [ln for ln in ax_path.lines if ln.get_label() == "desired path"]
-    assert len(desired) == 1 and desired[0].get_linestyle() == "--"
+    # solid, as its legend entry: the straight-line path retraces itself and would fill in dashes
+    assert len(desired) == 1 and desired[0].get_linestyle() == "-"
     np.testing.assert_array_equal(desired[0].get_ydata(), runs["CT, perfect model"].p_d[:, 1])
     for label, line in _run_lines(ax_dev, runs).items():
         r = runs[label]
@@ -220,3 +221,55 @@ def test_save_reproduction_figures_writes_every_file(runs, trials, tmp_path):
         assert im.n_frames == 6
     with pytest.raises(KeyError, match="final_nn_label"):
         save_reproduction_figures(runs, trials.learning_curve(), "no such run", tmp_path / "x")
+
+
+DURATION = 0.2  # SHORT's simulation.duration [s]
+
+
+@pytest.mark.parametrize("plot", [lambda runs: plot_force_error(runs, 1), lambda runs: plot_force_error(runs, 2),
+                                  lambda runs: plot_position_error(runs, "y"), plot_friction_margins],
+                         ids=["fig7", "fig8", "fig6", "friction_margins"])
+def test_time_axes_span_the_whole_run_and_tick_its_end(runs, plot):
+    """Forces end one plant step before the run (no torque in the final state): the axis still ends at T,
+    with a tick there (a 2 s run's axis stopped at 1.999 s, without its 2 s tick)."""
+    fig = plot(runs)
+    for ax in fig.axes:
+        assert ax.get_xlim() == pytest.approx((0.0, DURATION))
+        ticks = ax.get_xticks()
+        assert np.any(np.isclose(ticks, DURATION, rtol=0, atol=1e-12)) and ticks.max() <= DURATION + 1e-12
+
+
+def test_animation_draws_the_desired_path_as_its_legend_shows_it(runs):
+    from closedchain.report_figures import _animation_figure, _frame_rows
+
+    r = runs["CT + NN, trial 1"]
+    fig, ax = _animation_figure(r, _frame_rows(r, 0.0, None, 25), (0.1, 0.1))
+    drawn = [ln for ln in ax.lines if ln.get_label() == "desired path"]
+    legend = fig.legends[0]
+    handle = next(h for h, t in zip(legend.legend_handles, legend.get_texts(), strict=True)
+                  if t.get_text() == "desired path")
+    assert len(drawn) == 1
+    np.testing.assert_array_equal(drawn[0].get_ydata(), r.p_d[:, 1])
+    for prop in ("linestyle", "color", "linewidth", "alpha"):
+        assert getattr(drawn[0], f"get_{prop}")() == getattr(handle, f"get_{prop}")(), prop
+    assert handle.get_linestyle() == "-"  # a path drawn back and forth cannot show dashes
+
+
+def test_animation_refuses_other_formats(runs, tmp_path):
+    with pytest.raises(ValueError, match=".gif or an .mp4"):
+        save_animation(runs["CT, perfect model"], tmp_path / "a.avi", t_end=0.1)
+    assert not (tmp_path / "a.avi").exists()
+
+
+def test_fig7_caption_explains_the_sawtooth_of_the_hold(runs, tmp_path, system_of):
+    from closedchain.output import write_run
+    from closedchain.report import write_report
+
+    folder = tmp_path / "paper"
+    write_run(runs["CT, perfect model"], system_of("paper", *SHORT), folder / "ct-perfect", figures=False)
+    (folder / "fig7_force_error_robot1.png").write_bytes(b"")  # the report lists the figures it finds
+    text = write_report(folder, trials=0).read_text()
+    caption = next(line for line in text.splitlines() if line.startswith("*Fig. 7"))
+    # the paper scenario's control interval dt_ctrl = 10 ms, read from the run's scenario.toml
+    assert "sawtooth of period 10 ms" in caption and "zero-order hold" in caption
+    assert "grows within each hold and is corrected at each sample" in caption

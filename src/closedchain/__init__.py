@@ -25,6 +25,7 @@ from .metrics import compute_metrics
 from .model import Model
 from .monitor import Event
 from .plants import RigidPlant
+from .rundir import RunFolder, RunFolderError, load_run
 from .scenario import ScenarioError, System, builtin_names, compile_scenario, load_scenario
 from .sim import RECORD_ALL, RECORD_NONE, SimResult, replay, run_system, simulate
 
@@ -44,6 +45,8 @@ __all__ = [
     "Model",
     "NNComputedTorque",
     "RigidPlant",
+    "RunFolder",
+    "RunFolderError",
     "RunSettings",
     "ScenarioError",
     "SimResult",
@@ -55,6 +58,7 @@ __all__ = [
     "builtin_names",
     "compile_scenario",
     "compute_metrics",
+    "load_run",
     "load_scenario",
     "replay",
     "run_system",

@@ -6,7 +6,9 @@ Exit codes: 0 success, 1 a run finished but numerical trouble stopped it early, 
 
 from __future__ import annotations
 
+import contextlib
 import json
+import signal
 import time
 from pathlib import Path
 from typing import Annotated
@@ -26,18 +28,20 @@ from .learning import run_trials
 from .nn import save_weights
 from .output import (
     OutputError,
+    adding_files,
+    check_adding,
     check_output_folder,
-    load_run_scenario,
-    read_trajectory,
     resolved_scenario_toml,
     staged_folder,
-    torque_history,
+    write_file,
     write_run,
     write_trials,
 )
+from .plants.mjcf import MARKER as MJCF_MARKER
 from .plants.mjcf import export_mjcf
 from .report_figures import plot_learning_curve
 from .reproduce import FIGURES_WEIGHT, reproduce_paper, stages
+from .rundir import load_run
 from .scenario import ScenarioError, builtin_names, compile_scenario, load_scenario, raw_scenario
 from .sim import replay as replay_run
 from .sim import run_system
@@ -85,6 +89,22 @@ def _fail(message: str, code: int = 2) -> None:
     # messages quote user input and list forms such as [a, b, ...]: print them as text, not as rich markup
     err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False)
     raise typer.Exit(code)
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """Within the block, SIGTERM (a scheduler's stop, `kill`) interrupts like Ctrl-C, so that clean-up runs."""
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        previous = signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 RUN_SHARE = 0.8
@@ -305,11 +325,11 @@ def replay(
 ) -> None:
     """Replay a run's torque history open loop and compare with the recorded trajectory."""
     try:
-        system = compile_scenario(load_run_scenario(run_dir))
-        tau = torque_history(run_dir, system)
-        names, original = read_trajectory(Path(run_dir) / "trajectory.csv")
-    except (ScenarioError, FileNotFoundError, ValueError) as exc:
+        run = load_run(run_dir)  # the checked reader: a broken folder is refused before anything runs
+        tau = run.torque_history()
+    except ScenarioError as exc:
         _fail(str(exc))
+    system = run.system
     if tau.shape[0] != system.settings.n_ctrl:
         _fail(f"{run_dir}: the run stopped early; only complete runs can be replayed")
     out = out or Path(run_dir) / "replay"
@@ -320,9 +340,8 @@ def replay(
     finally:
         bar.close()
     write_run(result, system, out, overwrite=overwrite)
-    _, table = read_trajectory(out / "trajectory.csv")
-    q_cols = [i for i, n in enumerate(names) if n.startswith(("q_", "x", "y", "psi"))]
-    diff = np.nanmax(np.abs(table[:, q_cols] - original[:, q_cols]))
+    nz = system.model.nz  # q and the object pose (x, y, psi); the file holds them exactly (17 digits)
+    diff = np.nanmax(np.abs(result.rec.z[:, :nz] - run.result.rec.z[:, :nz]))
     console.print(f"replay -> {out}: max |difference| in q and object pose = {diff:.3g}", highlight=False)
 
 
@@ -425,16 +444,17 @@ def export_mjcf_command(
     scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
     set_: SetOption = None,
     output: Annotated[Path | None, typer.Option("--output", "-o", help="file to write (default: standard output)")] = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="replace an earlier export at --output")] = False,
 ) -> None:
     """Write the scenario as a MuJoCo MJCF model (joints arm<i>_joint<j>, then object_x, object_y, object_rot)."""
     xml = export_mjcf(_system(scenario, set_))
     if output is None:
         print(xml, end="")
         return
-    output.parent.mkdir(parents=True, exist_ok=True)
-    tmp = output.with_name(f".{output.name}.tmp")
-    tmp.write_text(xml)
-    tmp.replace(output)
+    try:
+        write_file(output, xml, overwrite=overwrite, marker=MJCF_MARKER)
+    except OutputError as exc:
+        _fail(str(exc))
     console.print(f"MJCF -> {output}", highlight=False)
 
 
@@ -524,10 +544,17 @@ def sweep(
         bar.update(task, completed=done, rate=rate)
 
     try:
-        summary = run_sweep(scenario, varies, out, n=n, seed=seed, overrides=set_ or [], backend=backend,
-                            address=address, chunk_size=chunk, keep_trajectories=keep, fresh=fresh, progress=report)
+        with _terminate_as_interrupt():
+            summary = run_sweep(scenario, varies, out, n=n, seed=seed, overrides=set_ or [], backend=backend,
+                                address=address, chunk_size=chunk, keep_trajectories=keep, fresh=fresh,
+                                progress=report)
     except ScenarioError as exc:
         _fail(str(exc))
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.stop()
+        _fail(f"interrupted; the finished chunks of runs are kept in {out / 'partial.csv'}: run the same command "
+              "again to resume", 130)
     finally:
         if bar is not None:
             bar.stop()
@@ -546,6 +573,109 @@ def sweep(
     if summary.get("figures_error"):
         err_console.print(f"[yellow]warning:[/] the figures could not be drawn ({summary['figures_error']}); "
                           "the table and summary are complete", highlight=False)
+
+
+RunDirArgument = Annotated[Path, typer.Argument(help="a run folder written by `closedchain run`")]
+
+
+def _load_run(run_dir: Path):
+    """The run folder read back and checked (closedchain.rundir.load_run); exit 2 naming what is wrong."""
+    try:
+        return load_run(run_dir)
+    except ScenarioError as exc:
+        _fail(str(exc))
+
+
+def _same_folder(a: Path, b: Path) -> bool:
+    return Path(a).resolve() == Path(b).resolve()
+
+
+@app.command()
+def plot(
+    run_dir: RunDirArgument,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="folder for the figures (default RUN_DIR, where only the figures closedchain "
+                     "wrote are replaced)"),
+    ] = None,
+    overwrite: OverwriteOption = False,
+) -> None:
+    """Redraw a run's figures (errors.png, forces.png, snapshots.png) from its folder."""
+    from .figures import RUN_FIGURES, save_figures
+
+    in_place = out is None or _same_folder(out, run_dir)
+    target = Path(run_dir) if in_place else out
+    try:  # refuse the destination before reading anything
+        if in_place:
+            check_adding(target, list(RUN_FIGURES))
+        else:
+            check_output_folder(target, overwrite=overwrite)
+    except OutputError as exc:
+        _fail(str(exc))
+    run = _load_run(run_dir)
+    staged = (adding_files(target, list(RUN_FIGURES)) if in_place
+              else staged_folder(target, overwrite=overwrite, what=f"figures of the run {run_dir}"))
+    try:
+        with staged as tmp:
+            save_figures(run.result, tmp, object_size=run.object_size)
+    except OutputError as exc:
+        _fail(str(exc))
+    except ValueError as exc:  # e.g. a run that ended at its first step has no time series to draw
+        _fail(f"{run_dir}: the figures cannot be drawn: {exc} (nothing was written)")
+    console.print(f"figures -> {target}: {', '.join(RUN_FIGURES)}", highlight=False)
+
+
+ANIMATION_FORMATS = ("gif", "mp4")
+
+
+@app.command()
+def animate(
+    run_dir: RunDirArgument,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="file to write, ending in .gif or .mp4 (default RUN_DIR/animation.gif or "
+                     ".mp4; a file closedchain did not write is never replaced)"),
+    ] = None,
+    format_: Annotated[
+        str | None, typer.Option("--format", help="gif or mp4 (default: from the suffix of --out, else gif); mp4 needs "
+                                 "ffmpeg")
+    ] = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Animate a run from its folder: the arms and the object over the whole run, in real time."""
+    from matplotlib.animation import writers
+
+    from .report_figures import last_finite_time, save_animation
+
+    suffix = out.suffix.lower().lstrip(".") if out is not None else None
+    if format_ is not None and format_ not in ANIMATION_FORMATS:
+        _fail(f"--format {format_!r}: allowed are gif and mp4")
+    if out is not None and suffix not in ANIMATION_FORMATS:
+        _fail(f"--out {out}: the file name must end in .gif or .mp4")
+    if format_ is not None and suffix is not None and format_ != suffix:
+        _fail(f"--format {format_} does not match --out {out}; give one of them, or make them agree")
+    fmt = format_ or suffix or "gif"
+    if fmt == "mp4" and not writers.is_available("ffmpeg"):
+        _fail("--format mp4 needs ffmpeg, which matplotlib does not find on this machine (its ffmpeg writer is not "
+              "available); install ffmpeg, or write a GIF with --format gif (nothing was written)")
+    out = out if out is not None else Path(run_dir) / f"animation.{fmt}"
+    try:  # refuse the destination before reading anything
+        check_adding(out.parent, [out.name])
+    except OutputError as exc:
+        _fail(str(exc))
+    run = _load_run(run_dir)
+    bar = _LazyProgress("animation", quiet)
+    try:
+        with adding_files(out.parent, [out.name]) as tmp:
+            save_animation(run.result, tmp / out.name, t_end=last_finite_time(run.result), title=run.name,
+                           object_size=run.object_size, progress=bar)
+    except OutputError as exc:
+        _fail(str(exc))
+    except ValueError as exc:  # e.g. a run with no finite state
+        _fail(f"{run_dir}: the animation cannot be drawn: {exc} (nothing was written)")
+    finally:
+        bar.close()
+    console.print(f"animation -> {out}", highlight=False)
 
 
 def main() -> None:  # pragma: no cover

@@ -24,6 +24,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Polygon
 from matplotlib.patheffects import Normal, Stroke
+from matplotlib.transforms import Bbox
 
 from .model import INT_F12, INT_LINKAGE, ROLLING, Model
 from .sim import SimResult
@@ -38,6 +39,14 @@ _DEFAULT_BOX_SIDE = 0.1
 """Side of the drawn box when the weld grasp points do not size it (all at the centre) [m]."""
 _SNAPSHOT_ALPHA_MIN = 0.2
 """Opacity of the earliest snapshot; later ones fade in linearly up to 1 [-]."""
+_LABEL_FONTSIZE = 7
+"""Font size of the snapshot numbers [pt]."""
+_LABEL_RINGS = 8
+"""Rings of free spots tried around a snapshot's number before it is left where it overlaps [-]."""
+DESIRED_PATH_STYLE = {"color": "0.6", "lw": 3.0, "alpha": 0.5, "solid_capstyle": "round"}
+"""The desired object path: a pale solid band under the object's own path. Solid, not dashed: a path that
+retraces itself (the paper's straight-line motion passes each point four times in 2 s) fills in its own dashes,
+so a dashed legend entry would not match what is drawn."""
 
 LENGTH_TASKS = ("x", "y")
 _GREEK = {"psi": r"\psi", "phi": r"\varphi"}
@@ -101,10 +110,18 @@ def _suptitle(fig: Figure, what: str, title: str | None) -> None:
     fig.suptitle(f"{title}: {what}" if title else what, fontsize=12)
 
 
+def check_time_series(result: SimResult) -> None:
+    """Raise ValueError, saying why, for a run with nothing to draw over time (it ended at its first step)."""
+    if result.t.shape[0] < 2:
+        t0 = float(result.t[0]) if result.t.size else 0.0
+        raise ValueError(f"the run ended at its first step (t = {t0:g} s), so it has no time series to draw "
+                         "(see the events in metrics.json)")
+
+
 def _finish_time_axes(axs: Sequence[Axes], t: np.ndarray) -> None:
     for ax in axs:
         ax.grid(True, alpha=0.3)
-        ax.set_xlim(t[0], t[-1])
+        ax.set_xlim(t[0], t[-1])  # t has two rows or more (check_time_series), so the span is not empty
     axs[-1].set_xlabel("t [s]")
 
 
@@ -123,7 +140,11 @@ def plot_task_errors(result: SimResult, *, title: str | None = None) -> Figure:
     Returns:
         A figure with ``n_task`` stacked axes sharing the time axis; lengths in mm, angles in mrad. Each
         panel notes the run's max |e| and RMS e in the same unit.
+
+    Raises:
+        ValueError: for a run that ended at its first step (a single sample has no time axis).
     """
+    check_time_series(result)
     names = result.task_names
     t = result.t
     fig = Figure(figsize=(_FIG_WIDTH, 0.9 + _PANEL_HEIGHT * len(names)), layout="constrained")
@@ -182,7 +203,11 @@ def plot_contact_forces(result: SimResult, *, title: str | None = None) -> Figur
 
     Returns:
         The figure. A model with neither internal forces nor rolling palms gets one axes with a note.
+
+    Raises:
+        ValueError: for a run that ended at its first step (no applied force to draw).
     """
+    check_time_series(result)
     model = result.model
     t = _force_time(result)
     members = _internal_members(model)
@@ -357,17 +382,16 @@ def plot_snapshots(result: SimResult, n: int = 5, object_size: tuple[float, floa
     fig = Figure(figsize=(7.5, 7.0), layout="constrained")
     ax = fig.subplots()
     path = z_all[: last + 1, nq : nq + 2]
-    ax.plot(result.p_d[: last + 1, 0], result.p_d[: last + 1, 1], color="0.45", lw=1.0, ls="--", zorder=1.5)
+    ax.plot(result.p_d[: last + 1, 0], result.p_d[: last + 1, 1], zorder=1.5, **DESIRED_PATH_STYLE)
     ax.plot(path[:, 0], path[:, 1], color="k", lw=1.0, zorder=1.6)
+    alphas = []
     for k, j in enumerate(rows):
         fade = 1.0 if len(rows) == 1 else k / (len(rows) - 1)
-        alpha = min(1.0, _SNAPSHOT_ALPHA_MIN + (1.0 - _SNAPSHOT_ALPHA_MIN) * fade)  # rounding may pass 1
+        alphas.append(min(1.0, _SNAPSHOT_ALPHA_MIN + (1.0 - _SNAPSHOT_ALPHA_MIN) * fade))  # rounding may pass 1
         z = z_all[j]
-        half = draw_object(ax, model, z[nq : nq + 3], alpha, size)
+        draw_object(ax, model, z[nq : nq + 3], alphas[-1], size)
         for a in range(model.n_arms):
-            draw_arm(ax, model, z, a, alpha)
-        ax.text(z[nq], z[nq + 1] - 0.3 * half, str(k + 1), ha="center", va="top", fontsize=7, zorder=5,
-                bbox={"boxstyle": "circle,pad=0.15", "fc": "white", "ec": (0.2, 0.2, 0.2, alpha), "lw": 0.6})
+            draw_arm(ax, model, z, a, alphas[-1])
     ax.plot(model.arm_base[:, 0], model.arm_base[:, 1], "^", ms=13, mfc="0.35", mec="k", zorder=4, ls="none")
 
     handles = [Line2D([], [], color=arm_color(a), lw=4.5, label=f"arm {a + 1}") for a in range(model.n_arms)]
@@ -376,7 +400,7 @@ def plot_snapshots(result: SimResult, n: int = 5, object_size: tuple[float, floa
                label="palm / last link"),
         Line2D([], [], color="k", marker="D", ms=4.5, ls="none", label="contact / grasp point"),
         Line2D([], [], color="k", lw=1.0, label="object centre path"),
-        Line2D([], [], color="0.45", lw=1.0, ls="--", label="desired path"),
+        Line2D([], [], label="desired path", **DESIRED_PATH_STYLE),
     ]
     fig.legend(handles=handles, fontsize=8, loc="outside lower center", ncol=min(len(handles), 4), frameon=False)
     ax.set_aspect("equal", adjustable="datalim")
@@ -386,7 +410,84 @@ def plot_snapshots(result: SimResult, n: int = 5, object_size: tuple[float, floa
     ax.set_ylabel("y [m]")
     stamps = ", ".join(f"{k + 1}: {result.t[j]:.2f} s" for k, j in enumerate(rows))
     _suptitle(fig, f"snapshots (earlier ones faded)\n{stamps}", title)
+    number_snapshots(ax, z_all[rows, nq : nq + 2], alphas)
     return fig
+
+
+def _ring(n: int, step: float) -> list[tuple[float, float]]:
+    """Spots on the n-th ring of radius n step around the origin, from straight below going round [pt]."""
+    if n == 0:
+        return [(0.0, 0.0)]
+    angles = -0.5 * np.pi + 2.0 * np.pi * np.arange(8 * n) / (8 * n)
+    return [(n * step * np.cos(a), n * step * np.sin(a)) for a in angles]
+
+
+_LABEL_PAD = 0.15
+"""Space between a snapshot number and its circle [fraction of the font size]."""
+
+
+def _number(ax: Axes, text: str, xy: np.ndarray, offset: tuple[float, float], alpha: float):
+    """A snapshot number at ``offset`` [pt] from ``xy`` [m]; returns it and its circle's extent [pixels]."""
+    ann = ax.annotate(text, tuple(xy), xytext=offset, textcoords="offset points", ha="center", va="center",
+                      fontsize=_LABEL_FONTSIZE, zorder=5, annotation_clip=False,
+                      bbox={"boxstyle": f"circle,pad={_LABEL_PAD}", "fc": "white", "ec": (0.2, 0.2, 0.2, alpha),
+                            "lw": 0.6})
+    ann.set_in_layout(False)
+    # the circle patch is sized only when drawn; matplotlib's circle box is the text's larger side plus the pad
+    # on each side, centred on the text
+    text_box = ann.get_window_extent()
+    pad = _LABEL_PAD * _LABEL_FONTSIZE * ax.get_figure(root=True).dpi / 72.0  # [pixels]
+    side = max(text_box.width, text_box.height) + 2.0 * pad
+    x, y = (text_box.x0 + text_box.x1) / 2.0, (text_box.y0 + text_box.y1) / 2.0
+    return ann, Bbox.from_bounds(x - side / 2.0, y - side / 2.0, side, side)
+
+
+def number_snapshots(ax: Axes, centres: np.ndarray, alphas: Sequence[float]) -> list:
+    """Number the snapshots 1, 2, ... just below their objects' centres, no number covering another.
+
+    A number whose spot is taken (objects close together, e.g. in a short run) goes to the nearest free spot
+    on rings around it inside the axes, with a thin line to its object's centre. Spots are found in display
+    space, so the figure's layout is settled first (the equal aspect fixes the limits only when drawn);
+    offsets are in points, so the numbers keep apart at whatever resolution the figure is saved.
+
+    Args:
+        ax: the snapshot axes, everything else already drawn.
+        centres: (n, 2) object centres [m]; alphas: (n,) opacity of each snapshot [-].
+
+    Returns:
+        The n annotations, in order.
+    """
+    fig = ax.get_figure(root=True)
+    fig.draw_without_rendering()
+    frame = ax.get_window_extent()
+    to_pixels = fig.dpi / 72.0
+    taken: list[Bbox] = []
+    out = []
+    for k, (xy, alpha) in enumerate(zip(centres, alphas, strict=True)):
+        ann, box = _number(ax, str(k + 1), xy, (0.0, 0.0), alpha)  # its circle, centred on the object
+        step = 1.15 * max(box.width, box.height) / to_pixels  # one circle apart, and a little [pt]
+        spots = [(dx, dy - step) for n in range(_LABEL_RINGS + 1) for dx, dy in _ring(n, step)]
+        free = [o for o in spots if _fits(box.translated(o[0] * to_pixels, o[1] * to_pixels), frame, taken)]
+        offset = free[0] if free else spots[0]  # no free spot: keep the number where it belongs, not drop it
+        ann.remove()
+        ann, box = _number(ax, str(k + 1), xy, offset, alpha)
+        if offset != spots[0]:
+            line = ax.annotate("", tuple(xy), xytext=offset, textcoords="offset points", zorder=4.9,
+                               annotation_clip=False, arrowprops={"arrowstyle": "-", "lw": 0.6, "shrinkA": 0.0,
+                                                                  "shrinkB": 0.0, "color": (0.2, 0.2, 0.2, alpha)})
+            line.set_in_layout(False)
+        taken.append(box)
+        out.append(ann)
+    return out
+
+
+def _fits(box: Bbox, frame: Bbox, taken: list[Bbox]) -> bool:
+    inside = frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
+    return inside and not any(box.overlaps(b) for b in taken)
+
+
+RUN_FIGURES = ("errors.png", "forces.png", "snapshots.png")
+"""The files :func:`save_figures` writes, in its order."""
 
 
 def save_figures(result: SimResult, out_dir: str | Path, *, object_size: tuple[float, float] | None = None,
@@ -404,10 +505,11 @@ def save_figures(result: SimResult, out_dir: str | Path, *, object_size: tuple[f
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    errors, forces, snapshots = RUN_FIGURES
     figures = {
-        "errors.png": plot_task_errors(result, title=title),
-        "forces.png": plot_contact_forces(result, title=title),
-        "snapshots.png": plot_snapshots(result, object_size=object_size, title=title),
+        errors: plot_task_errors(result, title=title),
+        forces: plot_contact_forces(result, title=title),
+        snapshots: plot_snapshots(result, object_size=object_size, title=title),
     }
     paths = []
     for name, fig in figures.items():

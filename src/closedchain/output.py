@@ -26,7 +26,8 @@ import tomli_w
 
 from .model import INT_F12, ROLLING
 from .nn import save_weights
-from .scenario import Scenario, ScenarioError, System, validate
+from .rundir import load_run_scenario, read_trajectory, torque_history  # noqa: F401 (the one checked reader)
+from .scenario import Scenario, ScenarioError, System
 from .sim import SimResult
 
 
@@ -100,33 +101,6 @@ def with_weights_file(scenario: Scenario, path: str) -> Scenario:
 def resolved_scenario_toml(scenario: Scenario) -> str:
     """The scenario with every default filled in, as TOML."""
     return tomli_w.dumps(scenario.model_dump(mode="json", exclude_none=True))
-
-
-def read_trajectory(path: Path) -> tuple[list[str], np.ndarray]:
-    """Read a ``trajectory.csv`` back: column names and the float64 table."""
-    with open(path) as fh:
-        header = fh.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return header, data
-
-
-def load_run_scenario(folder: Path) -> Scenario:
-    """The resolved scenario saved in a run folder."""
-    import tomllib
-
-    path = Path(folder) / "scenario.toml"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} does not exist: not a closedchain run folder")
-    return validate(tomllib.loads(path.read_text()), str(path))
-
-
-def torque_history(folder: Path, system: System) -> np.ndarray:
-    """The torque of each control interval, read from a run folder's trajectory.csv (K, nq) [N m]."""
-    names, data = read_trajectory(Path(folder) / "trajectory.csv")
-    m = system.model
-    cols = [names.index(f"tau_{a + 1}_{j + 1}") for a in range(m.n_arms) for j in range(int(m.arm_nl[a]))]
-    n_sub = system.settings.steps_per_ctrl
-    return data[:-1:n_sub][:, cols]
 
 
 MANIFEST = ".closedchain.json"
@@ -204,12 +178,16 @@ def staged_folder(out_dir: Path, *, overwrite: bool = False, what: str = "result
     os.umask(umask)
     tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; results are ordinary folders
     try:
-        yield tmp
-        names = sorted(p.name for p in tmp.iterdir())
-        manifest = {"writer": "closedchain", "version": _version(), "what": what,
-                    "written": time.strftime("%Y-%m-%d %H:%M:%S"), "entries": names}
-        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
-        _move_in(tmp, out_dir, overwrite=overwrite)
+        try:
+            yield tmp
+            names = sorted(p.name for p in tmp.iterdir())
+            manifest = {"writer": "closedchain", "version": _version(), "what": what,
+                        "written": time.strftime("%Y-%m-%d %H:%M:%S"), "entries": names}
+            (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+            _move_in(tmp, out_dir, overwrite=overwrite)
+        except OSError as exc:  # a full disk, a folder made read-only while we ran, ...
+            raise OutputError(f"--out {out_dir}: writing the results failed ({exc.strerror or exc}); nothing of "
+                              "them was kept and the folder is as it was") from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -234,6 +212,57 @@ def _move_in(tmp: Path, out_dir: Path, *, overwrite: bool) -> None:
             target.unlink()
     for name in new:
         (tmp / name).replace(out_dir / name)
+
+
+def check_adding(folder: Path, names: list[str], *, option: str = "--out") -> None:
+    """Refuse adding the files ``names`` to ``folder`` where one would replace a file closedchain did not write.
+
+    A name that is free is fine anywhere; an existing file only where the folder's manifest lists it.
+    """
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"{option} {folder}: is a file, not a folder (nothing was written)")
+    manifest = read_manifest(folder) or {}
+    ours = set(manifest.get("entries", []))
+    for name in names:
+        target = folder / name
+        if target.is_dir():
+            raise OutputError(f"{option} {target}: is a folder; choose a file name (nothing was written)")
+        if (target.exists() or target.is_symlink()) and name not in ours:
+            listed = f"{folder / MANIFEST} does not list it" if manifest else f"{folder} has no {MANIFEST}"
+            raise OutputError(f"{option} {target}: exists and closedchain did not write it ({listed}); move it "
+                              "away or choose another name (nothing was changed)")
+
+
+@contextmanager
+def adding_files(folder: Path, names: list[str], *, option: str = "--out") -> Iterator[Path]:
+    """Yield a temporary folder; on success the files ``names`` written there are moved into ``folder``.
+
+    For adding figures to a folder closedchain wrote (a run folder): checked first and again at the end
+    (:func:`check_adding`), so only files its manifest lists are replaced; the manifest then lists the new
+    files too. A folder without a manifest only gets new names, and no manifest. On an exception nothing
+    changes.
+    """
+    folder = Path(folder)
+    check_adding(folder, names, option=option)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".closedchain-", dir=folder))
+    except OSError as exc:
+        raise OutputError(f"{option} {folder}: cannot write there ({exc.strerror or exc})") from None
+    try:
+        yield tmp
+        check_adding(folder, names, option=option)
+        manifest = read_manifest(folder)
+        if manifest is not None:
+            # the manifest first: should a move below fail, it lists a file that is missing, which is harmless
+            manifest["entries"] = sorted(set(manifest.get("entries", [])) | set(names))
+            (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+            (tmp / MANIFEST).replace(folder / MANIFEST)
+        for name in names:
+            (tmp / name).replace(folder / name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _version() -> str:
@@ -308,3 +337,50 @@ def write_trials(trials, system: System, folder: Path, *, prefix: str = "trial-"
         draw = figures == "all" or (figures == "last" and k == n)
         write_run(result, system, Path(folder) / f"{prefix}{k}", figures=draw, controller=ctrl)
     write_learning_curve(trials, Path(folder) / "learning_curve.csv")
+
+
+def write_file(path: Path, text: str, *, overwrite: bool = False, marker: str, option: str = "--output") -> None:
+    """Write one text file whole or not at all, never replacing a file that closedchain did not write.
+
+    An existing file is replaced only with ``overwrite`` and only if its first kilobyte holds ``marker`` (the
+    stamp closedchain writes into such files). A folder, a FIFO or any other non-regular file is refused.
+    Raises :class:`OutputError` with what to do instead.
+    """
+    path = Path(path)
+    for parent in path.parents:
+        if parent.exists() and not parent.is_dir():
+            raise OutputError(f"{option} {path}: {parent} is a file, so nothing can be written below it")
+    if path.is_dir():
+        raise OutputError(f"{option} {path}: is a folder; give a file name, e.g. {path / 'model.xml'}")
+    if path.exists() or path.is_symlink():
+        if not path.is_file():
+            raise OutputError(f"{option} {path}: is not a regular file (a FIFO, a device or a broken link); "
+                              "give the name of a file to write")
+        with open(path, "rb") as fh:
+            ours = marker.encode() in fh.read(1024)
+        if not ours:
+            raise OutputError(f"{option} {path}: exists and closedchain did not write it; it is left alone, "
+                              "choose another name")
+        if not overwrite:
+            raise OutputError(f"{option} {path}: exists (an earlier export); add --overwrite to replace it")
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
+        tmp = Path(name)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        tmp.chmod(0o666 & ~_umask())
+        tmp.replace(path)
+        tmp = None
+    except OSError as exc:
+        raise OutputError(f"{option} {path}: cannot write there ({exc.strerror or exc}); nothing was written") from None
+    finally:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -9,10 +9,12 @@ from pathlib import Path
 
 from . import paper
 
-FIGURES = [
+FIGURES = [  # {hold}: the control interval of the runs, e.g. 10 ms
     ("fig5_x_error.png", "Fig. 5: object position error in x"),
     ("fig6_y_error.png", "Fig. 6: object position error in y"),
-    ("fig7_force_error_robot1.png", "Fig. 7: contact-force error of robot 1 (F12)"),
+    ("fig7_force_error_robot1.png", "Fig. 7: contact-force error of robot 1 (F12). The sawtooth of period {hold} is "
+     "the control's zero-order hold: the torque is held over each {hold} control interval, so the error grows within "
+     "each hold and is corrected at each sample"),
     ("fig8_force_error_robot2.png", "Fig. 8: contact-force error of robot 2 (F21)"),
     ("learning_curve.png", "learning curve of the neural compensator"),
     ("friction_margins.png", "friction margins of both contacts"),
@@ -107,7 +109,10 @@ def write_report(folder: Path, *, trials: int) -> Path:
     lines += _assessment(runs, metrics, claim_pos, claim_force, scenario)
     lines += _mujoco_lines(folder, trials)
     lines += ["", "## Figures", ""]
+    first = tomllib.loads((folder / runs[0][0] / "scenario.toml").read_text()) if runs else None
+    hold = f"{first['simulation']['dt_ctrl'] * 1e3:g} ms" if first else "one control interval"
     for name, caption in FIGURES:
+        caption = caption.format(hold=hold)
         if (folder / name).is_file():
             lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
     if (folder / "animation.gif").is_file():

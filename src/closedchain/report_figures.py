@@ -26,11 +26,11 @@ which leaves out C0 and C1, the arm colours of every mechanism drawing.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
-from matplotlib.animation import PillowWriter
+from matplotlib.animation import FFMpegWriter, PillowWriter, writers
 from matplotlib.artist import Artist
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
@@ -42,6 +42,7 @@ from matplotlib.ticker import FormatStrFormatter, FuncFormatter, MaxNLocator
 # single-run figures: both come from closedchain.figures
 from . import paper
 from .figures import (
+    DESIRED_PATH_STYLE,
     DPI,
     LENGTH_TASKS,
     arm_color,
@@ -129,13 +130,24 @@ def _side_legend(ax: Axes, fontsize: float = 8) -> None:
               frameon=False)
 
 
+def _time_span(runs: Mapping[str, SimResult]) -> tuple[float, float]:
+    """(0, T) [s]: the time axis of overlaid runs, to the last recorded state of the longest.
+
+    Force series end one plant step earlier (no torque is applied in the final state), so taking their
+    last sample would end a 2 s axis at 1.999 s, without its 2 s tick.
+    """
+    return 0.0, max(float(result.t[-1]) for result in runs.values())
+
+
 def _error_figure(series: list[tuple[str, np.ndarray, np.ndarray]], band: float, band_label: str,
-                  unit: str, ylabel: str, peak_name: str, title: str, zoom: bool | float) -> Figure:
+                  unit: str, ylabel: str, peak_name: str, title: str, zoom: bool | float,
+                  span: tuple[float, float]) -> Figure:
     """Time series of several runs overlaid, the paper's band, and a zoom panel when it helps.
 
     Args:
         series: (label, t (n,) [s], error (n,) [unit]) per run, in plotting order.
         band: half-width of the paper's claimed level [unit].
+        span: the time axis [s] (:func:`_time_span`).
     """
     peaks = [_peak(err) for _, _, err in series]
     half = _zoom_limit(peaks, band, zoom)
@@ -154,8 +166,7 @@ def _error_figure(series: list[tuple[str, np.ndarray, np.ndarray]], band: float,
         axs[1].set_ylim(-half, half)
         axs[1].set_title(f"zoom: $\\pm${half:.3g} {unit} (larger errors leave the frame)", loc="left",
                          fontsize=9, pad=2)
-    t_all = np.concatenate([t for _, t, _ in series])
-    axs[-1].set_xlim(np.min(t_all), np.max(t_all))
+    axs[-1].set_xlim(*span)
     axs[-1].set_xlabel("t [s]")
     _side_legend(axs[0])
     fig.suptitle(title, fontsize=12)
@@ -186,7 +197,7 @@ def plot_position_error(runs: Mapping[str, SimResult], axis: str, *, zoom: bool 
     fig_no = 5 if axis == "x" else 6
     title = f"object centre position error $e_{axis} = {axis}_d - {axis}$ (cf. the paper's Fig. {fig_no})"
     return _error_figure(series, _PAPER_POSITION_MM, _PAPER_POSITION_LABEL, "mm", f"$e_{axis}$ [mm]", "max |e|",
-                         title, zoom)
+                         title, zoom, _time_span(runs))
 
 
 def _squeeze(result: SimResult, label: str) -> np.ndarray:
@@ -211,7 +222,8 @@ def plot_force_error(runs: Mapping[str, SimResult], robot: int, *, zoom: bool | 
 
     Returns:
         A figure with one or two axes; f_d - F [N] of each run over t[:J] [s] (labelled with its max |.|),
-        and the paper's claimed level, +-1.2 % of 40 N = +-0.48 N, as a band.
+        and the paper's claimed level, +-1.2 % of 40 N = +-0.48 N, as a band. The time axis spans the whole
+        run, 0 ... T (the force's last sample is at T - h).
     """
     if robot not in (1, 2):
         raise ValueError(f"robot must be 1 or 2, got {robot!r}")
@@ -225,7 +237,7 @@ def plot_force_error(runs: Mapping[str, SimResult], robot: int, *, zoom: bool | 
     if robot == 2:
         title += "\n$F_{21} = F_{12} - m_o (a_O - g) \\cdot e_{12}$: includes the force accelerating the object"
     return _error_figure(series, _PAPER_FORCE_N, _PAPER_FORCE_LABEL, "N", f"$f_d - {force}$ [N]",
-                         f"max $|f_d - {force}|$", title, zoom)
+                         f"max $|f_d - {force}|$", title, zoom, _time_span(runs))
 
 
 def _coord_color(name: str, k: int) -> str:
@@ -308,13 +320,11 @@ def plot_friction_margins(runs: Mapping[str, SimResult]) -> Figure:
         raise ValueError("the runs have no rolling contacts, so no friction margins")
     fig = Figure(figsize=(_FIG_WIDTH, 1.0 + _PANEL_HEIGHT * len(arms)), layout="constrained")
     axs = fig.subplots(len(arms), 1, sharex=True, squeeze=False)[:, 0]
-    t_end = 0.0
     for ax, a in zip(axs, arms, strict=True):
         for k, (label, result) in enumerate(runs.items()):
             N, T = result.rec.contact[:, a, 0], result.rec.contact[:, a, 1]
             margin = result.model.mu * N - np.abs(T)
             t = result.t[: margin.shape[0]]
-            t_end = max(t_end, float(t[-1]))
             low = np.nanmin(margin) if np.any(np.isfinite(margin)) else np.nan
             ax.plot(t, margin, color=_run_color(k), lw=1.0, label=f"{label}\nmin {low:.3g} N")
         ax.axhline(0.0, color="k", lw=0.9)
@@ -327,7 +337,7 @@ def plot_friction_margins(runs: Mapping[str, SimResult]) -> Figure:
         ax.set_title(f"contact {a + 1} (palm of arm {a + 1})", loc="left", fontsize=9, pad=2)
         ax.grid(True, alpha=0.3)
         _side_legend(ax)
-    axs[-1].set_xlim(0.0, t_end)
+    axs[-1].set_xlim(*_time_span(runs))
     axs[-1].set_xlabel("t [s]")
     fig.suptitle(rf"friction margins $\mu N_i - |T_i|$, $\mu$ = {first.model.mu:g} (friction is checked, "
                  "not enforced: < 0 means the palm would slip)", fontsize=12)
@@ -343,8 +353,8 @@ def plot_object_path(runs: Mapping[str, SimResult], *, zoom: bool | float = True
         zoom: as in :func:`plot_position_error`, for the limits of the deviation panel [mm].
 
     Returns:
-        A figure with two axes of equal aspect: left, the paths x-y [m] with the first run's desired path
-        dashed and the start marked; right, the deviation p - p_d = -e in the plane [mm] with a circle of
+        A figure with two axes of equal aspect: left, the paths x-y [m] over the first run's desired path
+        (a pale band, :data:`closedchain.figures.DESIRED_PATH_STYLE`) with the start marked; right, the deviation p - p_d = -e in the plane [mm] with a circle of
         the paper's claimed level (1.5 mm).
     """
     _check_runs(runs)
@@ -352,8 +362,7 @@ def plot_object_path(runs: Mapping[str, SimResult], *, zoom: bool | float = True
     ax_path, ax_dev = fig.subplots(1, 2)
     first = next(iter(runs.values()))
     ix, iy = first.task_names.index("x"), first.task_names.index("y")
-    ax_path.plot(first.p_d[:, ix], first.p_d[:, iy], color="0.45", lw=1.6, ls="--", label="desired path",
-                 zorder=3)
+    ax_path.plot(first.p_d[:, ix], first.p_d[:, iy], label="desired path", zorder=1.5, **DESIRED_PATH_STYLE)
     ax_path.plot(first.p_d[0, ix], first.p_d[0, iy], "o", color="0.45", ms=6, ls="none", label="start",
                  zorder=3)
     peaks = []
@@ -393,14 +402,20 @@ def plot_object_path(runs: Mapping[str, SimResult], *, zoom: bool | float = True
     return fig
 
 
+def last_finite_time(result: SimResult) -> float:
+    """Time of the last recorded state that is finite [s] (the end of what can be drawn)."""
+    finite = np.flatnonzero(np.all(np.isfinite(result.rec.z), axis=1))
+    if not finite.size:
+        raise ValueError("the run has no finite state to animate")
+    return float(result.t[finite[-1]])
+
+
 def _frame_rows(result: SimResult, t_start: float, t_end: float | None, fps: float) -> np.ndarray:
     """Recorded rows nearest to t_start, t_start + 1/fps, ... up to t_end (both ends included)."""
     if fps <= 0.0:
         raise ValueError(f"fps must be positive, got {fps}")
+    t_last = last_finite_time(result)
     finite = np.flatnonzero(np.all(np.isfinite(result.rec.z), axis=1))
-    if not finite.size:
-        raise ValueError("the run has no finite state to animate")
-    t_last = float(result.t[finite[-1]])
     end = min(t_start + _ANIMATION_SPAN, t_last) if t_end is None else t_end
     if not 0.0 <= t_start <= end <= t_last + 1e-12:
         raise ValueError(f"need 0 <= t_start <= t_end <= {t_last:g} s (the recorded span), "
@@ -408,7 +423,7 @@ def _frame_rows(result: SimResult, t_start: float, t_end: float | None, fps: flo
     # 1e-9: a span that is a whole number of frame intervals keeps its last frame despite rounding
     n = int(np.floor((end - t_start) * fps + 1e-9)) + 1
     times = t_start + np.arange(n) / fps
-    h = result.t[1] - result.t[0]
+    h = result.stride * result.settings.h  # time between recorded rows [s]
     return np.clip(np.rint(times / h).astype(int), 0, finite[-1])
 
 
@@ -443,31 +458,9 @@ def _draw_frame(ax: Axes, result: SimResult, j: int, size: tuple[float, float]) 
     return [c for c in ax.get_children() if c not in before]
 
 
-def save_animation(result: SimResult, path: str | Path, *, t_start: float = 0.0, t_end: float | None = None,
-                   fps: float = 25, title: str | None = None,
-                   object_size: tuple[float, float] | None = None) -> Path:
-    """Write a GIF of the arms and the object moving, drawn as in :func:`closedchain.figures.plot_snapshots`.
-
-    Frames are the recorded samples nearest to t_start + k / fps [s], k = 0, 1, ... up to t_end, so the
-    GIF plays in real time at ``fps`` frames per second. Each frame shows the time in its title, the
-    desired object path faintly dashed and the object centre's path so far.
-
-    Args:
-        result: a finished run; uses ``rec.z`` (J+1, nz) [rad, m], ``p_d`` (J+1, n_task) and ``t`` [s].
-        path: the GIF file to write (its folder must exist).
-        t_start: first frame [s].
-        t_end: last frame [s]; default one cycle of the paper's motion after t_start (1 s), or the end of
-            the run if sooner.
-        fps: frames per second of simulated time, and of playback [1/s].
-        title: optional prefix of the frame title (e.g. the run's label).
-        object_size: (width, height) of a box object [m]; default as in the snapshots. Ignored for a disc.
-
-    Returns:
-        The path written. The GIF has floor((t_end - t_start) fps) + 1 frames of 600 x 600 pixels.
-    """
-    rows = _frame_rows(result, t_start, t_end, fps)
+def _animation_figure(result: SimResult, rows: np.ndarray, size: tuple[float, float]) -> tuple[Figure, Axes]:
+    """The animation's fixed part: limits, the bases, the desired path and the legend."""
     model = result.model
-    size = object_size if object_size is not None else default_box_size(model)
     fig = Figure(figsize=(_ANIMATION_SIZE, _ANIMATION_SIZE), layout="constrained")
     ax = fig.subplots()
     x0, x1, y0, y1 = _animation_limits(result, rows, size)
@@ -478,14 +471,63 @@ def save_animation(result: SimResult, path: str | Path, *, t_start: float = 0.0,
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ix, iy = result.task_names.index("x"), result.task_names.index("y")
-    ax.plot(result.p_d[:, ix], result.p_d[:, iy], color="0.6", lw=1.0, ls="--", alpha=0.7, zorder=1.5)
+    ax.plot(result.p_d[:, ix], result.p_d[:, iy], zorder=1.5, label="desired path", **DESIRED_PATH_STYLE)
     ax.plot(model.arm_base[:, 0], model.arm_base[:, 1], "^", ms=13, mfc="0.35", mec="k", zorder=4, ls="none")
     handles = [Line2D([], [], color=arm_color(a), lw=4.5, label=f"arm {a + 1}") for a in range(model.n_arms)]
-    handles += [Line2D([], [], color="0.6", lw=1.0, ls="--", label="desired path"),
+    handles += [Line2D([], [], label="desired path", **DESIRED_PATH_STYLE),
                 Line2D([], [], color="k", lw=1.0, label="object centre path")]
     fig.legend(handles=handles, fontsize=8, loc="outside lower center", ncol=len(handles), frameon=False)
+    return fig, ax
+
+
+ANIMATION_WRITERS = {".gif": "pillow", ".mp4": "ffmpeg"}
+"""File suffix -> matplotlib movie writer of :func:`save_animation` (ffmpeg must be installed for MP4)."""
+
+
+def _movie_writer(path: Path, fps: float):
+    name = ANIMATION_WRITERS.get(path.suffix.lower())
+    if name is None:
+        raise ValueError(f"{path}: an animation is a .gif or an .mp4 file")
+    if name == "pillow":
+        return PillowWriter(fps=fps)
+    if not writers.is_available(name):
+        raise ValueError(f"{path}: an MP4 needs ffmpeg, which matplotlib does not find; write a .gif instead")
+    return FFMpegWriter(fps=fps)
+
+
+def save_animation(result: SimResult, path: str | Path, *, t_start: float = 0.0, t_end: float | None = None,
+                   fps: float = 25, title: str | None = None, object_size: tuple[float, float] | None = None,
+                   progress: Callable[[float], None] | None = None) -> Path:
+    """Write a GIF (or an MP4) of the arms and the object moving, drawn as in
+    :func:`closedchain.figures.plot_snapshots`.
+
+    Frames are the recorded samples nearest to t_start + k / fps [s], k = 0, 1, ... up to t_end, so the
+    animation plays in real time at ``fps`` frames per second. Each frame shows the time in its title, the
+    desired object path as a pale band (as in its legend) and the object centre's path so far.
+
+    Args:
+        result: a finished run; uses ``rec.z`` (J+1, nz) [rad, m], ``p_d`` (J+1, n_task) and ``t`` [s].
+        path: the file to write, ``.gif`` (Pillow) or ``.mp4`` (ffmpeg, where installed); its folder must
+            exist.
+        t_start: first frame [s].
+        t_end: last frame [s]; default one cycle of the paper's motion after t_start (1 s), or the end of
+            the run if sooner.
+        fps: frames per second of simulated time, and of playback [1/s].
+        title: optional prefix of the frame title (e.g. the run's label).
+        object_size: (width, height) of a box object [m]; default as in the snapshots. Ignored for a disc.
+        progress: called with the fraction of frames written.
+
+    Returns:
+        The path written. It has floor((t_end - t_start) fps) + 1 frames of 600 x 600 pixels.
+
+    Raises:
+        ValueError: for times outside the recorded span, another suffix, or an MP4 without ffmpeg.
+    """
     out = Path(path)
-    writer = PillowWriter(fps=fps)
+    writer = _movie_writer(out, fps)
+    rows = _frame_rows(result, t_start, t_end, fps)
+    size = object_size if object_size is not None else default_box_size(result.model)
+    fig, ax = _animation_figure(result, rows, size)
     artists: list[Artist] = []
     with writer.saving(fig, str(out), dpi=_ANIMATION_DPI):
         for k, j in enumerate(rows):
@@ -495,6 +537,8 @@ def save_animation(result: SimResult, path: str | Path, *, t_start: float = 0.0,
             stamp = f"t = {result.t[j]:.2f} s"
             ax.set_title(f"{title}: {stamp}" if title else stamp, fontsize=11)
             writer.grab_frame()
+            if progress is not None:
+                progress((k + 1) / len(rows))
             if k == 0:
                 # the limits are fixed, so the first frame's layout holds for all; solving it again per frame
                 # took most of the animation's time

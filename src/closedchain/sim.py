@@ -80,14 +80,30 @@ class SimResult:
 
     @property
     def tau_history(self) -> np.ndarray:
-        """(K, nq) torque of each control interval [N m] (needs every plant step kept)."""
-        if self.stride != RECORD_ALL:
-            raise ValueError("the torque history needs every plant step recorded (stride 1)")
-        return self.rec.tau[:: self.settings.steps_per_ctrl]
+        """(K, nq) torque of each control interval [N m] (see :func:`interval_torques`)."""
+        return interval_torques(self.rec.tau, self.stride, self.settings.steps_per_ctrl)
 
     def metrics(self) -> dict[str, Any]:
         """The run's metrics (see :func:`closedchain.metrics.summary_metrics`)."""
         return summary_metrics(self.model, self.settings, self.f_d, self.summary, wall_time_s=self.wall_time_s)
+
+
+def interval_torques(tau_rows: np.ndarray, stride: int, steps_per_ctrl: int) -> np.ndarray:
+    """(K, nq) torque of each control interval [N m], from the torque rows a run kept.
+
+    The torque is held over each interval, so the row of its first plant step holds it: the rows must be
+    kept every ``stride`` plant steps with ``stride`` dividing ``steps_per_ctrl``.
+
+    Raises:
+        ValueError: for a run that kept metrics only (stride 0) or rows that miss some interval's start.
+    """
+    if stride <= 0 or steps_per_ctrl % stride:
+        divisors = ", ".join(str(d) for d in range(1, steps_per_ctrl + 1) if steps_per_ctrl % d == 0)
+        kept = "no rows" if stride <= 0 else f"one row per {stride} plant steps (record_every = {stride})"
+        raise ValueError(f"the run kept {kept}, which misses the start of some control intervals of "
+                         f"{steps_per_ctrl} plant steps; a torque history needs record_every to divide them "
+                         f"({divisors})")
+    return tau_rows[:: steps_per_ctrl // stride]
 
 
 def _result(problem: Problem, run: RunState, wall: float, ctrl_state: Any) -> SimResult:

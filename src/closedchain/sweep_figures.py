@@ -1,13 +1,28 @@
-"""Figures of a sweep: histograms of the outcome, and the outcome against each varied key."""
+"""Figures of a sweep: histograms of the outcome, and the outcome against each varied key.
+
+Axes of a varied key carry its unit from the scenario schema (the field's description ends in it, e.g.
+``object.mass [kg]``); when more than one numeric key is varied, the points of ``vs_<key>.png`` are coloured by
+another varied key, and the grasp's outcome is the marker (kept: dot, lost: cross).
+"""
 
 from __future__ import annotations
 
+import functools
+import re
 from pathlib import Path
 
 import numpy as np
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from .scenario.fields import field_rows
 
 _DPI = 120
+_UNIT = re.compile(r"\[([-A-Za-z0-9 /^*.]{1,15})\]")
+"""A unit in a field description, e.g. [kg], [N m s/rad], [-] (not a range such as [-a, a])."""
+_CMAP = "viridis"
 OUTCOMES = (
     ("max position error [mm]", lambda r: 1e3 * r["max_position_error"]),
     ("max internal-force error [N]", lambda r: r.get("max_abs_internal_force_error")),
@@ -67,35 +82,74 @@ def plot_histograms(records: list[dict]) -> Figure:
     return fig
 
 
-def plot_against(records: list[dict], key: str) -> Figure:
-    """Each outcome against the varied key ``key``; grasp kept in blue, lost in red; runs that ended in NaN left out."""
+@functools.cache
+def _units() -> dict[str, str]:
+    """Scenario field key (list items as [i]) -> the unit its description gives."""
+    out = {}
+    for row in field_rows():
+        found = _UNIT.search(row.description)
+        if found:
+            out[row.key] = found.group(1)
+    return out
+
+
+def key_label(key: str) -> str:
+    """A varied key with its unit, e.g. ``object.mass [kg]``; the bare key where the schema gives no unit."""
+    unit = _units().get(re.sub(r"\[\d+\]", "[i]", key))
+    return f"{key} [{unit}]" if unit else key
+
+
+def plot_against(records: list[dict], key: str, *, color_by: str | None = None) -> Figure:
+    """Each outcome against the varied key ``key``; runs that ended in NaN left out.
+
+    Without ``color_by`` the grasp kept is blue, lost red. With it (another varied key) each point is coloured
+    by that key's value (a colour bar gives the scale) and the grasp kept is a dot, lost a cross.
+    """
     ok, n_diverged = _shown(records)
     x = np.array([float(r[key]) for r in ok], dtype=float)
     held = np.array([bool(r["contact_held"]) for r in ok], dtype=bool)
-    fig = Figure(figsize=(12, 3.6), layout="constrained")
+    fig = Figure(figsize=(13 if color_by else 12, 3.6), layout="constrained")
     axes = fig.subplots(1, len(OUTCOMES), sharex=True)
+    c = None if color_by is None else np.array([float(r[color_by]) for r in ok], dtype=float)
+    shade = {} if c is None or not c.size else {"cmap": _CMAP, "vmin": float(np.min(c)), "vmax": float(np.max(c))}
     for ax, (label, fn) in zip(axes, OUTCOMES, strict=True):
         y = _values(ok, fn)
-        ax.scatter(x[held], y[held], s=10, color="tab:blue", label="grasp kept")
-        ax.scatter(x[~held], y[~held], s=10, color="tab:red", label="grasp lost")
-        ax.set_xlabel(key)
+        if c is None:
+            ax.scatter(x[held], y[held], s=10, color="tab:blue", label="grasp kept")
+            ax.scatter(x[~held], y[~held], s=10, color="tab:red", label="grasp lost")
+        else:
+            ax.scatter(x[held], y[held], s=12, c=c[held], marker="o", **shade)
+            ax.scatter(x[~held], y[~held], s=22, c=c[~held], marker="x", linewidths=1.0, **shade)
+        ax.set_xlabel(key_label(key))
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    if axes[0].get_legend_handles_labels()[0]:
-        axes[0].legend(fontsize=8)
-    fig.suptitle(f"outcome against {key}" + (f" ({n_diverged} runs that ended in NaN not shown)" if n_diverged else ""))
+    if c is None:
+        if axes[0].get_legend_handles_labels()[0]:
+            axes[0].legend(fontsize=8)
+    else:
+        if shade:
+            scale = ScalarMappable(Normalize(shade["vmin"], shade["vmax"]), cmap=_CMAP)
+            fig.colorbar(scale, ax=list(axes), label=key_label(color_by), pad=0.01)
+        marks = [Line2D([], [], color="0.3", marker="o", ls="none", ms=4, label="grasp kept"),
+                 Line2D([], [], color="0.3", marker="x", ls="none", ms=5, label="grasp lost")]
+        axes[0].legend(handles=marks, fontsize=8)
+    title = f"outcome against {key}" + (f", coloured by {color_by}" if color_by else "")
+    fig.suptitle(title + (f" ({n_diverged} runs that ended in NaN not shown)" if n_diverged else ""))
     return fig
 
 
 def save_sweep_figures(records: list[dict], keys: list[str], out_dir: Path) -> list[Path]:
-    """histograms.png and vs_<key>.png for every numeric varied key."""
+    """histograms.png and vs_<key>.png for every numeric varied key, coloured by the next other numeric key (if
+    more than one is varied)."""
     out_dir = Path(out_dir)
     paths = [out_dir / "histograms.png"]
     plot_histograms(records).savefig(paths[0], dpi=_DPI)
     ok = [r for r in records if r["status"] == "ok"]
-    for key in keys:
-        if ok and all(isinstance(r[key], int | float) and not isinstance(r[key], bool) for r in ok):
-            path = out_dir / f"vs_{key}.png"
-            plot_against(records, key).savefig(path, dpi=_DPI)
-            paths.append(path)
+    numeric = [key for key in keys
+               if ok and all(isinstance(r[key], int | float) and not isinstance(r[key], bool) for r in ok)]
+    for i, key in enumerate(numeric):
+        others = numeric[i + 1:] + numeric[:i]
+        path = out_dir / f"vs_{key}.png"
+        plot_against(records, key, color_by=others[0] if others else None).savefig(path, dpi=_DPI)
+        paths.append(path)
     return paths
