@@ -175,3 +175,19 @@ def test_a_bad_value_inherited_through_extends_names_the_file_it_came_from(tmp_p
     with pytest.raises(ScenarioError) as info:
         load_scenario(tmp_path / "arms.toml")
     assert "arms[0].base" in str(info.value) and "via extends" not in str(info.value)
+
+
+def test_extends_names_a_file_relative_to_the_file_that_names_it(tmp_path, monkeypatch):
+    project = tmp_path / "project"
+    (project / "lab").mkdir(parents=True)
+    (project / "lab" / "base.toml").write_text('extends = "paper"\nname = "base"\n[object]\nmass = 0.4\n')
+    (project / "lab" / "child.toml").write_text('extends = "base.toml"\nname = "child"\n')
+    (project / "base.toml").write_text('extends = "paper"\nname = "decoy"\n[object]\nmass = 0.2\n')
+    for cwd in (project, tmp_path):  # the decoy next to where the command runs is never taken
+        monkeypatch.chdir(cwd)
+        sc = load_scenario(str((project / "lab" / "child.toml").relative_to(cwd)))
+        assert sc.name == "child" and sc.object.mass == 0.4
+    (project / "lab" / "child.toml").write_text('extends = "lab/base.toml"\nname = "child"\n')
+    monkeypatch.chdir(project)  # lab/base.toml exists from here, but not next to the file
+    with pytest.raises(ScenarioError, match=r"lab/lab/base\.toml' does not exist"):
+        load_scenario("lab/child.toml")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import os
 import re
 import tomllib
 from importlib import resources
@@ -147,8 +148,8 @@ def raw_scenario(name_or_path: str | Path, _seen: tuple[str, ...] = ()) -> dict[
     if parent is not None:
         if not isinstance(parent, str):
             raise ScenarioError(f"{key}: extends must be a scenario name or file (a string)")
-        if not Path(parent).is_absolute() and path.is_file() and (path.parent / parent).is_file():
-            parent = str(path.parent / parent)
+        if looks_like_file and not Path(parent).is_absolute() and parent not in builtin_names():
+            parent = os.path.normpath(path.parent / parent)  # a file is relative to the file that names it
         parent_data = raw_scenario(parent, (*_seen, key))
         notes = list(parent_data.pop(_REPLACED, []))
         found: list[str] = []
