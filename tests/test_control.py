@@ -7,7 +7,7 @@ import pytest
 
 from closedchain import compute_metrics, run_system
 from closedchain.contact import constraints, internal_force_map
-from closedchain.control import computed_torque
+from closedchain.control import computed_torque, ct_work
 from closedchain.dynamics import forward_dynamics
 from closedchain.integrator import project_state
 
@@ -32,7 +32,7 @@ def test_perfect_model_torques_realise_the_command(system_of, name):
         u = rng.normal(scale=3.0, size=m.n_task)
         f_d = rng.uniform(10.0, 40.0, size=m.n_int)
         tau, lam_model, zdd_model = np.empty(m.nq), np.empty(m.nc), np.empty(m.nz)
-        piv = computed_torque(system.model, z, zd, u, f_d, tau, lam_model, zdd_model)
+        piv = computed_torque(system.model, z, zd, u, f_d, tau, lam_model, zdd_model, ct_work(m))
         assert piv > 1e-6
         zdd, lam = forward_dynamics(plant, z, zd, tau)
         # feeding the torques back: p_dd = u and f_int = f_d, to round-off of two 10-20 unknown solves
@@ -79,7 +79,7 @@ def test_perfect_model_torques_in_the_papers_task_space_formulation(system_of):
         z, zd = _random_consistent_state(system, rng)
         u = rng.normal(scale=3.0, size=m.n_task)
         tau, lam, zdd = np.empty(m.nq), np.empty(m.nc), np.empty(m.nz)
-        computed_torque(m, z, zd, u, np.array([40.0]), tau, lam, zdd)
+        computed_torque(m, z, zd, u, np.array([40.0]), tau, lam, zdd, ct_work(m))
         ts = task_space_dynamics(m, z, zd, tau)
         np.testing.assert_allclose(ts.pdd, u, rtol=1e-9, atol=1e-9 * np.max(np.abs(u)))
         C1, C2 = (z[m.nq : m.nq + 2] - m.obj_radius * m.palm_sigma[a]

@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+
+import numpy as np
 from types import SimpleNamespace
 
 from closedchain import _jit
@@ -70,3 +72,44 @@ def test_every_module_with_compiled_code_and_every_module_it_reads_constants_fro
 def test_the_figures_and_the_command_line_do_not_key_the_cache():
     names = {p.name for p in _jit.compiled_sources()}
     assert not names & {"cli.py", "figures.py", "report.py", "sweep.py", "output.py"}
+
+
+def _loop_allocations(system, controller):
+    """(allocations, frees) numba's runtime counts over one whole compiled loop of ``system`` [-]."""
+    from numba.core.runtime import _nrt_python, rtsys
+
+    from closedchain.loop import new_run, run_intervals
+    from closedchain.sim import make_problem
+
+    problem = make_problem(system.model, system.settings, system.trajectory, system.f_d, 1)
+    run = new_run(problem, system.z0, system.zd0)
+    state = controller.init()
+    _nrt_python.memsys_enable_stats()
+    try:
+        before = rtsys.get_allocation_stats()
+        run_intervals(problem, controller.settings, state, run, 0, system.settings.n_ctrl)
+        after = rtsys.get_allocation_stats()
+    finally:
+        _nrt_python.memsys_disable_stats()
+    return after.alloc - before.alloc, after.free - before.free
+
+
+def test_the_compiled_loop_leaks_no_array_of_the_kernels_it_calls(system_of):
+    """The loop counts no references (_jit.loop_kernel): an array a kernel it calls made and returned to it
+    would never be freed. Kernels may allocate inside, if they free it again."""
+    import pytest
+
+    from closedchain import build_controller, builtin_names
+    from closedchain.control import TorqueReplay
+
+    if _jit.JIT_DISABLED:
+        pytest.skip("the JIT is disabled")
+    for name in builtin_names():
+        system = system_of(name, "simulation.duration=0.05")
+        controllers = [build_controller(system)]
+        if name == "paper":
+            controllers.append(TorqueReplay.of(np.zeros((system.settings.n_ctrl, system.model.nq))))
+        for controller in controllers:
+            _loop_allocations(system, controller)  # compiled or loaded first
+            alloc, free = _loop_allocations(system, controller)
+            assert alloc == free, (name, type(controller).__name__, alloc, free)

@@ -8,7 +8,7 @@ import pytest
 
 from closedchain import compile_scenario, compute_metrics, load_scenario, run_system
 from closedchain.contact import internal_forces
-from closedchain.control import computed_torque_linear
+from closedchain.control import computed_torque_linear, ct_work
 from closedchain.control.registry import build_controller
 from closedchain.dynamics import forward_dynamics
 from closedchain.integrator import project_state
@@ -71,7 +71,7 @@ def test_training_signal_realises_the_error_in_the_model(system_of, name):
     v = rng.normal(size=est.n_task)
     e_f = rng.normal(size=est.n_int)
     delta = np.empty(est.nq)
-    computed_torque_linear(est, z, v, e_f, delta)
+    computed_torque_linear(est, z, v, e_f, delta, ct_work(est))
     zdd, lam = forward_dynamics(est, z, np.zeros(est.nz), delta)
     np.testing.assert_allclose(est.task_P @ zdd, v, atol=1e-9)
     f = np.empty(est.n_int)

@@ -108,7 +108,7 @@ def announce_compilation(stream=None) -> None:
     _announcer.stream = stream
 
 
-_OPTIONS = dict(cache=True, fastmath=False, error_model="numpy")
+_OPTIONS = dict(cache=True, fastmath=False, error_model="numpy", _nrt=True)  # _nrt: see loop_kernel
 
 
 class _InnerDispatcher(CPUDispatcher):
@@ -147,8 +147,17 @@ def kernel(fn):
 
 
 def loop_kernel(fn):
-    """Compile ``fn`` like :func:`kernel`, releasing the GIL while it runs (so that threads run runs in parallel)."""
-    return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True)(fn)
+    """Compile ``fn`` like :func:`kernel`, releasing the GIL while it runs (so that threads run runs in parallel),
+    and without reference counting.
+
+    A loop kernel works on arrays its caller owns and holds them for the whole call, so counting references to
+    them is work for nothing: numba writes an increment or decrement for every array field of a NamedTuple each
+    time one is bound or released (with the stages inlined, about 3,400 of them in the paper loop, four fifths of
+    its code before optimisation, and most of its compile time). Without it the kernel may not allocate (numba
+    refuses to compile an allocation, so that cannot slip in), and the kernels it calls must not return new
+    arrays to it (tests/test_jit.py checks every loop's calls).
+    """
+    return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True, _nrt=False)(fn)
 
 
 def inner_kernel(fn):

@@ -26,7 +26,7 @@ import numpy as np
 
 from ._jit import loop_kernel
 from .dynamics import contact_forces
-from .integrator import project_state, rk4_hold, rk4_workspace
+from .integrator import RK4Workspace, project_state, rk4_hold, rk4_workspace
 from .model import ROLLING, Model
 from .monitor import END, Records, Summary, end_run, observe_interval
 from .trajectory import TaskTrajectory
@@ -95,13 +95,35 @@ class Problem(NamedTuple):
     stride: int
 
 
+class LoopWork(NamedTuple):
+    """The loop's work arrays, allocated with the run (the compiled loop allocates nothing: see :func:`loop_kernel
+    <closedchain._jit.loop_kernel>`).
+
+    Attributes:
+        plant: the rigid plant's :class:`closedchain.integrator.RK4Workspace`; lam_sensor: (nc,) the force
+        sensor's reading [N]; tau: (nq,) the controller's torque [N m]; desired: (3, n_task) the desired task
+        position, rate and acceleration of the sample being watched.
+    """
+
+    plant: RK4Workspace
+    lam_sensor: np.ndarray
+    tau: np.ndarray
+    desired: np.ndarray
+
+
+def new_work(model: Model) -> LoopWork:
+    """Work arrays for a run of ``model``."""
+    return LoopWork(rk4_workspace(model), np.zeros(model.nc), np.zeros(model.nq), np.zeros((3, model.n_task)))
+
+
 class RunState(NamedTuple):
     """What a run changes as it goes: the plant state, the last torque, the summary and the kept records.
 
     Attributes:
         z, zd: (nz,) state; tau: (nq,) torque of the last interval [N m]; summary: running metrics and
         events; records: the kept rows (see :class:`closedchain.monitor.Records`); interval: the rows of the
-        current control interval, which the plant fills and the monitor reads (:func:`interval_records`).
+        current control interval, which the plant fills and the monitor reads (:func:`interval_records`);
+        work: the loop's work arrays (:class:`LoopWork`).
     """
 
     z: np.ndarray
@@ -110,6 +132,7 @@ class RunState(NamedTuple):
     summary: Summary
     records: Records
     interval: Records
+    work: LoopWork
 
 
 def kept_rows(n_steps: int, stride: int) -> tuple[int, int]:
@@ -124,7 +147,8 @@ def new_run(problem: Problem, z0: np.ndarray, zd0: np.ndarray) -> RunState:
     m = problem.model
     force_rows, state_rows = kept_rows(problem.settings.n_steps, problem.stride)
     return RunState(np.array(z0, dtype=float), np.array(zd0, dtype=float), np.zeros(m.nq), Summary.allocate(m),
-                    Records.allocate(m, force_rows, state_rows), interval_records(m, problem.settings.steps_per_ctrl))
+                    Records.allocate(m, force_rows, state_rows), interval_records(m, problem.settings.steps_per_ctrl),
+                    new_work(m))
 
 
 def interval_records(model: Model, n_steps: int) -> Records:
@@ -161,10 +185,11 @@ def _closed_loop(problem, ctrl_settings, ctrl_state, run, k0, k1):
         return run.summary.counts[END]
     z = run.z
     zd = run.zd
-    ws = rk4_workspace(model)
+    ws = run.work.plant
     sc = run.interval
-    lam_sensor = np.zeros(model.nc)
-    tau = np.zeros(model.nq)
+    lam_sensor = run.work.lam_sensor
+    tau = run.work.tau
+    desired = run.work.desired
     for k in range(k0, k1):
         if ctrl_settings.force_sensor and k > 0:
             contact_forces(model, z, zd, run.tau, ws, lam_sensor)
@@ -174,7 +199,7 @@ def _closed_loop(problem, ctrl_settings, ctrl_state, run, k0, k1):
             project_state(model, z, zd, _PROJECTION[0], PROJECTION_TOL)
         for i in range(model.nq):
             run.tau[i] = tau[i]
-        end = observe_interval(problem, run.summary, run.records, k, done, tau, sc, z, zd)
+        end = observe_interval(problem, run.summary, run.records, k, done, tau, sc, z, zd, desired)
         if end >= 0:
             return end
     if k1 >= st.n_ctrl:

@@ -341,13 +341,14 @@ def _rewind(z, zd, sc, i):
 
 
 @inner_kernel
-def observe_interval(problem, summ, records, k, done, tau, sc, z_after, zd_after):
+def observe_interval(problem, summ, records, k, done, tau, sc, z_after, zd_after, desired):
     """Watch control interval k: its ``done`` completed plant steps are rows 0 ... done-1 of ``sc``.
 
     ``done`` < steps_per_ctrl means the next state after row ``done`` was not finite (row ``done`` holds the
     start of that step). (z_after, zd_after) is the state after the interval. Keeps the rows the recording
     stride asks for, updates the summary (the definitions of the module docstring), and applies the stop rule;
-    a run that ends inside the interval leaves (z_after, zd_after) at its final state.
+    a run that ends inside the interval leaves (z_after, zd_after) at its final state. ``desired`` (3, n_task)
+    is work space for the desired motion of each sample.
 
     The rows are read through local arrays: a call that passes the model's or the summary's NamedTuple costs
     a reference count per array field, which per row would cost more than the row's own arithmetic.
@@ -377,9 +378,9 @@ def observe_interval(problem, summ, records, k, done, tau, sc, z_after, zd_after
     ev_step, ev_value = summ.ev_step, summ.ev_value
     rz, rzd, rlam, rres, rfint, rcon, rcond, rslip = sc.z, sc.zd, sc.lam, sc.res, sc.f_int, sc.contact, sc.cond, sc.slip
     n = model.n_task
-    p_d = np.empty(n)
-    pd_d = np.empty(n)
-    pdd_d = np.empty(n)
+    p_d = desired[0]
+    pd_d = desired[1]
+    pdd_d = desired[2]
     j0 = k * n_sub
     for i in range(done):
         j = j0 + i

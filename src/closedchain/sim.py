@@ -238,7 +238,7 @@ def _python_loop(problem: Problem, controller: Controller, state: Any, run: RunS
         if st.project and done == n_sub:
             plant.project(z, zd)
         run.tau[:] = tau
-        if observe_interval(problem, run.summary, run.records, k, done, tau, sc, z, zd) >= 0:
+        if observe_interval(problem, run.summary, run.records, k, done, tau, sc, z, zd, run.work.desired) >= 0:
             return
         if progress is not None:
             progress((k + 1) / st.n_ctrl)

@@ -1,7 +1,7 @@
 """Controllers: one interface (``init``, ``step``), one module each, chosen by name from the scenario."""
 
 from .base import CompiledController, Controller, Measurement
-from .computed_torque import ComputedTorque, computed_torque, computed_torque_linear
+from .computed_torque import ComputedTorque, computed_torque, computed_torque_linear, ct_work
 from .neural import NetInputs, NNComputedTorque, NNState
 from .registry import CONTROLLERS, build_controller
 from .torque_replay import TorqueReplay
@@ -21,4 +21,5 @@ __all__ = [
     "build_controller",
     "computed_torque",
     "computed_torque_linear",
+    "ct_work",
 ]

@@ -27,17 +27,20 @@ from .base import CompiledController
 
 
 @inner_kernel
-def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd):
-    """The two solves of the computed-torque law; without bias terms (Adot zd, h) when ``with_bias`` is False."""
+def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd, w):
+    """The two solves of the computed-torque law; without bias terms (Adot zd, h) when ``with_bias`` is False.
+
+    ``w``: the :class:`CTWork` of ``model``.
+    """
     nz = model.nz
     nc = model.nc
     nq = model.nq
     n_int = model.n_int
-    g = np.empty(nc)
-    A = np.empty((nc, nz))
-    adzd = np.empty(nc)
+    g = w.g
+    A = w.A
+    adzd = w.adzd
     constraints(model, z, zd, g, A, adzd)
-    K1 = np.empty((nz, nz))
+    K1 = w.K1
     for r in range(nc):
         for j in range(nz):
             K1[r, j] = A[r, j]
@@ -47,14 +50,17 @@ def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd):
             K1[nc + r, j] = model.task_P[r, j]
         zdd[nc + r] = u[r]
     piv1 = solve_inplace(K1, zdd)
-    M = np.empty((nz, nz))
-    hv = np.empty(nz)
+    M = w.M
+    hv = w.hv
     mass_and_bias(model, z, zd, M, hv)
-    Cmap = np.empty((n_int, nc))
+    Cmap = w.Cmap
     internal_force_map(model, z, A, Cmap)
     n2 = nq + nc
-    K2 = np.zeros((n2, n2))
-    rhs = np.empty(n2)
+    K2 = w.K2
+    for i in range(n2):
+        for j in range(n2):
+            K2[i, j] = 0.0
+    rhs = w.rhs
     for i in range(nz):
         if i < nq:
             K2[i, i] = 1.0
@@ -77,12 +83,15 @@ def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd):
 
 
 @inner_kernel
-def task_command(model, offset, sines, minjerk, is_minjerk, kp, kd, t, z, zd, u):
-    """u = pdd_d + Kd (pd_d - P zd) + Kp (p_d - P z) at time t (paper eq. 12); u: (n_task,) output."""
+def task_command(model, offset, sines, minjerk, is_minjerk, kp, kd, t, z, zd, u, desired):
+    """u = pdd_d + Kd (pd_d - P zd) + Kp (p_d - P z) at time t (paper eq. 12); u: (n_task,) output.
+
+    ``desired``: (3, n_task) work space for p_d, pd_d, pdd_d.
+    """
     n = model.n_task
-    p_d = np.empty(n)
-    pd_d = np.empty(n)
-    pdd_d = np.empty(n)
+    p_d = desired[0]
+    pd_d = desired[1]
+    pdd_d = desired[2]
     desired_at(offset, sines, minjerk, is_minjerk, t, p_d, pd_d, pdd_d)
     for r in range(n):
         p = 0.0
@@ -94,7 +103,7 @@ def task_command(model, offset, sines, minjerk, is_minjerk, kp, kd, t, z, zd, u)
 
 
 @inner_kernel
-def computed_torque(model, z, zd, u, f_d, tau, lam, zdd):
+def computed_torque(model, z, zd, u, f_d, tau, lam, zdd, w):
     """The computed-torque law of the model ``model`` at state (z, zd).
 
     Args:
@@ -104,15 +113,16 @@ def computed_torque(model, z, zd, u, f_d, tau, lam, zdd):
         f_d: (n_int,) desired internal forces [N].
         tau: (nq,) output torques [N m]; lam: (nc,) output model contact forces [N, N m];
         zdd: (nz,) output model accelerations.
+        w: work arrays (:func:`ct_work` of ``model``).
 
     Returns:
         the smaller of the two solves' smallest pivots (0 = singular).
     """
-    return _ct_solve(model, z, zd, u, f_d, True, tau, lam, zdd)
+    return _ct_solve(model, z, zd, u, f_d, True, tau, lam, zdd, w)
 
 
 @inner_kernel
-def computed_torque_linear(model, z, v, e_f, tau):
+def computed_torque_linear(model, z, v, e_f, tau, w):
     """The linear part G^ of the computed-torque law at z: tau = G^ [v; e_f] (docs/model.md §7).
 
     Solves [A; P] zdd = [0; v], then [[S, A^T], [0, C^T]] [tau; lam] = [M^ zdd; e_f]: the law without
@@ -120,12 +130,9 @@ def computed_torque_linear(model, z, v, e_f, tau):
 
     Args:
         v: (n_task,) task acceleration error [m/s^2, rad/s^2]; e_f: (n_int,) internal-force error [N].
-        tau: (nq,) output [N m].
+        tau: (nq,) output [N m]; w: work arrays (:func:`ct_work` of ``model``).
     """
-    zd = np.zeros(model.nz)
-    lam = np.empty(model.nc)
-    zdd = np.empty(model.nz)
-    return _ct_solve(model, z, zd, v, e_f, False, tau, lam, zdd)
+    return _ct_solve(model, z, w.zero, v, e_f, False, tau, w.lam_lin, w.zdd_lin, w)
 
 
 class CTSettings(NamedTuple):
@@ -145,30 +152,71 @@ class CTSettings(NamedTuple):
     force_sensor: bool = False
 
 
+class CTWork(NamedTuple):
+    """Work arrays of the law for one model, allocated once with the controller's state (a compiled step
+    allocates nothing: see :func:`closedchain._jit.loop_kernel`).
+
+    Attributes:
+        g, adzd: (nc,); A: (nc, nz); K1, M: (nz, nz); hv: (nz,); Cmap: (n_int, nc); K2: (nq + nc, nq + nc);
+        rhs: (nq + nc,): the two solves'. desired: (3, n_task) p_d, pd_d, pdd_d. zero: (nz,) zeros (the
+        linear part's velocity); lam_lin: (nc,), zdd_lin: (nz,) the linear part's discarded outputs.
+        v, pd: (n_task,); e_f, f_meas: (n_int,): the training signal's (closedchain.control.neural).
+    """
+
+    g: np.ndarray
+    A: np.ndarray
+    adzd: np.ndarray
+    K1: np.ndarray
+    M: np.ndarray
+    hv: np.ndarray
+    Cmap: np.ndarray
+    K2: np.ndarray
+    rhs: np.ndarray
+    desired: np.ndarray
+    zero: np.ndarray
+    lam_lin: np.ndarray
+    zdd_lin: np.ndarray
+    v: np.ndarray
+    pd: np.ndarray
+    e_f: np.ndarray
+    f_meas: np.ndarray
+
+
+def ct_work(model: Model) -> CTWork:
+    """Work arrays of the computed-torque law of ``model``."""
+    nz, nc, nq, n_int, n = model.nz, model.nc, model.nq, model.n_int, model.n_task
+    return CTWork(np.zeros(nc), np.zeros((nc, nz)), np.zeros(nc), np.zeros((nz, nz)), np.zeros((nz, nz)),
+                  np.zeros(nz), np.zeros((n_int, nc)), np.zeros((nq + nc, nq + nc)), np.zeros(nq + nc),
+                  np.zeros((3, n)), np.zeros(nz), np.zeros(nc), np.zeros(nz), np.zeros(n), np.zeros(n),
+                  np.zeros(n_int), np.zeros(n_int))
+
+
 class CTState(NamedTuple):
-    """Work arrays of the law, and what it last commanded.
+    """What the law last commanded, and its work arrays.
 
     Attributes:
         u: (n_task,) commanded task acceleration [m/s^2, rad/s^2]; lam: (nc,) the model's contact forces [N, N m];
-        zdd: (nz,) the model's accelerations.
+        zdd: (nz,) the model's accelerations; work: :class:`CTWork`.
     """
 
     u: np.ndarray
     lam: np.ndarray
     zdd: np.ndarray
+    work: CTWork
 
 
 def ct_state(est: Model) -> CTState:
-    return CTState(np.zeros(est.n_task), np.zeros(est.nc), np.zeros(est.nz))
+    return CTState(np.zeros(est.n_task), np.zeros(est.nc), np.zeros(est.nz), ct_work(est))
 
 
 @inner_kernel
 def step(settings, state, k, t, z, zd, lam_sensor, tau):
     """tau = the computed-torque law on the estimated model at (z, zd), for u of paper eq. 12 at t."""
     tr = settings.traj
+    w = state.work
     task_command(settings.est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, settings.kp, settings.kd, t, z, zd,
-                 state.u)
-    computed_torque(settings.est, z, zd, state.u, settings.f_d, tau, state.lam, state.zdd)
+                 state.u, w.desired)
+    computed_torque(settings.est, z, zd, state.u, settings.f_d, tau, state.lam, state.zdd, w)
 
 
 register_step(CTSettings, step)

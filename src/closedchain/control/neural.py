@@ -56,12 +56,11 @@ class NetInputs(NamedTuple):
 
 @inner_kernel
 def net_features(offset, sines, minjerk, is_minjerk, t, idx, in_offset, in_scale, f_d, force_scale, gain,
-                 force_input, X):
-    """The net's inputs X at time t (see :class:`NetInputs`); X: (n_in,) output."""
-    n = offset.shape[0]
-    p_d = np.empty(n)
-    pd_d = np.empty(n)
-    pdd_d = np.empty(n)
+                 force_input, X, desired):
+    """The net's inputs X at time t (see :class:`NetInputs`); X: (n_in,) output; desired: (3, n_task) work."""
+    p_d = desired[0]
+    pd_d = desired[1]
+    pdd_d = desired[2]
     desired_at(offset, sines, minjerk, is_minjerk, t, p_d, pd_d, pdd_d)
     n_sel = idx.shape[0]
     for i in range(n_sel):
@@ -87,25 +86,27 @@ TRAINING_ERRORS = {"feedback": 0, "motion": 1, "force": 2}
 
 
 @inner_kernel
-def training_signal(model, f_d, error_mode, dt, pend_u, pend_pd, pend_z, z, zd, lam_prev, delta):
+def training_signal(model, f_d, error_mode, dt, pend_u, pend_pd, pend_z, z, zd, lam_prev, delta, w):
     """delta_tau = G^(z_{k-1}) [v_k; e_F] (docs/model.md §7); delta: (nq,) output [N m].
 
     v_k = u_{k-1} - (P zd_k - P zd_{k-1}) / dt and e_F = f_d - C(z_k)^T lam(t_k^-); error_mode 1 drops e_F,
-    2 drops v.
+    2 drops v. ``w``: the :class:`closedchain.control.computed_torque.CTWork` of ``model``.
     """
     n = model.n_task
-    pd = np.empty(n)
+    pd = w.pd
     task_rates(model, zd, pd)
-    v = np.empty(n)
+    v = w.v
     for r in range(n):
         v[r] = 0.0 if error_mode == 2 else pend_u[r] - (pd[r] - pend_pd[r]) / dt
-    e_f = np.zeros(model.n_int)
+    e_f = w.e_f
+    for m in range(model.n_int):
+        e_f[m] = 0.0
     if model.n_int > 0 and error_mode != 1:
-        f_meas = np.empty(model.n_int)
+        f_meas = w.f_meas
         internal_forces(model, z, lam_prev, f_meas)
         for m in range(model.n_int):
             e_f[m] = f_d[m] - f_meas[m]
-    computed_torque_linear(model, pend_z, v, e_f, delta)
+    computed_torque_linear(model, pend_z, v, e_f, delta, w)
 
 
 class NNSettings(NamedTuple):
@@ -173,10 +174,10 @@ def step(settings, state, k, t, z, zd, lam_sensor, tau):
     tr = ct.traj
     inp = settings.inputs
     net_features(tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, t, inp.idx, inp.offset, inp.scale, ct.f_d,
-                 inp.force_scale, inp.gain, inp.force_input, state.X)
+                 inp.force_scale, inp.gain, inp.force_input, state.X, state.ct.work.desired)
     if settings.train and state.counts[0] == 1:
         training_signal(ct.est, ct.f_d, settings.error_mode, settings.dt, state.pend_u, state.pend_pd, state.pend_z,
-                        z, zd, lam_sensor, state.delta)
+                        z, zd, lam_sensor, state.delta, state.ct.work)
         for i in range(state.delta.shape[0]):
             state.delta[i] = state.delta[i] / settings.tau_scale
         backprop_step(state.W1, state.W2, state.pend_X, state.delta, settings.eta)
