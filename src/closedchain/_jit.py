@@ -11,6 +11,7 @@ the figures or the reports keeps it. ``NUMBA_CACHE_DIR`` set by the user still w
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import os
 import re
@@ -131,17 +132,25 @@ class _InnerDispatcher(CPUDispatcher):
         return entry(*args, **kwargs)
 
 
-def kernel(fn):
+def kernel(fn=None, *, allocates: bool = False):
     """Compile ``fn`` in nopython mode with on-disk caching (a no-op when the JIT is disabled).
 
     The compiled code called from other kernels has no Python wrapper (see :class:`_InnerDispatcher`); calling
     the kernel from Python works as usual.
+
+    A kernel counts no references (see :func:`loop_kernel`) unless it ``allocates``: one that makes an array,
+    or calls a kernel that returns one, says so with ``@kernel(allocates=True)``. (numba refuses to compile an
+    allocation without reference counting, so a forgotten ``allocates`` fails loudly; a kernel that counts no
+    references must not return an array, which numba refuses too.) Called from Python, every kernel counts
+    references (its wrapped copy).
     """
+    if fn is None:
+        return functools.partial(kernel, allocates=allocates)
     if JIT_DISABLED:
         return fn
     options = {k: v for k, v in _OPTIONS.items() if k != "cache"}
     dispatcher = _InnerDispatcher(py_func=fn, locals={}, targetoptions=dict(
-        options, nopython=True, no_cpython_wrapper=True, no_cfunc_wrapper=True))
+        options, nopython=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=allocates))
     dispatcher.enable_caching()
     return dispatcher
 

@@ -108,7 +108,7 @@ def weld_terms_of_frames(model, z, zd, a, theta, omega, P, g, A, adzd):
     adzd[r0 + 2] = 0.0
 
 
-@kernel
+@kernel(allocates=True)
 def constraints(model, z, zd, g, A, adzd):
     """Constraint residual g(z), its Jacobian A = dg/dz and the velocity-product term Adot zd.
 
@@ -175,7 +175,7 @@ class ForceWorkspace(NamedTuple):
     """(n_int,) right-hand side of the normal equations."""
 
 
-@kernel
+@kernel(allocates=True)
 def force_workspace(model):
     """A :class:`ForceWorkspace` for ``model``."""
     nc = model.nc
@@ -274,7 +274,7 @@ def internal_force_map_of(model, z, fw, C):
                 C[m, r] = fw.v_int[m]
 
 
-@kernel
+@kernel(allocates=True)
 def internal_force_map(model, z, A, C):
     """The map C^T (n_int, nc) from contact forces to internal forces, f_int = C^T lam.
 
@@ -361,7 +361,7 @@ def contact_quantities(model, z, lam, out):
         out[a, 2] = model.palm_c[a] + model.obj_radius * sg * (phi - psi)
 
 
-@kernel
+@kernel(allocates=True)
 def internal_forces(model, z, lam, out):
     """Internal forces f_int = C(z)^T lam of contact forces lam (nc,) at configuration z; out: (n_int,) [N]."""
     nc = model.nc

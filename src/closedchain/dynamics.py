@@ -70,7 +70,7 @@ class KKTWorkspace(NamedTuple):
     """(nz,) scratch accelerations for callers that want only lam [rad/s^2, m/s^2]."""
 
 
-@kernel
+@kernel(allocates=True)
 def kkt_workspace(model):
     """A :class:`KKTWorkspace` for ``model`` (the only allocation of a KKT evaluation)."""
     nz = model.nz
@@ -308,7 +308,7 @@ def contact_forces(model, z, zd, tau, ws, lam_out):
     kkt_accel(model, z, zd, tau, ws.kkt, ws.kkt.zdd, lam_out)
 
 
-@kernel
+@kernel(allocates=True)
 def forward_dynamics(model, z, zd, tau):
     """Convenience wrapper of :func:`kkt_accel` that allocates its work arrays.
 
@@ -321,7 +321,7 @@ def forward_dynamics(model, z, zd, tau):
     return zdd, lam
 
 
-@kernel
+@kernel(allocates=True)
 def total_energy(model, z, zd):
     """Kinetic plus gravitational potential energy of the whole system [J]."""
     nz = model.nz

@@ -52,13 +52,12 @@ def rk4_workspace(model):
     )
 
 
-# Speed notes for the kernels called once per step or stage. numba increments and decrements the reference
-# count of every array argument (the model alone holds ~20 arrays, the workspace ~30) on entry to and exit
-# from a kernel (~5 ns each), unless its reference-count pruning proves them unneeded. It cannot when the
-# kernel calls another kernel that LLVM did not inline, or when a local alias of an array (a = ws.acc) is
-# released before the end. So the per-stage kernels are leaves that read ws.x directly, and the step loops
-# call kkt_accel's stages themselves: a loop pays the reference counts once per call, not at every stage
-# (they were about half of a step). A literal argument (f(x, 0)) compiles a second specialisation.
+# Speed notes for the kernels called once per step or stage. A kernel that counts references increments and
+# decrements that of every array argument (the model alone holds ~20 arrays, the workspace ~30) on entry to
+# and exit from a call (~5 ns each) unless numba's pruning proves them unneeded, which it cannot across calls
+# LLVM did not inline. These kernels allocate nothing, so they count no references at all (_jit.kernel); that
+# halved the paper's control interval. They read ws.x directly, and the step loops call kkt_accel's stages
+# themselves. A literal argument (f(x, 0)) compiles a second specialisation.
 
 
 @kernel
@@ -186,7 +185,7 @@ def rk4_steps(model, z, zd, tau, h, n_steps, ws):
     return n_steps
 
 
-@kernel
+@kernel(allocates=True)
 def project_state(model, z, zd, iterations, tol):
     """M-weighted Gauss-Newton projection of (z, zd) onto g(z) = 0, then of zd onto A zd = 0 (in place).
 
@@ -222,7 +221,7 @@ def project_state(model, z, zd, iterations, tol):
     return res
 
 
-@kernel
+@kernel(allocates=True)
 def start_pose(model, z, iterations, tol, A, g_pts, cond):
     """Close the chain at a start pose and measure it there, in one compiled call.
 

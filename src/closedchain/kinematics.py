@@ -61,7 +61,7 @@ def arm_frames(model, z, zd, a, theta, omega, P):
     P[nl, 1] = py
 
 
-@kernel
+@kernel(allocates=True)
 def arm_workspace(model):
     """Scratch arrays sized for the longest arm: theta, omega (n,), P (n+1, 2), J (2, n), r (2,), acc (2,)."""
     nmax = 0
@@ -168,7 +168,7 @@ def object_mass_and_bias(model, M, hv):
     hv[nq + 2] = 0.0
 
 
-@kernel
+@kernel(allocates=True)
 def mass_and_bias(model, z, zd, M, hv):
     """Mass matrix and bias vector of the unconstrained system (arms and free object).
 
@@ -187,7 +187,7 @@ def mass_and_bias(model, z, zd, M, hv):
     object_mass_and_bias(model, M, hv)
 
 
-@kernel
+@kernel(allocates=True)
 def potential_energy(model, z):
     """Gravitational potential energy of arms and object [J] (zero at the world origin)."""
     theta, omega, P, _, _, _ = arm_workspace(model)
@@ -239,7 +239,7 @@ def arm_conditioning_of_frames(model, a, P):
     return np.sqrt(max(det, 0.0)) / norms
 
 
-@kernel
+@kernel(allocates=True)
 def arm_conditioning(model, z, a):
     """Hadamard ratio of arm a's end-effector Jacobian [dW/dq / reach; 1 ... 1] (wrist point, palm angle).
 

@@ -260,7 +260,7 @@ def _residual_sample(scalars, res_pos, res_vel):
         scalars[MAX_RES_VEL] = res_vel
 
 
-@kernel
+@kernel(allocates=True)
 def end_run(problem, summ, records, end, z, zd):
     """End the run after ``end`` plant steps with final state (z, zd): sample it, keep it, and mark the end."""
     model = problem.model

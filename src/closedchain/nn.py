@@ -60,7 +60,7 @@ def forward(W1, W2, X, a, S, y):
         y[o] = acc
 
 
-@kernel
+@kernel(allocates=True)
 def backprop_step(W1, W2, X, eps, eta):
     """One back-propagation step at inputs X with output error eps (n_out,), in place on W1 and W2."""
     n_h, n_in1 = W1.shape
