@@ -285,7 +285,8 @@ def mujoco_side_by_side(n: int = 5000) -> dict:
 
 def main() -> None:
     results = {
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+        "machine": {"date": time.strftime("%Y-%m-%d"), "cpus": os.cpu_count(), "python": platform.python_version(),
+                    "numpy": np.__version__,
                     "numba": numba.__version__, "processor": platform.processor() or platform.machine()},
         "cold_start": cold_start(),
         "compile_profile": compile_profile(),
