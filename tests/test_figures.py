@@ -221,3 +221,11 @@ def test_sweep_points_are_coloured_by_the_other_varied_key(tmp_path):
             assert points.norm.vmin == 0.3 and points.norm.vmax == 0.7
     paths = save_sweep_figures(records, ["object.mass", "controller.est_scale"], tmp_path)
     assert [p.name for p in paths] == ["histograms.png", "vs_object.mass.png", "vs_controller.est_scale.png"]
+
+
+def test_the_figures_name_the_plant_and_what_friction_means_on_it(paper_result):
+    fig = plot_contact_forces(paper_result)
+    assert paper_result.plant == "rigid" and "(rigid plant)" in fig.get_suptitle()
+    assert any("(checked, not enforced)" in ax.get_title(loc="left") for ax in fig.axes)
+    for plot in (plot_task_errors, plot_snapshots):
+        assert "(rigid plant)" in plot(paper_result).get_suptitle().split("\n")[0]

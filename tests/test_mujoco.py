@@ -132,6 +132,16 @@ def test_run_and_compare_on_mujoco_cli(tmp_path):
     assert result.exit_code == 0, result.output
     names = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
     assert "slip_1" in names and "N_2" in names
+    # the run, read back from its folder, knows its plant, and its figures say which it was
+    from closedchain import load_run
+    from closedchain.figures import plot_contact_forces
+
+    run = load_run(out)
+    assert run.result.plant == "mujoco"
+    fig = plot_contact_forces(run.result)
+    titles = [ax.get_title(loc="left") for ax in fig.axes]
+    assert "(MuJoCo plant)" in fig.get_suptitle()
+    assert not any("checked, not enforced" in t for t in titles) and any("enforced by MuJoCo" in t for t in titles)
     cmp_dir = tmp_path / "cmp"
     result = runner.invoke(app, ["compare-plants", "paper", "--set", "simulation.duration=0.2", "-o", str(cmp_dir), "-q"])
     assert result.exit_code == 0, result.output

@@ -106,8 +106,21 @@ def rolling_arms(model: Model) -> list[int]:
     return [a for a in range(model.n_arms) if model.grasp_type[a] == ROLLING]
 
 
-def _suptitle(fig: Figure, what: str, title: str | None) -> None:
-    fig.suptitle(f"{title}: {what}" if title else what, fontsize=12)
+FRICTION_ON_PLANT = {"rigid": " (checked, not enforced)",
+                     "mujoco": " (enforced by MuJoCo's contacts: at the cone's edge a palm slides)"}
+"""What the friction cone means on each plant, for the forces figure."""
+PLANT_LABELS = {"rigid": "rigid plant", "mujoco": "MuJoCo plant"}
+"""How a figure names the plant a run ran on (``SimResult.plant``)."""
+
+
+def plant_label(result: SimResult) -> str:
+    return PLANT_LABELS.get(result.plant, f"{result.plant} plant")
+
+
+def _suptitle(fig: Figure, what: str, title: str | None, result: SimResult) -> None:
+    text = f"{title}: {what}" if title else what
+    first, *rest = text.split("\n", 1)
+    fig.suptitle("\n".join([f"{first} ({plant_label(result)})", *rest]), fontsize=12)
 
 
 def check_time_series(result: SimResult) -> None:
@@ -161,7 +174,7 @@ def plot_task_errors(result: SimResult, *, title: str | None = None) -> Figure:
             ax.set_title(stats, loc="right", fontsize=8, pad=2)
         ax.set_title(_task_description(name), loc="left", fontsize=9, pad=2)
     _finish_time_axes(axs, t)
-    _suptitle(fig, "task-space tracking error $e = p_d - p$", title)
+    _suptitle(fig, "task-space tracking error $e = p_d - p$", title, result)
     return fig
 
 
@@ -216,7 +229,7 @@ def plot_contact_forces(result: SimResult, *, title: str | None = None) -> Figur
     rolling = rolling_arms(model)
     n_panels = 2 * bool(squeeze) + 2 * bool(moments) + 3 * bool(rolling)
     fig = Figure(figsize=(_FIG_WIDTH, 0.9 + _PANEL_HEIGHT * max(n_panels, 1)), layout="constrained")
-    _suptitle(fig, "internal and contact forces", title)
+    _suptitle(fig, "internal and contact forces", title, result)
     if n_panels == 0:
         ax = fig.subplots()
         ax.text(0.5, 0.5, "no internal forces and no rolling contacts in this model", ha="center", va="center",
@@ -259,7 +272,8 @@ def plot_contact_forces(result: SimResult, *, title: str | None = None) -> Figur
         ax_t.set_ylabel("$T_i$ [N]")
         ax_m.set_ylabel("margin [N]")
         ax_n.set_title("normal forces of the rolling palms (> 0: pushing)", loc="left", fontsize=9, pad=2)
-        cone_title = rf"tangential forces and friction cone $|T_i| \leq \mu N_i$, $\mu$ = {mu:g} (checked, not enforced)"
+        cone = FRICTION_ON_PLANT.get(result.plant, "")
+        cone_title = rf"tangential forces and friction cone $|T_i| \leq \mu N_i$, $\mu$ = {mu:g}{cone}"
         ax_t.set_title(cone_title, loc="left", fontsize=9, pad=2)
         ax_m.set_title(r"friction margins $\mu N_i - |T_i|$ (< 0: outside the cone, shaded)", loc="left", fontsize=9,
                        pad=2)
@@ -409,7 +423,7 @@ def plot_snapshots(result: SimResult, n: int = 5, object_size: tuple[float, floa
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     stamps = ", ".join(f"{k + 1}: {result.t[j]:.2f} s" for k, j in enumerate(rows))
-    _suptitle(fig, f"snapshots (earlier ones faded)\n{stamps}", title)
+    _suptitle(fig, f"snapshots (earlier ones faded)\n{stamps}", title, result)
     number_snapshots(ax, z_all[rows, nq : nq + 2], alphas)
     return fig
 

@@ -466,6 +466,7 @@ def load_run(folder: str | Path) -> RunFolder:
         model=system.model, settings=system.settings, f_d=system.f_d, stride=stride, t=data[:, 0].copy(), rec=rec,
         p=rec.z @ system.model.task_P.T, p_d=p_d, e=e, summary=summary, events=_events(metrics),
         completed=bool(metrics["completed"]), wall_time_s=float(metrics.get("wall_time_s", 0.0)),
+        plant=system.scenario.simulation.plant,
     )
     start, final = _weights(folder, system.scenario)
     return RunFolder(folder, system, result, metrics, start, final)

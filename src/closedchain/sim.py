@@ -52,6 +52,7 @@ class SimResult:
         events: first occurrence of each (kind, arm); completed: the run covered its whole duration.
         wall_time_s: wall-clock time of the loop [s].
         ctrl_state: the controller's state at the end (e.g. the trained weights of a neural compensator).
+        plant: the name of the plant that ran (``simulation.plant``: rigid, mujoco).
     """
 
     model: Model
@@ -68,6 +69,7 @@ class SimResult:
     completed: bool = True
     wall_time_s: float = 0.0
     ctrl_state: Any = None
+    plant: str = "rigid"
 
     @property
     def task_names(self) -> list[str]:
@@ -106,7 +108,7 @@ def interval_torques(tau_rows: np.ndarray, stride: int, steps_per_ctrl: int) -> 
     return tau_rows[:: steps_per_ctrl // stride]
 
 
-def _result(problem: Problem, run: RunState, wall: float, ctrl_state: Any) -> SimResult:
+def _result(problem: Problem, run: RunState, wall: float, ctrl_state: Any, plant: str) -> SimResult:
     end = run.summary.end
     stride = problem.stride
     rec = run.records
@@ -122,6 +124,7 @@ def _result(problem: Problem, run: RunState, wall: float, ctrl_state: Any) -> Si
         model=problem.model, settings=problem.settings, f_d=problem.f_d, stride=stride, t=t, rec=rec, p=p, p_d=p_d,
         e=p_d - p, summary=run.summary, events=events_of(run.summary, problem.settings.h),
         completed=completed(run.summary, problem.settings.n_steps), wall_time_s=wall, ctrl_state=ctrl_state,
+        plant=plant,
     )
 
 
@@ -174,7 +177,7 @@ def simulate(
     wall = time.perf_counter() - start
     if progress is not None:
         progress(1.0)
-    return _result(problem, run, wall, state)
+    return _result(problem, run, wall, state, plant.name if plant is not None else RigidPlant.name)
 
 
 def memory_limit() -> int:

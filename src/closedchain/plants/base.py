@@ -17,9 +17,15 @@ from ..monitor import Records
 
 
 class Plant(Protocol):
-    """What the loop drives."""
+    """What the loop drives.
+
+    Attributes:
+        model: the scenario's model; name: the plant's ``simulation.plant`` name (rigid, mujoco), which results
+            and figures carry.
+    """
 
     model: Model
+    name: str
 
     def advance(self, z: np.ndarray, zd: np.ndarray, tau: np.ndarray, h: float, n_steps: int, rec: Records) -> int:
         """Integrate (z, zd) in place over n_steps under tau, filling rows 0 ... n_steps-1 of rec.

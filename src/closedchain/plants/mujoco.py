@@ -50,6 +50,8 @@ class _QuietWarnings:
 class MujocoPlant:
     """The scenario's model in MuJoCo (see :mod:`closedchain.plants.mjcf`)."""
 
+    name = "mujoco"
+
     def __init__(self, system: System):
         self.model = system.model
         self.xml = export_mjcf(system)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import ClassVar
 
 import numpy as np
 
@@ -21,6 +22,7 @@ class RigidPlant:
     """The project's own constrained rigid-body plant."""
 
     model: Model
+    name: ClassVar[str] = "rigid"
 
     @cached_property
     def _ws(self):
