@@ -138,6 +138,8 @@ def test_run_and_compare_on_mujoco_cli(tmp_path):
 
     run = load_run(out)
     assert run.result.plant == "mujoco"
+    metrics = run.metrics  # the interval-averaged internal-force error is there on this plant too
+    assert 0.0 <= metrics["max_abs_internal_force_error_interval"] <= metrics["max_abs_internal_force_error"]
     fig = plot_contact_forces(run.result)
     titles = [ax.get_title(loc="left") for ax in fig.axes]
     assert "(MuJoCo plant)" in fig.get_suptitle()

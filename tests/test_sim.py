@@ -105,3 +105,17 @@ def test_off_palm_and_singular_arm_are_flagged(system_of):
     system = system_of("paper", "simulation.duration=1.0", "simulation.singular_tol=0.4")
     events = {(ev.kind, ev.arm) for ev in run_system(system).events}
     assert ("singular_arm", 1) in events
+
+
+@pytest.mark.parametrize("name", ["paper", "weld-two-arm", "rolling-three-arm"])
+def test_the_interval_force_error_is_that_of_each_intervals_mean(system_of, name):
+    """max_abs_internal_force_error_interval: the internal force averaged over each 10 ms control interval
+    (its n_sub plant-step rows), against f_d; a mean lies within its samples, so it is at most the instantaneous
+    error."""
+    result = run_system(system_of(name, "simulation.duration=0.3"))
+    m = result.metrics()
+    n_sub, K = result.settings.steps_per_ctrl, result.settings.n_ctrl
+    means = result.rec.f_int.reshape(K, n_sub, -1).mean(axis=1)
+    expected = np.max(np.abs(means - result.f_d))
+    assert m["max_abs_internal_force_error_interval"] == pytest.approx(expected, rel=1e-12)
+    assert m["max_abs_internal_force_error_interval"] <= m["max_abs_internal_force_error"]

@@ -15,6 +15,7 @@ import numpy as np
 from .model import INT_F12, ROLLING, Model, task_names
 from .monitor import (
     MAX_FORCE_ERROR,
+    MAX_FORCE_ERROR_INTERVAL,
     MAX_RATIO,
     MAX_RES_POS,
     MAX_RES_VEL,
@@ -51,6 +52,7 @@ def summary_metrics(model: Model, settings: RunSettings, f_d: np.ndarray, summar
         "rms_error": {n: float(np.sqrt(v / n_rows)) for n, v in zip(names, summary.sq_e, strict=True)},
         "max_position_error": max_position_error(max_e),
         "max_abs_internal_force_error": float(sc[MAX_FORCE_ERROR]) if model.n_int else None,
+        "max_abs_internal_force_error_interval": float(sc[MAX_FORCE_ERROR_INTERVAL]) if model.n_int else None,
         "min_normal_force": float(sc[MIN_NORMAL]) if rolling else None,
         "min_friction_margin": float(sc[MIN_MARGIN]) if rolling else None,
         "max_tangential_ratio": float(sc[MAX_RATIO]) if rolling else None,

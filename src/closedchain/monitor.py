@@ -21,7 +21,9 @@ Python-level loop that drives MuJoCo or a controller written in Python) hands ea
 * **Running metrics** (:class:`Summary`): max |e| and sum e^2 of the task error e = p_d - P z over the state
   rows; over the force rows max |f_int - f_d|, min N, min (mu N - |T|), max |T| / N, contact range of d, slip
   distance (sum of |slip| h), longest run of rows without contact, and for two palms each palm's squeeze error;
-  constraint residuals over all state rows. Non-finite values (no MuJoCo contact, welds) are skipped.
+  over each control interval that ran to its end, max |mean of f_int over the interval's rows - f_d| (what a
+  force sensor averaging over the 10 ms hold would see); constraint residuals over all state rows. Non-finite
+  values (no MuJoCo contact, welds) are skipped.
 """
 
 from __future__ import annotations
@@ -42,8 +44,9 @@ GRASP_EVENTS = ("contact_lost", "friction_cone", "off_palm")
 """Events that mean the grasp did not hold."""
 
 # Summary.scalars columns
-MAX_FORCE_ERROR, MIN_NORMAL, MIN_MARGIN, MAX_RATIO, MAX_RES_POS, MAX_RES_VEL, MAX_SQUEEZE_1, MAX_SQUEEZE_2 = range(8)
-N_SCALARS = 8
+(MAX_FORCE_ERROR, MIN_NORMAL, MIN_MARGIN, MAX_RATIO, MAX_RES_POS, MAX_RES_VEL, MAX_SQUEEZE_1, MAX_SQUEEZE_2,
+ MAX_FORCE_ERROR_INTERVAL) = range(9)
+N_SCALARS = 9
 # Summary.counts columns: state rows sampled, plant steps covered (-1 while running), ended by a nan (0 / 1)
 N_STATE_ROWS, END, ENDED_BY_NAN = range(3)
 
@@ -119,7 +122,7 @@ class Summary(NamedTuple):
 
     Attributes:
         max_e, sq_e: (n_task,) max |e| and sum of e^2 over the state rows [m, rad; m^2, rad^2].
-        scalars: (N_SCALARS,) the columns MAX_FORCE_ERROR ... MAX_SQUEEZE_2 [N, m, m/s, -].
+        scalars: (N_SCALARS,) the columns MAX_FORCE_ERROR ... MAX_FORCE_ERROR_INTERVAL [N, m, m/s, -].
         d_min, d_max: (n_arms,) contact range along each rolling palm [m].
         slip_sum: (n_arms,) sum of |slip| over the force rows [m/s] (times h: the slip distance).
         loss_run, loss_best: (n_arms,) current and longest run of rows without contact [steps].
@@ -463,4 +466,15 @@ def observe_interval(problem, summ, records, k, done, tau, sc, z_after, zd_after
         _event(ev_step, ev_value, _K[NAN], _K[0], j_bad, np.nan)
         _rewind(z_after, zd_after, sc, done)
         return _end_by_nan(problem, summ, records, j_bad, z_after, zd_after)
+    for m in range(n_int):  # the interval ran to its end: its mean internal force
+        total = 0.0
+        count = 0
+        for i in range(n_sub):
+            if np.isfinite(rfint[i, m]):
+                total += rfint[i, m]
+                count += 1
+        if count > 0:
+            err = abs(total / count - f_d[m])
+            if err > scalars[MAX_FORCE_ERROR_INTERVAL]:
+                scalars[MAX_FORCE_ERROR_INTERVAL] = err
     return -1

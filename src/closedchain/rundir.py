@@ -39,6 +39,7 @@ from .monitor import (
     ENDED_BY_NAN,
     EVENT_KINDS,
     MAX_FORCE_ERROR,
+    MAX_FORCE_ERROR_INTERVAL,
     MAX_RATIO,
     MAX_RES_POS,
     MAX_RES_VEL,
@@ -330,7 +331,8 @@ def _summary(system: System, metrics: dict[str, Any], end: int) -> Summary:
     summary.max_e[:] = [metrics["max_abs_error"][n] for n in names]
     summary.sq_e[:] = [metrics["rms_error"][n] ** 2 * n_rows for n in names]
     sc = summary.scalars
-    for index, key in ((MAX_FORCE_ERROR, "max_abs_internal_force_error"), (MIN_NORMAL, "min_normal_force"),
+    for index, key in ((MAX_FORCE_ERROR, "max_abs_internal_force_error"),
+                       (MAX_FORCE_ERROR_INTERVAL, "max_abs_internal_force_error_interval"), (MIN_NORMAL, "min_normal_force"),
                        (MIN_MARGIN, "min_friction_margin"), (MAX_RATIO, "max_tangential_ratio"),
                        (MAX_RES_POS, "max_constraint_residual"), (MAX_RES_VEL, "max_velocity_residual")):
         if metrics.get(key) is not None:
