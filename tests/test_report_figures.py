@@ -273,3 +273,39 @@ def test_fig7_caption_explains_the_sawtooth_of_the_hold(runs, tmp_path, system_o
     # the paper scenario's control interval dt_ctrl = 10 ms, read from the run's scenario.toml
     assert "sawtooth of period 10 ms" in caption and "zero-order hold" in caption
     assert "grows within each hold and is corrected at each sample" in caption
+
+
+def _mujoco_metrics(held: bool, margin: float, interval: float, completed: bool = True) -> dict:
+    return {"max_abs_error": {"x": 1.2e-3, "y": 2.5e-3}, "max_abs_squeeze_error": {"1": 29.5, "2": 40.0},
+            "max_abs_internal_force_error_interval": interval, "min_friction_margin": margin,
+            "slip_distance": {"1": 2e-4, "2": 3e-4}, "longest_contact_loss": {"1": 0.0, "2": 0.004},
+            "contact_held": held, "completed": completed, "t_end": 2.0 if completed else 1.25}
+
+
+def test_the_mujoco_section_says_what_each_runs_metrics_say(tmp_path):
+    """Every number and yes/no of a row is read from that run's metrics.json, and a margin of zero to rounding
+    is explained as sliding on the cone's edge."""
+    import json
+
+    from closedchain.report import _mujoco_lines
+
+    runs = {"ct-half": _mujoco_metrics(True, -7.8e-14, 0.42), "nn-trial-1": _mujoco_metrics(False, -3.25, 5.7, False)}
+    for key, metrics in runs.items():
+        (tmp_path / "mujoco" / key).mkdir(parents=True)
+        (tmp_path / "mujoco" / key / "metrics.json").write_text(json.dumps(metrics))
+    lines = _mujoco_lines(tmp_path, trials=1)
+    header = next(line for line in lines if line.startswith("| run (MuJoCo)"))
+    columns = [c.strip() for c in header.strip("|").split("|")]
+    rows = {cells[0]: dict(zip(columns, cells, strict=True)) for cells in
+            ([c.strip() for c in line.strip("|").split("|")] for line in lines
+             if line.startswith("| CT"))}
+    half, nn = rows["CT, half model"], rows["CT + NN, trial 1"]
+    assert half["contact held"] == "yes" and nn["contact held"] == "no"
+    assert half["max abs(F12 - 40), interval means [N]"] == "0.42" and nn["max abs(F12 - 40), interval means [N]"] == "5.7"
+    assert half["max abs(F12 - 40) robot 1 [N]"] == "29.5" and half["slip palm 2 [mm]"] == "0.3"
+    assert nn["min friction margin [N]"] == "-3.25" and nn["longest contact loss [ms]"] == "4"
+    text = "\n".join(lines)
+    assert "CT, half model: the smallest friction margin, -7.8e-14 N, is zero to rounding" in text
+    assert "edge of the friction cone" in text and "CT + NN, trial 1: the smallest" not in text
+    assert "CT + NN, trial 1: the run stopped at t = 1.250 s" in text
+    assert "does not hold in: CT + NN, trial 1." in text and "It holds in: CT, half model." in text

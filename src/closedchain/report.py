@@ -127,6 +127,11 @@ def write_report(folder: Path, *, trials: int) -> Path:
     return path
 
 
+CONE_EDGE_N = 1e-9
+"""A friction margin mu N - |T| within this of 0 is the cone's edge [N]: the rounding of mu N - |T| at forces of
+tens of newtons is about 1e-14 N."""
+
+
 def _mujoco_lines(folder: Path, trials: int) -> list[str]:
     runs = [("ct-half", "CT, half model")] + [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
     runs = [(k, label) for k, label in runs if (folder / "mujoco" / k / "metrics.json").is_file()]
@@ -143,9 +148,9 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
         "our plant: the run completed and no contact was lost, left the friction cone or ran off a palm.",
         "",
         "| run (MuJoCo) | max abs e_x [mm] | max abs e_y [mm] | max abs(F12 - 40) robot 1 [N] "
-        "| max abs(F21 - 40) robot 2 [N] | min friction margin [N] | slip palm 1 [mm] | slip palm 2 [mm] "
-        "| longest contact loss [ms] | contact held |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "| max abs(F21 - 40) robot 2 [N] | max abs(F12 - 40), interval means [N] | min friction margin [N] "
+        "| slip palm 1 [mm] | slip palm 2 [mm] | longest contact loss [ms] | contact held |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     verdicts = []
     notes: list[str] = []
@@ -158,10 +163,18 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
         if not m["completed"]:
             notes.append(f"{label}: the run stopped at t = {m['t_end']:.3f} s, where MuJoCo's state diverged "
                          "(the disc had left the palms).")
+        margin = m["min_friction_margin"]
+        if margin is not None and abs(margin) <= CONE_EDGE_N:
+            notes.append(f"{label}: the smallest friction margin, {_g(margin)} N, is zero to rounding: a palm slid "
+                         "with its tangential force on the edge of the friction cone (|T| = mu N). MuJoCo's "
+                         "Coulomb friction caps |T| at mu N while a palm slides, so there the margin stays at 0 "
+                         "instead of going below it; the slip columns say how far the palms slid.")
+        interval = m.get("max_abs_internal_force_error_interval")
         out.append(
             f"| {label} | {_g(m['max_abs_error']['x'] * 1e3)} | {_g(m['max_abs_error']['y'] * 1e3)} "
             f"| {_g(sq.get('1', float('nan')))} | {_g(sq.get('2', float('nan')))} "
-            f"| {_g(m['min_friction_margin'])} | {_g(slip['1'] * 1e3)} | {_g(slip['2'] * 1e3)} | {loss * 1e3:.0f} "
+            f"| {_g(interval if interval is not None else float('nan'))} "
+            f"| {_g(margin)} | {_g(slip['1'] * 1e3)} | {_g(slip['2'] * 1e3)} | {loss * 1e3:.0f} "
             f"| {'yes' if m['contact_held'] else 'no'} |"
         )
     held_runs = [label for label, held in verdicts if held]
