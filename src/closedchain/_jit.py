@@ -155,6 +155,11 @@ def kernel(fn=None, *, allocates: bool = False):
     return dispatcher
 
 
+def as_python(fn):
+    """The plain Python function behind a kernel (itself when the JIT is disabled)."""
+    return getattr(fn, "py_func", fn)
+
+
 def loop_kernel(fn):
     """Compile ``fn`` like :func:`kernel`, releasing the GIL while it runs (so that threads run runs in parallel),
     and without reference counting.

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import inner_kernel, kernel
+from ._jit import as_python, inner_kernel, kernel
 from .contact import ForceWorkspace, constraints, contact_quantities, grasp_points, f12_force, force_workspace, linkage_forces, prepare_force_map
 from .dynamics import KKTWorkspace, kkt_assemble, kkt_factor, kkt_solve, kkt_workspace, model_terms
 from .kinematics import arm_conditioning, arm_conditioning_of_frames
@@ -42,13 +42,16 @@ class RK4Workspace(NamedTuple):
     """(n_arms, 3) contact quantities of the step being recorded (see contact_quantities)."""
 
 
-@inner_kernel
 def rk4_workspace(model):
-    """An :class:`RK4Workspace` for ``model``: allocate once per run, pass to every rk4_hold / rk4_steps call."""
+    """An :class:`RK4Workspace` for ``model``: allocate once per run, pass to every rk4_hold / rk4_steps call.
+
+    Plain Python, called with the run: the workspace makers run as the Python they are written in (only
+    ``np.zeros``), so a run's start compiles nothing for them.
+    """
     nz = model.nz
     return RK4Workspace(
-        kkt_workspace(model), force_workspace(model), np.zeros((4, nz)), np.zeros(nz), np.zeros(nz),
-        np.zeros(model.nc), np.zeros(model.n_int), np.zeros((model.n_arms, 3)),
+        as_python(kkt_workspace)(model), as_python(force_workspace)(model), np.zeros((4, nz)), np.zeros(nz),
+        np.zeros(nz), np.zeros(model.nc), np.zeros(model.n_int), np.zeros((model.n_arms, 3)),
     )
 
 
