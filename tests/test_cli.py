@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from closedchain.cli import app
-from closedchain.output import read_trajectory
+from closedchain.rundir import read_trajectory
 
 runner = CliRunner()
 

@@ -15,8 +15,8 @@ from typer.testing import CliRunner
 from closedchain import RunFolderError, builtin_names, load_run, run_system
 from closedchain.cli import app
 from closedchain.nn import Weights, load_weights, save_weights
-from closedchain.output import MANIFEST, read_manifest, read_trajectory, torque_history, trajectory_columns
-from closedchain.rundir import trajectory_names
+from closedchain.output import MANIFEST, read_manifest, trajectory_columns
+from closedchain.rundir import read_trajectory, torque_history, trajectory_names
 
 runner = CliRunner()
 SHORT = ["--set", "simulation.duration=0.1"]

@@ -26,7 +26,6 @@ import tomli_w
 
 from .model import INT_F12, ROLLING
 from .nn import save_weights
-from .rundir import load_run_scenario, read_trajectory, torque_history  # noqa: F401 (the one checked reader)
 from .scenario import Scenario, ScenarioError, System
 from .sim import SimResult
 

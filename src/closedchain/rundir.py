@@ -421,17 +421,20 @@ class RunFolder:
         return _interval_torques(self.system, self.result.rec.tau, self.folder)
 
 
-def _read(folder: Path) -> tuple[System, dict[str, Any], list[str], np.ndarray, int]:
+def _read(folder: Path, system: System | None = None) -> tuple[System, dict[str, Any], list[str], np.ndarray, int]:
+    """The folder's files, checked: (system, metrics, column names, table, plant steps covered); ``system``, if
+    given, stands in for the one compiled from its scenario.toml."""
     folder = Path(folder)
     if not folder.is_dir():
         raise RunFolderError(f"{folder}: {'not a folder' if folder.exists() else 'no such folder'}; expected "
                              f"{_expected_run()}")
-    try:
-        system = compile_scenario(load_run_scenario(folder))
-    except RunFolderError:
-        raise
-    except ScenarioError as exc:
-        raise RunFolderError(f"{_what(folder / SCENARIO)}: {exc}") from None
+    if system is None:
+        try:
+            system = compile_scenario(load_run_scenario(folder))
+        except RunFolderError:
+            raise
+        except ScenarioError as exc:
+            raise RunFolderError(f"{_what(folder / SCENARIO)}: {exc}") from None
     metrics = read_metrics(folder)
     names, data = read_trajectory(folder / TRAJECTORY)
     end = check_trajectory(system, names, data, metrics, folder)
@@ -491,12 +494,7 @@ def torque_history(folder: Path, system: System | None = None) -> np.ndarray:
     ``simulation.record_every`` dividing the plant steps per control interval.
     """
     folder = Path(folder)
-    if system is None:
-        system, metrics, names, data, end = _read(folder)
-    else:
-        metrics = read_metrics(folder)
-        names, data = read_trajectory(folder / TRAJECTORY)
-        end = check_trajectory(system, names, data, metrics, folder)
+    system, _, names, data, end = _read(folder, system)
     m = system.model
     cols = [names.index(f"tau_{a + 1}_{j + 1}") for a in range(m.n_arms) for j in range(int(m.arm_nl[a]))]
     return _interval_torques(system, data[: -(-end // _stride(system))][:, cols], folder)
