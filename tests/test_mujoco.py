@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import xml.etree.ElementTree as ET
 
 import mujoco
@@ -11,6 +12,7 @@ from typer.testing import CliRunner
 
 from closedchain import compile_scenario, compute_metrics, load_scenario, replay, run_system
 from closedchain.cli import app
+from closedchain.compare import STUDY_COLUMNS, STUDY_SUBSTEPS, STUDY_TIME_CONSTANTS, plant_study
 from closedchain.contact import grasp_points
 from closedchain.kinematics import mass_and_bias
 from closedchain.plants.mjcf import export_mjcf, joint_names
@@ -85,7 +87,7 @@ def test_weld_passive_motion_agrees(system_of):
     ours = run_system(system_of("weld-two-arm", *WELD_PASSIVE))
     theirs = run_system(system_of("weld-two-arm", *WELD_PASSIVE, "simulation.plant='mujoco'"))
     nq = ours.model.nq
-    # the issue's bound; with solref 2 ms and solimp 0.9999 the welds give ~3e-10 m here
+    # with solref 0.2 ms and solimp 0.9999 the welds give ~1e-10 m here
     assert np.max(np.abs(theirs.rec.z[:, nq : nq + 2] - ours.rec.z[:, nq : nq + 2])) < 1e-5
     assert np.nanmax(theirs.rec.res[:, 0]) < 1e-6  # grasp error of the soft welds
 
@@ -96,9 +98,8 @@ def test_rolling_open_loop_replay_agrees_within_contact_softness(system_of):
     theirs = replay(system_of("paper", *sets, "simulation.plant='mujoco'"), ours.tau_history)
     nq = ours.model.nq
     diff = np.max(np.abs(theirs.rec.z[:, nq : nq + 2] - ours.rec.z[:, nq : nq + 2]))
-    # MuJoCo's soft contact (solref 2 ms, solimp d0 = 0.99) lets the palms accelerate into the disc by
-    # R N ~ 0.028 * 40 N ~ 1 m/s^2 until its stiffness answers within ~2 ms; the slip and penetration this
-    # leaves move the object by a few 1e-4 m over 0.2 s (seen: 2.7e-4 m). Bound: 1e-3 m.
+    # MuJoCo's contacts creep along the palms at (Jdot qdot)_t / b (docs/mujoco.md); with solref 0.2 ms that
+    # moves the object by a few 1e-5 m over 0.2 s. Bound: 1e-3 m.
     assert diff < 1e-3
     assert np.nanmax(theirs.rec.contact[:, :, 0]) > 30.0  # the palms really squeeze the disc
 
@@ -165,3 +166,48 @@ def test_every_builtin_runs_on_mujoco(system_of, name):
     if name != "paper-passive":
         # the same controllers hold the object on MuJoCo's soft contacts and welds within a few cm in 0.1 s
         assert max(compute_metrics(result)["max_abs_error"].values()) < 0.05
+
+
+def test_perfect_model_paper_agrees_on_both_plants(system_of):
+    """The issue's targets on 0.5 s of the perfect-model paper run: the two plants agree where both models hold."""
+    sets = ("simulation.duration=0.5",)
+    ours = run_system(system_of("paper", *sets))
+    theirs = run_system(system_of("paper", *sets, "simulation.plant='mujoco'"))
+    a, b = compute_metrics(ours), compute_metrics(theirs)
+    for axis in ("x", "y"):
+        assert abs(b["max_abs_error"][axis] - a["max_abs_error"][axis]) < 0.5e-3
+    assert np.max(np.abs(theirs.e[:, :2] - ours.e[:, :2])) < 0.5e-3
+    # F12 averaged over each 10 ms control interval: within 1 N of f_d, RMS <= 0.5 N
+    assert b["max_abs_internal_force_error_interval"] < 1.0
+    f12 = theirs.rec.f_int[:, 0].reshape(-1, theirs.settings.steps_per_ctrl).mean(axis=1)
+    assert np.sqrt(np.mean((f12 - 40.0) ** 2)) < 0.5
+    # no palm ever opens: the normal force is positive at every plant step, and the grasp is held
+    assert np.min(theirs.rec.contact[:, :, 0]) > 0.0 and b["contact_held"]
+    # slip: <= 1 mm per palm over 2 s, so <= 0.25 mm over 0.5 s (seen: 0.12 mm)
+    assert max(b["slip_distance"].values()) < 0.25e-3
+    # preloaded contacts (MujocoPlant._preload): even the instantaneous F12 stays near the rigid plant's
+    assert b["max_abs_internal_force_error"] < 5 * a["max_abs_internal_force_error"]
+
+
+def test_plant_study_slip_scales_with_the_time_constant_and_short_ones_need_substeps():
+    rows = plant_study("paper", ["simulation.duration=0.2"], time_constants=(2e-3, 2e-4), substeps=(1, 10))
+    by = {(r["time_constant_s"], r["substeps"]): r for r in rows}
+    # MuJoCo's palms creep at (Jdot qdot)_t / b with b ~ 1 / tau: ten times the time constant, ~ten times the slip
+    assert by[(2e-3, 10)]["max_slip_distance"] > 5 * by[(2e-4, 10)]["max_slip_distance"]
+    assert by[(2e-3, 10)]["max_position_difference"] > 5 * by[(2e-4, 10)]["max_position_difference"]
+    # RK4 at 1 ms cannot follow a 0.2 ms contact (b dt ~ 10): it diverges or drops the disc; at 0.1 ms it holds
+    assert not (by[(2e-4, 1)]["completed"] and by[(2e-4, 1)]["contact_held"])
+    assert by[(2e-4, 10)]["completed"] and by[(2e-4, 10)]["contact_held"]
+
+
+def test_plant_study_cli(tmp_path):
+    out = tmp_path / "study"
+    result = runner.invoke(app, ["compare-plants", "paper", "--study", "--set", "simulation.duration=0.02",
+                                 "-o", str(out), "-q"])
+    assert result.exit_code == 0, result.output
+    with open(out / "study.csv", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    assert tuple(rows[0]) == STUDY_COLUMNS
+    assert len(rows) == len(STUDY_TIME_CONSTANTS) * len(STUDY_SUBSTEPS)
+    assert all(float(r["mujoco_timestep_s"]) * int(r["substeps"]) == pytest.approx(1e-3) for r in rows)
+    assert (out / "study.png").stat().st_size > 0

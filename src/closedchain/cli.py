@@ -21,7 +21,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from .compare import compare_plants, write_comparison
+from .compare import STUDY_SUBSTEPS, STUDY_TIME_CONSTANTS, compare_plants, plant_study, write_comparison, write_study
 from ._jit import announce_compilation
 from .control.registry import build_controller
 from .learning import run_trials
@@ -465,11 +465,17 @@ def compare_plants_command(
     out: Annotated[Path | None, typer.Option("--out", "-o", help="folder (default results/<name>-plants)")] = None,
     overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
+    study: Annotated[bool, typer.Option(
+        "--study", help="instead: MuJoCo in closed loop over contact time constant x MuJoCo timestep, against our "
+        "plant (study.csv, study.png; default folder results/<name>-plant-study)")] = False,
 ) -> None:
     """Our plant against MuJoCo: the same torques open loop, and closed loop on both."""
     system = _system(scenario, set_)  # validate before running anything
-    out = out or Path("results") / f"{system.scenario.name}-plants"
+    out = out or Path("results") / f"{system.scenario.name}-plant{'-study' if study else 's'}"
     _check_out(out, overwrite)
+    if study:
+        _plant_study(scenario, set_ or [], out, overwrite=overwrite, quiet=quiet)
+        return
     try:
         cmp, systems = compare_plants(scenario, set_ or [])
         summary = write_comparison(cmp, systems, out, overwrite=overwrite)
@@ -494,6 +500,35 @@ def compare_plants_command(
             highlight=False,
         )
     console.print(f"comparison -> {out}", highlight=False)
+
+
+def _plant_study(scenario: str, sets: list[str], out: Path, *, overwrite: bool, quiet: bool) -> None:
+    bar = _LazyProgress("plant study", quiet)
+    n = len(STUDY_TIME_CONSTANTS) * len(STUDY_SUBSTEPS)
+    try:
+        rows = plant_study(scenario, sets, progress=lambda done, total: bar(RUN_SHARE * done / total))
+        write_study(rows, _system(scenario, sets).scenario.name, out, overwrite=overwrite)
+    except ScenarioError as exc:
+        _fail(str(exc))
+    finally:
+        bar.close()
+    tab = Table(title=f"MuJoCo against our plant, closed loop: {n} settings")
+    for col in ("tau ms", "step ms", "done", "held", "|dp| mm", "|F-f_d| N", "interval N", "slip mm", "wall s"):
+        tab.add_column(col, justify="right")
+
+    def num(v, scale=1.0, fmt=".3f"):
+        return "-" if v is None or not np.isfinite(v) else format(v * scale, fmt)
+
+    for r in rows:
+        done = r["completed"]
+        tab.add_row(f"{r['time_constant_s'] * 1e3:g}", f"{r['mujoco_timestep_s'] * 1e3:g}", "yes" if done else "no",
+                    "yes" if r["contact_held"] else "no", num(r["max_position_difference"], 1e3) if done else "-",
+                    num(r["max_abs_internal_force_error"]) if done else "-",
+                    num(r["max_abs_internal_force_error_interval"]) if done else "-",
+                    num(r["max_slip_distance"], 1e3) if done else "-", num(r["wall_time_s"], fmt=".2f"))
+    if not quiet:
+        console.print(tab)
+    console.print(f"plant study -> {out}", highlight=False)
 
 
 @app.command()

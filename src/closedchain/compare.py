@@ -3,6 +3,7 @@ closed-loop runs on both, with a table of differences over time and an overlay f
 
 from __future__ import annotations
 
+import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +15,7 @@ from .plants.mjcf import export_mjcf
 from .model import ROLLING
 from .output import staged_folder, write_run
 from .scenario import System, compile_scenario, load_scenario
+from .metrics import compute_metrics
 from .sim import SimResult, replay, run_system
 
 
@@ -130,3 +132,98 @@ def write_comparison(cmp: PlantComparison, systems: dict[str, System], out_dir: 
         (tmp / "model.xml").write_text(export_mjcf(systems["mujoco"]))
         plot_comparison(cmp).savefig(tmp / "comparison.png", dpi=120)
     return summary
+
+
+STUDY_TIME_CONSTANTS = (2e-3, 1e-3, 5e-4, 2e-4, 1e-4)
+"""Contact and weld time constants of the sensitivity study [s]."""
+STUDY_SUBSTEPS = (1, 2, 5, 10, 20)
+"""MuJoCo steps per plant step of the sensitivity study."""
+STUDY_COLUMNS = ("time_constant_s", "mujoco_timestep_s", "substeps", "completed", "contact_held",
+                 "max_position_difference", "max_abs_internal_force_error", "max_abs_internal_force_error_interval",
+                 "min_normal_force", "max_slip_distance", "wall_time_s")
+
+
+def _position_difference(a: SimResult, b: SimResult) -> float:
+    """Largest object position difference [m] over the rows both runs reached (inf if b reached none)."""
+    pose = _pose_difference(a, b)
+    finite = np.isfinite(pose[:, 0])
+    return float(pose[finite, 0].max()) if finite.any() else float("inf")
+
+
+def plant_study(scenario: str, overrides: list[str] | None = None, *,
+                time_constants: tuple[float, ...] = STUDY_TIME_CONSTANTS,
+                substeps: tuple[int, ...] = STUDY_SUBSTEPS, progress=None) -> list[dict]:
+    """MuJoCo against our plant in closed loop, over contact time constant x MuJoCo timestep.
+
+    Each row sets ``mujoco.contact_solref`` and ``mujoco.weld_solref`` to (time constant, 1) and
+    ``mujoco.substeps``, keeps every other setting, and holds the MuJoCo run's metrics (the definitions of
+    ``metrics.json``) beside its largest object position difference to the rigid plant. A setting that
+    diverges (RK4 is stable for a damping rate times timestep up to about 2.8) ends early: ``completed`` false.
+    ``progress(done, total)`` is called after each run.
+    """
+    sets = list(overrides or [])
+    rigid_system = compile_scenario(load_scenario(scenario, [*sets, "simulation.plant='rigid'"]))
+    rigid = run_system(rigid_system)
+    h = rigid_system.settings.h
+    rows = []
+    grid = [(tau, n) for tau in time_constants for n in substeps]
+    for i, (tau, n) in enumerate(grid):
+        system = compile_scenario(load_scenario(scenario, [
+            *sets, "simulation.plant='mujoco'", f"mujoco.contact_solref=[{tau!r}, 1.0]",
+            f"mujoco.weld_solref=[{tau!r}, 1.0]", f"mujoco.substeps={n}"]))
+        run = run_system(system)
+        m = compute_metrics(run)
+        slip = [v for v in m["slip_distance"].values() if v is not None] if m.get("slip_distance") else []
+        rows.append({
+            "time_constant_s": tau, "mujoco_timestep_s": h / n, "substeps": n,
+            "completed": m["completed"], "contact_held": m["contact_held"],
+            "max_position_difference": _position_difference(rigid, run),
+            "max_abs_internal_force_error": m["max_abs_internal_force_error"],
+            "max_abs_internal_force_error_interval": m["max_abs_internal_force_error_interval"],
+            "min_normal_force": m["min_normal_force"],
+            "max_slip_distance": max(slip) if slip else None,
+            "wall_time_s": run.wall_time_s,
+        })
+        if progress is not None:
+            progress(i + 1, len(grid))
+    return rows
+
+
+def plot_study(rows: list[dict], scenario: str) -> Figure:
+    """Position difference, interval force error, slip and wall time against the time constant, one line per
+    MuJoCo timestep; runs that diverged or lost the grasp are left out (their timestep's line breaks there)."""
+    panels = (("max_position_difference", 1e3, "object position difference [mm]"),
+              ("max_abs_internal_force_error_interval", 1.0, "max |F - f_d|, interval average [N]"),
+              ("max_slip_distance", 1e3, "largest slip per palm [mm]"),
+              ("wall_time_s", 1.0, "MuJoCo run wall time [s]"))
+    fig = Figure(figsize=(10, 7), layout="constrained")
+    axes = fig.subplots(2, 2).ravel()
+    for n in sorted({r["substeps"] for r in rows}):
+        mine = sorted((r for r in rows if r["substeps"] == n), key=lambda r: r["time_constant_s"])
+        label = f"MuJoCo step {mine[0]['mujoco_timestep_s'] * 1e3:g} ms"
+        for ax, (key, scale, _) in zip(axes, panels):
+            x = [r["time_constant_s"] * 1e3 for r in mine]
+            y = [r[key] * scale if r["completed"] and r["contact_held"] and r[key] is not None else np.nan
+                 for r in mine]
+            ax.plot(x, y, marker="o", label=label)
+    for ax, (_, _, title) in zip(axes, panels):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("contact and weld time constant [ms]")
+        ax.set_ylabel(title)
+        ax.grid(alpha=0.3, which="both")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{scenario}: MuJoCo against our rigid plant, closed loop (missing points: diverged or grasp lost)")
+    return fig
+
+
+def write_study(rows: list[dict], scenario: str, out_dir: Path, *, overwrite: bool = False) -> None:
+    """``study.csv`` (one row per setting, :data:`STUDY_COLUMNS`) and ``study.png`` into out_dir."""
+    with staged_folder(Path(out_dir), overwrite=overwrite, what="plant study") as tmp:
+        with open(tmp / "study.csv", "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(STUDY_COLUMNS)
+            for r in rows:
+                w.writerow(["" if r[c] is None else (repr(r[c]) if isinstance(r[c], float) else r[c])
+                            for c in STUDY_COLUMNS])
+        plot_study(rows, scenario).savefig(tmp / "study.png", dpi=120)

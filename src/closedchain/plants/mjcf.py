@@ -64,7 +64,7 @@ def export_mjcf(system: System) -> str:
     option = ET.SubElement(
         root,
         "option",
-        timestep=repr(sc.simulation.h),
+        timestep=repr(sc.simulation.h / cfg.substeps),
         integrator="RK4",
         gravity=_f(m.gravity[0], m.gravity[1], 0.0),
         cone=cfg.cone,

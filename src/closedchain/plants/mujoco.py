@@ -55,15 +55,18 @@ class MujocoPlant:
     def __init__(self, system: System):
         self.model = system.model
         self.xml = export_mjcf(system)
+        self.substeps = system.scenario.mujoco.substeps
         self.mj = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.mj)
         self._probe = mujoco.MjData(self.mj)
         m = self.model
         self._geom_arm = {}
+        self._palm_geom_of = {}
         self._eq_arm = {}
         for a in range(m.n_arms):
             if m.grasp_type[a] == ROLLING:
                 self._geom_arm[mujoco.mj_name2id(self.mj, mujoco.mjtObj.mjOBJ_GEOM, palm_geom_name(a))] = a
+                self._palm_geom_of[a] = mujoco.mj_name2id(self.mj, mujoco.mjtObj.mjOBJ_GEOM, palm_geom_name(a))
             else:
                 self._eq_arm[mujoco.mj_name2id(self.mj, mujoco.mjtObj.mjOBJ_EQUALITY, f"arm{a + 1}_weld")] = a
         self._last_body = [
@@ -71,6 +74,9 @@ class MujocoPlant:
             for a in range(m.n_arms)
         ]
         self._object_body = mujoco.mj_name2id(self.mj, mujoco.mjtObj.mjOBJ_BODY, "object")
+        self._palm_geoms = np.array(sorted(self._geom_arm, key=self._geom_arm.get), dtype=int)
+        self.preload = np.zeros(len(self._palm_geoms))
+        self._preloaded = not self._palm_geoms.size
         self._jacp = np.zeros((3, self.mj.nv))
         self._jacp2 = np.zeros((3, self.mj.nv))
         self.warnings: list[str] = []
@@ -79,8 +85,10 @@ class MujocoPlant:
 
     def advance(self, z: np.ndarray, zd: np.ndarray, tau: np.ndarray, h: float, n_steps: int, rec: Records) -> int:
         """Step MuJoCo n_steps times under the held torque tau, recording rows 0 ... n_steps-1 of rec."""
-        if abs(self.mj.opt.timestep - h) > 1e-15:
-            raise ValueError(f"MuJoCo model step {self.mj.opt.timestep} s differs from the loop's {h} s")
+        if abs(self.mj.opt.timestep * self.substeps - h) > 1e-15:
+            raise ValueError(f"MuJoCo model step {self.mj.opt.timestep} s x {self.substeps} differs from the loop's {h} s")
+        if not self._preloaded:
+            self._preload(z, zd, tau)
         d = self.data
         m = self.model
         nq = m.nq
@@ -98,7 +106,7 @@ class MujocoPlant:
                 rec.lam[j] = lam
                 self._derived(d, lam, points, rec, j)
                 diverged = sum(d.warning[w].number for w in _DIVERGENCE)
-                mujoco.mj_step(self.mj, d)
+                mujoco.mj_step(self.mj, d, nstep=self.substeps)
                 diverged = sum(d.warning[w].number for w in _DIVERGENCE) > diverged
                 if diverged or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
                     self.warnings.extend(quiet.messages)
@@ -126,6 +134,56 @@ class MujocoPlant:
         """MuJoCo keeps its own (soft) constraints: nothing to project."""
 
     # --- helpers --------------------------------------------------------------------------------------
+
+    def _normal_accelerations(self, z, zd, tau) -> np.ndarray:
+        """Each palm's normal contact acceleration (J_n qacc) at (z, zd) under tau [m/s^2]; NaN without contact."""
+        p = self._probe
+        p.qpos[:] = z
+        p.qvel[:] = zd
+        p.qfrc_applied[:] = 0.0
+        p.qfrc_applied[: self.model.nq] = tau
+        with _QuietWarnings():
+            mujoco.mj_forward(self.mj, p)
+        acc = np.full(self._palm_geoms.size, np.nan)
+        nv = self.mj.nv
+        for i in range(p.nefc):
+            if int(p.efc_type[i]) in _CONTACT_TYPES and (i == 0 or int(p.efc_id[i - 1]) != int(p.efc_id[i])):
+                con = p.contact[int(p.efc_id[i])]
+                arm = self._geom_arm.get(int(con.geom[0]), self._geom_arm.get(int(con.geom[1]), -1))
+                if arm >= 0:
+                    k = int(np.searchsorted(self._palm_geoms, self._palm_geom_of[arm]))
+                    acc[k] = p.efc_J[i * nv : (i + 1) * nv] @ p.qacc
+        return acc
+
+    def _preload(self, z, zd, tau) -> None:
+        """Start every palm contact at its settled depth under the first torque (see docs/mujoco.md).
+
+        A soft contact carries its load only once it has sunk in; started at zero depth, as the rigid plant's
+        state is, a palm would hold a fraction d0 of its force at t = 0 and ring while it settles. The geom
+        margin of each palm (the depth at which MuJoCo's contact spring starts) is set so that the palms' normal
+        accelerations are zero at the start, as in a grasp that was closed before the run began (Newton's method
+        on the margins, a fraction of a micrometre here). Margins that would be negative are left at zero.
+        """
+        self._preloaded = True
+        geoms = self._palm_geoms
+        margin = np.zeros(geoms.size)
+        step = 1e-7
+        for _ in range(8):
+            self.mj.geom_margin[geoms] = margin
+            acc = self._normal_accelerations(z, zd, tau)
+            if not np.all(np.isfinite(acc)) or np.max(np.abs(acc)) < 1e-9:
+                break
+            J = np.empty((geoms.size, geoms.size))
+            for k in range(geoms.size):
+                trial = margin.copy()
+                trial[k] += step
+                self.mj.geom_margin[geoms] = trial
+                J[:, k] = (self._normal_accelerations(z, zd, tau) - acc) / step
+            if not np.all(np.isfinite(J)):
+                break
+            margin = np.maximum(margin - np.linalg.solve(J, acc), 0.0)
+        self.mj.geom_margin[geoms] = margin
+        self.preload = margin.copy()
 
     def _grasp_forces(self, d) -> tuple[np.ndarray, np.ndarray]:
         """lam (nc,) in our layout, and each rolling arm's MuJoCo contact point (n_arms, 2) (NaN if none)."""

@@ -301,22 +301,23 @@ class MujocoSettings(_Strict):
     """How a scenario is exported to MuJoCo (the independent plant; see docs/mujoco.md)."""
 
     contact_solref: tuple[_quantity(ge=1e-6, le=10.0), _quantity(gt=0.0, le=100.0)] = Field(
-        (0.002, 1.0), description="palm-disc contact solref (time constant [s], damping ratio [-])"
+        (0.0002, 1.0), description="palm-disc contact solref (time constant [s], damping ratio [-])"
     )
     contact_solimp: tuple[Fraction, Fraction, Length] = Field(
-        (0.99, 0.999, 0.001), description="palm-disc contact solimp (d0 [-], d_width [-], width [m])"
+        (0.9, 0.95, 0.001), description="palm-disc contact solimp (d0 [-], d_width [-], width [m])"
     )
     weld_solref: tuple[_quantity(ge=1e-6, le=10.0), _quantity(gt=0.0, le=100.0)] = Field(
-        (0.002, 1.0), description="weld solref (time constant [s], damping ratio [-])"
+        (0.0002, 1.0), description="weld solref (time constant [s], damping ratio [-])"
     )
     weld_solimp: tuple[Fraction, Fraction, Length] = Field(
         (0.9999, 0.9999, 0.001), description="weld solimp (d0 [-], d_width [-], width [m])"
     )
     cone: Literal["elliptic", "pyramidal"] = Field("elliptic", description="MuJoCo friction cone")
-    noslip_iterations: Count = Field(20, ge=0, le=1000, description="MuJoCo noslip iterations (removes contact creep)")
+    noslip_iterations: Count = Field(0, ge=0, le=1000, description="MuJoCo noslip iterations (a post-pass on friction forces; no effect with elliptic cones)")
     impratio: _quantity(ge=1e-3, le=1e3) = Field(
         1.0, description="ratio of frictional to normal constraint impedance (elliptic cones; > 1 makes friction harder) [-]"
     )
+    substeps: Count = Field(10, ge=1, le=1000, description="MuJoCo steps per plant step h (MuJoCo's timestep is h / substeps)")
     palm_thickness: _quantity(gt=0.0, le=1.0) = Field(0.02, description="thickness of the palm box behind the palm surface [m]")
     slip_tol: _quantity(gt=0.0, le=10.0) = Field(1e-3, description="tangential velocity at a palm counted as slip [m/s]")
 
