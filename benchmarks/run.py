@@ -32,7 +32,10 @@ from closedchain.plants.mjcf import export_mjcf
 from closedchain.sim import make_problem
 
 HERE = Path(__file__).parent
-PASSIVE_WELD = ["controller.type='zero_torque'", "trajectory.type='hold'", "simulation.duration=1.0"]
+SAME_STEP = ["mujoco.substeps=1", "mujoco.weld_solref=[0.002, 1.0]"]
+"""MuJoCo stepped at our plant step h (the default is 10 substeps), with a weld time constant RK4 can follow at
+1 ms: the speed and accuracy comparisons step both engines over the same steps."""
+PASSIVE_WELD = ["controller.type='zero_torque'", "trajectory.type='hold'", "simulation.duration=1.0", *SAME_STEP]
 
 
 def _best(fn, repeats: int = 5) -> float:
@@ -162,7 +165,7 @@ def loop_against_mujoco(duration: float = 20.0) -> dict:
     and the cost of one paper control interval (10 RK4 steps, records, computed torque and the monitor)."""
     from closedchain import run_system
 
-    system = compile_scenario(load_scenario("weld-two-arm", [f"simulation.duration={duration}"]))
+    system = compile_scenario(load_scenario("weld-two-arm", [f"simulation.duration={duration}", *SAME_STEP]))
     run_system(system)  # compile / load
     ours = min(run_system(system).wall_time_s for _ in range(3))
     n = system.settings.n_steps
@@ -283,6 +286,38 @@ def mujoco_side_by_side(n: int = 5000) -> dict:
     }
 
 
+def plants_agree(duration: float = 2.0) -> dict:
+    """The perfect-model paper run on both plants, the whole 2 s, against the targets of docs/mujoco.md
+    (the same checks as tests/test_mujoco.py on 0.5 s)."""
+    from closedchain import compute_metrics, run_system
+
+    rigid = run_system(compile_scenario(load_scenario("paper", [f"simulation.duration={duration}"])))
+    mj = run_system(compile_scenario(load_scenario("paper", [f"simulation.duration={duration}",
+                                                             "simulation.plant='mujoco'"])))
+    a, b = compute_metrics(rigid), compute_metrics(mj)
+    f12 = mj.rec.f_int[:, 0].reshape(-1, mj.settings.steps_per_ctrl).mean(axis=1) - mj.f_d[0]
+    out = {
+        "duration_s": duration,
+        "max_abs_error_difference_m": {k: abs(b["max_abs_error"][k] - a["max_abs_error"][k]) for k in ("x", "y")},
+        "max_pointwise_error_difference_m": float(np.max(np.abs(mj.e[:, :2] - rigid.e[:, :2]))),
+        "max_abs_internal_force_error_N": {"rigid": a["max_abs_internal_force_error"],
+                                           "mujoco": b["max_abs_internal_force_error"]},
+        "max_abs_internal_force_error_interval_N": {"rigid": a["max_abs_internal_force_error_interval"],
+                                                    "mujoco": b["max_abs_internal_force_error_interval"]},
+        "rms_interval_force_error_mujoco_N": float(np.sqrt(np.mean(f12 ** 2))),
+        "min_normal_force_N": {"rigid": a["min_normal_force"], "mujoco": b["min_normal_force"]},
+        "slip_distance_mujoco_m": b["slip_distance"],
+        "contact_held": {"rigid": a["contact_held"], "mujoco": b["contact_held"]},
+        "mujoco_wall_time_s": mj.wall_time_s,
+    }
+    out["targets_met"] = bool(
+        max(out["max_abs_error_difference_m"].values()) <= 0.5e-3
+        and out["max_abs_internal_force_error_interval_N"]["mujoco"] <= 1.0
+        and out["rms_interval_force_error_mujoco_N"] <= 0.5 and b["min_normal_force"] > 0.0
+        and max(b["slip_distance"].values()) <= 1e-3 and b["contact_held"])
+    return out
+
+
 def main() -> None:
     results = {
         "machine": {"date": time.strftime("%Y-%m-%d"), "cpus": os.cpu_count(), "python": platform.python_version(),
@@ -294,6 +329,7 @@ def main() -> None:
         "plant_step": [plant_step_rate("paper"), plant_step_rate("weld-two-arm")],
         "batch": batch_throughput(),
         "mujoco": mujoco_side_by_side(),
+        "plants_agree": plants_agree(),
     }
     if "--no-tests" not in sys.argv:
         results["cold_make_test"] = cold_make_test()
@@ -317,6 +353,11 @@ def table(r: dict) -> str:
     res = mj["max_constraint_residual_m"]
     lines.append(f"  object error after 1 s: ours {err['ours']:.2e} m, MuJoCo {err['mujoco']:.2e} m; "
                  f"constraint residual: ours {res['ours']:.1e} m, MuJoCo {res['mujoco']:.1e} m")
+    pa = r["plants_agree"]
+    lines.append(f"paper perfect model, 2 s, MuJoCo against ours: max |e| within "
+                 f"{max(pa['max_abs_error_difference_m'].values()) * 1e3:.3f} mm, F12 interval "
+                 f"{pa['max_abs_internal_force_error_interval_N']['mujoco']:.3f} N, slip "
+                 f"{max(pa['slip_distance_mujoco_m'].values()) * 1e3:.2f} mm, targets met: {pa['targets_met']}")
     cs = r["cold_start"]
     for key in ("run_paper", "first_sweep_100_runs", "reproduce_paper_no_mujoco"):
         lines.append(f"{key:<28} empty numba cache {cs[key + '_cold_s']:6.1f} s, warm {cs[key + '_warm_s']:5.1f} s")

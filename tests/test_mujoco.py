@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from closedchain import compile_scenario, compute_metrics, load_scenario, replay, run_system
 from closedchain.cli import app
-from closedchain.compare import STUDY_COLUMNS, STUDY_SUBSTEPS, STUDY_TIME_CONSTANTS, plant_study
+from closedchain.compare import STUDY_COLUMNS, STUDY_SUBSTEPS, STUDY_TIME_CONSTANTS, friction_prediction, plant_study
 from closedchain.contact import grasp_points
 from closedchain.kinematics import mass_and_bias
 from closedchain.plants.mjcf import export_mjcf, joint_names
@@ -211,3 +211,19 @@ def test_plant_study_cli(tmp_path):
     assert len(rows) == len(STUDY_TIME_CONSTANTS) * len(STUDY_SUBSTEPS)
     assert all(float(r["mujoco_timestep_s"]) * int(r["substeps"]) == pytest.approx(1e-3) for r in rows)
     assert (out / "study.png").stat().st_size > 0
+
+
+def test_our_friction_check_predicts_where_mujocos_palms_slide(system_of):
+    """paper-half-model leaves the friction cone on our plant (palm 2 first, at about 0.24 s): MuJoCo's Coulomb
+    palms start to slide there, within a few milliseconds, and not before."""
+    sets = ("simulation.duration=0.4",)
+    rigid = compute_metrics(run_system(system_of("paper-half-model", *sets)))
+    mj = compute_metrics(run_system(system_of("paper-half-model", *sets, "simulation.plant='mujoco'")))
+    rows = friction_prediction(rigid, mj)
+    assert [row["palm"] for row in rows] == [1, 2] and all(row["agree"] for row in rows)
+    for row in rows:
+        assert 0.0 <= row["mujoco_slips_t"] - row["rigid_leaves_cone_t"] < 0.01
+    # the perfect model stays inside the cone on ours, and MuJoCo's palms only creep (no slip event)
+    rigid = compute_metrics(run_system(system_of("paper", *sets)))
+    mj = compute_metrics(run_system(system_of("paper", *sets, "simulation.plant='mujoco'")))
+    assert all(row["agree"] and row["mujoco_slips_t"] is None for row in friction_prediction(rigid, mj))

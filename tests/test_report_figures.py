@@ -276,7 +276,9 @@ def test_fig7_caption_explains_the_sawtooth_of_the_hold(runs, tmp_path, system_o
 
 
 def _mujoco_metrics(held: bool, margin: float, interval: float, completed: bool = True) -> dict:
-    return {"max_abs_error": {"x": 1.2e-3, "y": 2.5e-3}, "max_abs_squeeze_error": {"1": 29.5, "2": 40.0},
+    errors = {"x": 1.2e-3, "y": 2.5e-3, "psi": 3e-3, "phi_1": 4e-3, "phi_2": 5e-3}
+    return {"max_abs_error": errors, "rms_error": {k: v / 2 for k, v in errors.items()}, "min_normal_force": 12.5,
+            "max_abs_squeeze_error": {"1": 29.5, "2": 40.0}, "events": [],
             "max_abs_internal_force_error_interval": interval, "min_friction_margin": margin,
             "slip_distance": {"1": 2e-4, "2": 3e-4}, "longest_contact_loss": {"1": 0.0, "2": 0.004},
             "contact_held": held, "completed": completed, "t_end": 2.0 if completed else 1.25}
@@ -287,7 +289,7 @@ def test_the_mujoco_section_says_what_each_runs_metrics_say(tmp_path):
     is explained as sliding on the cone's edge."""
     import json
 
-    from closedchain.report import _mujoco_lines
+    from closedchain.report import METRIC_COLUMNS, _mujoco_lines
 
     runs = {"ct-half": _mujoco_metrics(True, -7.8e-14, 0.42), "nn-trial-1": _mujoco_metrics(False, -3.25, 5.7, False)}
     for key, metrics in runs.items():
@@ -304,8 +306,48 @@ def test_the_mujoco_section_says_what_each_runs_metrics_say(tmp_path):
     assert half["max abs(F12 - 40), interval means [N]"] == "0.42" and nn["max abs(F12 - 40), interval means [N]"] == "5.7"
     assert half["max abs(F12 - 40) robot 1 [N]"] == "29.5" and half["slip palm 2 [mm]"] == "0.3"
     assert nn["min friction margin [N]"] == "-3.25" and nn["longest contact loss [ms]"] == "4"
+    assert half["RMS e_y [mm]"] == "1.250" and half["max abs e_phi2 [mrad]"] == "5.000" and half["min N [N]"] == "12.5"
+    # the same metric columns as the table of our plant's runs, and the columns only MuJoCo has
+    assert columns[1:-4] == list(METRIC_COLUMNS)
     text = "\n".join(lines)
     assert "CT, half model: the smallest friction margin, -7.8e-14 N, is zero to rounding" in text
     assert "edge of the friction cone" in text and "CT + NN, trial 1: the smallest" not in text
     assert "CT + NN, trial 1: the run stopped at t = 1.250 s" in text
     assert "does not hold in: CT + NN, trial 1." in text and "It holds in: CT, half model." in text
+
+
+def test_every_reproduction_figure_names_its_plant(runs):
+    mujoco = run_system(compile_scenario(load_scenario("paper", [*SHORT, "simulation.plant='mujoco'"])))
+    for plot in (lambda r: plot_position_error(r, "x"), lambda r: plot_force_error(r, 1),
+                 plot_friction_margins, plot_object_path):
+        assert "(rigid plant)" in plot(runs).get_suptitle()
+        assert "(MuJoCo plant)" in plot({"MuJoCo": mujoco}).get_suptitle()
+        assert "(rigid and MuJoCo plants)" in plot({**runs, "MuJoCo": mujoco}).get_suptitle()
+    # what the friction cone means differs: checked on ours, enforced by MuJoCo's contacts
+    assert "checked, not enforced" in plot_friction_margins(runs).get_suptitle()
+    assert "enforced by MuJoCo" in plot_friction_margins({"MuJoCo": mujoco}).get_suptitle()
+
+
+def test_the_friction_section_compares_each_palm_from_both_plants_metrics(tmp_path):
+    """The report's friction table is read from the rigid and MuJoCo metrics.json of each run."""
+    import json
+
+    from closedchain.report import _mujoco_lines
+
+    def event(kind, arm, t):
+        return {"kind": kind, "arm": arm, "t": t, "step": round(t * 1e3), "value": 0.0}
+
+    rigid = _mujoco_metrics(False, -0.88, 0.4)
+    rigid["events"] = [event("friction_cone", 2, 0.239), event("friction_cone", 1, 0.280)]
+    mj = _mujoco_metrics(False, 0.0, 46.8, False)
+    mj["events"] = [event("slip", 2, 0.242), event("contact_lost", 2, 0.251), event("slip", 1, 0.284)]
+    mj["slip_distance"] = {"1": 0.0121, "2": 0.01458}
+    for folder, metrics in ((tmp_path / "ct-half", rigid), (tmp_path / "mujoco" / "ct-half", mj)):
+        folder.mkdir(parents=True)
+        (folder / "metrics.json").write_text(json.dumps(metrics))
+    lines = _mujoco_lines(tmp_path, trials=0)
+    start = lines.index("### Friction: our plant's prediction against MuJoCo")
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[start:] if line.startswith("| CT")]
+    assert rows == [["CT, half model", "1", "0.280", "0.284", "12.1", "-", "yes"],
+                    ["CT, half model", "2", "0.239", "0.242", "14.58", "0.251", "yes"]]
+    assert "same verdict for 2 of 2 palms" in lines[-1] and "starts 3 to 4 ms after" in lines[-1]

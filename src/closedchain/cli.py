@@ -21,7 +21,8 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from .compare import STUDY_SUBSTEPS, STUDY_TIME_CONSTANTS, compare_plants, plant_study, write_comparison, write_study
+from .compare import (STUDY_SUBSTEPS, STUDY_TIME_CONSTANTS, compare_plants, plant_study, seconds_text,
+                      write_comparison, write_study)
 from ._jit import announce_compilation
 from .control.registry import build_controller
 from .learning import run_trials
@@ -390,7 +391,8 @@ def train(
         with staged_folder(out, overwrite=overwrite, what=f"training of {system.scenario.name}") as tmp:
             write_trials(learned, system, tmp, prefix="trial-", figures="last")
             save_weights(tmp / "nn_weights.npz", learned.end_weights[-1], controller.meta)
-            plot_learning_curve(learned.learning_curve()).savefig(tmp / "learning_curve.png", dpi=120)
+            plot_learning_curve(learned.learning_curve(), plant=system.scenario.simulation.plant).savefig(
+                tmp / "learning_curve.png", dpi=120)
     except OutputError as exc:
         _fail(str(exc))
     rows = [(str(k), m) for k, m in enumerate(learned.metrics, start=1)]
@@ -406,7 +408,7 @@ def reproduce(
     out: Annotated[Path, typer.Option("--out", "-o", help="output folder")] = Path("results/paper"),
     plant: PlantOption = None,
     mujoco_check: Annotated[
-        bool, typer.Option("--mujoco/--no-mujoco", help="also run the half-model CT and the NN trials on MuJoCo")
+        bool, typer.Option("--mujoco/--no-mujoco", help="also run every run (both CT runs and the NN trials) on MuJoCo")
     ] = True,
     overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
@@ -499,7 +501,24 @@ def compare_plants_command(
             f"{'-' if slip is None else f'{slip:.3f} s'}; contact lost first at {'-' if lost is None else f'{lost:.3f} s'}",
             highlight=False,
         )
+    _print_friction_prediction(summary["friction_prediction"])
     console.print(f"comparison -> {out}", highlight=False)
+
+
+def _print_friction_prediction(prediction: dict) -> None:
+    """Our plant's friction-cone events against where MuJoCo's palms slide (compare.friction_prediction)."""
+    if not prediction["closed_loop"]:
+        return
+    tab = Table(title="friction: where our plant leaves the cone, against where MuJoCo's palm slides")
+    for col in ("MuJoCo run", "palm", "ours: leaves cone s", "MuJoCo: slides s", "MuJoCo: slip mm",
+                "MuJoCo: contact lost s", "agree"):
+        tab.add_column(col, justify="right")
+    for key, label in (("open_loop", "same torques"), ("closed_loop", "closed loop")):
+        for row in prediction[key]:
+            tab.add_row(label, str(row["palm"]), seconds_text(row["rigid_leaves_cone_t"]), seconds_text(row["mujoco_slips_t"]),
+                        f"{row['mujoco_slip_distance'] * 1e3:.3f}", seconds_text(row["mujoco_contact_lost_t"]),
+                        "yes" if row["agree"] else "no")
+    console.print(tab)
 
 
 def _plant_study(scenario: str, sets: list[str], out: Path, *, overwrite: bool, quiet: bool) -> None:

@@ -60,7 +60,8 @@ def _force_difference(a: SimResult, b: SimResult) -> np.ndarray:
 
 def summarize(cmp: PlantComparison, times: tuple[float, ...] = (0.1, 0.2, 0.5, 1.0, 2.0)) -> dict:
     """Differences of MuJoCo against our plant: object position [m] and angle [rad] at given times, largest
-    contact-force difference [N], slip and contact loss seen in MuJoCo."""
+    contact-force difference [N], slip and contact loss seen in MuJoCo, and our plant's friction check against
+    MuJoCo's slip (:func:`friction_prediction`)."""
     m = cmp.rigid.model
     h = cmp.rigid.settings.h
     out: dict = {"times": [], "open_loop": {}, "closed_loop": {}}
@@ -86,6 +87,9 @@ def summarize(cmp: PlantComparison, times: tuple[float, ...] = (0.1, 0.2, 0.5, 1
         }
     out["times"] = [t for t in times if int(round(t / h)) < cmp.rigid.rec.z.shape[0]]
     out["rigid_events"] = [ev.as_dict() for ev in cmp.rigid.events]
+    rigid = compute_metrics(cmp.rigid)
+    out["friction_prediction"] = {"open_loop": friction_prediction(rigid, compute_metrics(cmp.mujoco_replay)),
+                                  "closed_loop": friction_prediction(rigid, compute_metrics(cmp.mujoco))}
     return out
 
 
@@ -227,3 +231,43 @@ def write_study(rows: list[dict], scenario: str, out_dir: Path, *, overwrite: bo
                 w.writerow(["" if r[c] is None else (repr(r[c]) if isinstance(r[c], float) else r[c])
                             for c in STUDY_COLUMNS])
         plot_study(rows, scenario).savefig(tmp / "study.png", dpi=120)
+
+
+def _first_event(metrics: dict, kind: str, arm: int) -> float | None:
+    """Time of the first ``kind`` event at arm ``arm`` (counted from 1, as in metrics.json) of a run, or None."""
+    times = [ev["t"] for ev in metrics["events"] if ev["kind"] == kind and ev["arm"] == arm]
+    return min(times) if times else None
+
+
+def friction_prediction(rigid: dict, mujoco: dict) -> list[dict]:
+    """Our plant's friction check as a prediction of MuJoCo's slip, palm by palm, from two runs' metrics.
+
+    Our plant keeps every palm rolling and only checks the friction cone: a ``friction_cone`` event is where
+    it predicts that a real palm would start to slide. MuJoCo's Coulomb friction lets it slide: its ``slip``
+    event (tangential palm speed above ``mujoco.slip_tol``) and slip distance say whether and when it did.
+
+    Args:
+        rigid, mujoco: the metrics (as in metrics.json) of the same scenario on the two plants.
+
+    Returns:
+        One dict per rolling palm ("palm" its number from 1): "rigid_leaves_cone_t" [s] or None,
+        "mujoco_slips_t" [s] or None, "mujoco_contact_lost_t" [s] or None, "mujoco_slip_distance" [m], and
+        "agree": whether both plants say the same of that palm (our plant leaves the cone exactly when MuJoCo's
+        palm slides).
+    """
+    rows = []
+    for palm, slip in sorted((mujoco.get("slip_distance") or {}).items(), key=lambda kv: int(kv[0])):
+        if slip is None:
+            continue
+        arm = int(palm)
+        cone = _first_event(rigid, "friction_cone", arm)
+        slides = _first_event(mujoco, "slip", arm)
+        rows.append({"palm": int(palm), "rigid_leaves_cone_t": cone, "mujoco_slips_t": slides,
+                     "mujoco_contact_lost_t": _first_event(mujoco, "contact_lost", arm),
+                     "mujoco_slip_distance": slip, "agree": (cone is None) == (slides is None)})
+    return rows
+
+
+def seconds_text(t: float | None) -> str:
+    """A time of :func:`friction_prediction` as text: milliseconds resolved, "-" for none."""
+    return "-" if t is None else f"{t:.3f}"

@@ -8,6 +8,7 @@ import tomllib
 from pathlib import Path
 
 from . import paper
+from .compare import friction_prediction, seconds_text
 
 FIGURES = [  # {hold}: the control interval of the runs, e.g. 10 ms
     ("fig5_x_error.png", "Fig. 5: object position error in x"),
@@ -77,21 +78,10 @@ def write_report(folder: Path, *, trials: int) -> Path:
     if trials > 1:
         lines.append(f"* `nn-trial-2` ... `nn-trial-{trials}`: the same as `nn-trial-1`, each starting from the weights the previous trial ended with (`nn_weights_initial.npz` in each folder).")
     lines += ["", "## Results", ""]
-    lines += [
-        "| run | max abs e_x [mm] | max abs e_y [mm] | max abs e_psi [mrad] | max abs e_phi1 [mrad] | max abs e_phi2 [mrad] "
-        "| RMS e_x [mm] | RMS e_y [mm] | max abs(F12 - 40) robot 1 [N] | max abs(F21 - 40) robot 2 [N] | min N [N] "
-        "| min friction margin [N] | contact held |",
-        "|---|" + "---:|" * 11 + "---|",
-    ]
+    lines += [_header("run", ["contact held"]), "|---|" + "---:|" * len(METRIC_COLUMNS) + "---|"]
     for key, label in runs:
         m = metrics[key]
-        e, r = m["max_abs_error"], m["rms_error"]
-        sq = m.get("max_abs_squeeze_error", {})
-        lines.append(
-            f"| {label} | {_mm(e['x'])} | {_mm(e['y'])} | {_mm(e['psi'])} | {_mm(e['phi_1'])} | {_mm(e['phi_2'])} "
-            f"| {_mm(r['x'])} | {_mm(r['y'])} | {sq.get('1', float('nan')):.3f} | {sq.get('2', float('nan')):.3f} "
-            f"| {m['min_normal_force']:.2f} | {m['min_friction_margin']:.3f} | {'yes' if m['contact_held'] else 'no'} |"
-        )
+        lines.append(_row(label, _metric_cells(m) + [_yes(m["contact_held"])]))
     claim_pos = paper.POSITION_CLAIM_M
     claim_force = paper.FORCE_CLAIM_N
     lines += [
@@ -127,30 +117,67 @@ def write_report(folder: Path, *, trials: int) -> Path:
     return path
 
 
+METRIC_COLUMNS = ("max abs e_x [mm]", "max abs e_y [mm]", "max abs e_psi [mrad]", "max abs e_phi1 [mrad]",
+                  "max abs e_phi2 [mrad]", "RMS e_x [mm]", "RMS e_y [mm]", "max abs(F12 - 40) robot 1 [N]",
+                  "max abs(F21 - 40) robot 2 [N]", "max abs(F12 - 40), interval means [N]", "min N [N]",
+                  "min friction margin [N]")
+"""The metric columns of every run table, on either plant (cells: :func:`_metric_cells`)."""
+
+
+def _num(value: float | None, scale: float = 1.0) -> str:
+    return "-" if value is None else _g(value * scale)
+
+
+def _metric_cells(m: dict) -> list[str]:
+    """A run's :data:`METRIC_COLUMNS`, read from its metrics.json."""
+    e, r = m["max_abs_error"], m["rms_error"]
+    sq = m.get("max_abs_squeeze_error") or {}
+    return [_mm(e["x"]), _mm(e["y"]), _mm(e["psi"]), _mm(e["phi_1"]), _mm(e["phi_2"]), _mm(r["x"]), _mm(r["y"]),
+            _num(sq.get("1")), _num(sq.get("2")), _num(m.get("max_abs_internal_force_error_interval")),
+            _num(m["min_normal_force"]), _num(m["min_friction_margin"])]
+
+
+def _header(first: str, extra: list[str]) -> str:
+    return "| " + " | ".join([first, *METRIC_COLUMNS, *extra]) + " |"
+
+
+def _row(label: str, cells: list[str]) -> str:
+    return "| " + " | ".join([label, *cells]) + " |"
+
+
+def _yes(flag: bool) -> str:
+    return "yes" if flag else "no"
+
+
 CONE_EDGE_N = 1e-9
 """A friction margin mu N - |T| within this of 0 is the cone's edge [N]: the rounding of mu N - |T| at forces of
 tens of newtons is about 1e-14 N."""
 
 
+def _mujoco_runs(folder: Path, trials: int) -> list[tuple[str, str]]:
+    runs = [("ct-perfect", "CT, perfect model"), ("ct-half", "CT, half model")]
+    runs += [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
+    return [(k, label) for k, label in runs if (folder / "mujoco" / k / "metrics.json").is_file()]
+
+
 def _mujoco_lines(folder: Path, trials: int) -> list[str]:
-    runs = [("ct-half", "CT, half model")] + [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
-    runs = [(k, label) for k, label in runs if (folder / "mujoco" / k / "metrics.json").is_file()]
+    runs = _mujoco_runs(folder, trials)
     if not runs:
         return []
+    extra = ["slip palm 1 [mm]", "slip palm 2 [mm]", "longest contact loss [ms]", "contact held"]
     out = [
         "",
         "## The same controllers on MuJoCo",
         "",
-        "The half-model CT and the NN trials again, with MuJoCo as the plant (`mujoco/`): the scenario exported to",
-        "MJCF, palms as boxes in real contact with the disc, Coulomb friction mu = 0.1, soft contacts (see",
-        "`docs/mujoco.md`). Our plant only *checks* the friction cone; here the palms can really slip or lose",
-        "contact. *contact held* is the `contact_held` of each run's metrics.json, with the same definition as on",
-        "our plant: the run completed and no contact was lost, left the friction cone or ran off a palm.",
+        "The same runs again with MuJoCo as the plant (`mujoco/`): the scenario exported to MJCF, palms as boxes",
+        "in real contact with the disc, Coulomb friction mu = 0.1, soft contacts with the settings of",
+        "`docs/mujoco.md` (chosen so that the perfect-model run agrees on both plants). Our plant only *checks*",
+        "the friction cone; here the palms can really slip or lose contact. Every cell is read from the run's",
+        "`mujoco/<run>/metrics.json`, by the same definitions as on our plant: *contact held* is its",
+        "`contact_held` (the run completed and no contact was lost, left the friction cone or ran off a palm).",
         "",
-        "| run (MuJoCo) | max abs e_x [mm] | max abs e_y [mm] | max abs(F12 - 40) robot 1 [N] "
-        "| max abs(F21 - 40) robot 2 [N] | max abs(F12 - 40), interval means [N] | min friction margin [N] "
-        "| slip palm 1 [mm] | slip palm 2 [mm] | longest contact loss [ms] | contact held |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        _header("run (MuJoCo)", extra),
+        "|---|" + "---:|" * (len(METRIC_COLUMNS) + len(extra) - 1) + "---|",
     ]
     verdicts = []
     notes: list[str] = []
@@ -158,7 +185,6 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
         m = json.loads((folder / "mujoco" / key / "metrics.json").read_text())
         slip = m["slip_distance"]
         loss = max(m["longest_contact_loss"].values())
-        sq = m.get("max_abs_squeeze_error", {})
         verdicts.append((label, m["contact_held"]))
         if not m["completed"]:
             notes.append(f"{label}: the run stopped at t = {m['t_end']:.3f} s, where MuJoCo's state diverged "
@@ -169,14 +195,8 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
                          "with its tangential force on the edge of the friction cone (|T| = mu N). MuJoCo's "
                          "Coulomb friction caps |T| at mu N while a palm slides, so there the margin stays at 0 "
                          "instead of going below it; the slip columns say how far the palms slid.")
-        interval = m.get("max_abs_internal_force_error_interval")
-        out.append(
-            f"| {label} | {_g(m['max_abs_error']['x'] * 1e3)} | {_g(m['max_abs_error']['y'] * 1e3)} "
-            f"| {_g(sq.get('1', float('nan')))} | {_g(sq.get('2', float('nan')))} "
-            f"| {_g(interval if interval is not None else float('nan'))} "
-            f"| {_g(margin)} | {_g(slip['1'] * 1e3)} | {_g(slip['2'] * 1e3)} | {loss * 1e3:.0f} "
-            f"| {'yes' if m['contact_held'] else 'no'} |"
-        )
+        out.append(_row(label, _metric_cells(m) + [_num(slip["1"], 1e3), _num(slip["2"], 1e3),
+                                                   f"{loss * 1e3:.0f}", _yes(m["contact_held"])]))
     held_runs = [label for label, held in verdicts if held]
     lost_runs = [label for label, held in verdicts if not held]
     out.append("")
@@ -185,6 +205,44 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
         out.append(f"With mu = 0.1 the grasp does not hold in: {', '.join(lost_runs)}.")
     if held_runs:
         out.append(f"It holds in: {', '.join(held_runs)}.")
+    out += _friction_lines(folder, runs)
+    return out
+
+
+def _friction_lines(folder: Path, runs: list[tuple[str, str]]) -> list[str]:
+    """Our plant's friction-cone events as a prediction of where MuJoCo's palms slide
+    (:func:`closedchain.compare.friction_prediction`), for every run that exists on both plants."""
+    pairs = [(key, label) for key, label in runs if (folder / key / "metrics.json").is_file()]
+    if not pairs:
+        return []
+    out = [
+        "",
+        "### Friction: our plant's prediction against MuJoCo",
+        "",
+        "Our plant keeps the palms rolling and flags where the tangential force would leave the friction cone",
+        "(`friction_cone` in its metrics.json); MuJoCo lets them slide (`slip`: palm speed above",
+        "`mujoco.slip_tol`). Same verdict: our plant leaves the cone at a palm exactly when MuJoCo's palm slides.",
+        "",
+        "| run | palm | our plant leaves the cone at [s] | MuJoCo's palm slides from [s] | MuJoCo slip [mm] "
+        "| MuJoCo contact lost at [s] | same verdict |",
+        "|---|---:|---:|---:|---:|---:|---|",
+    ]
+    lags, agree, total = [], 0, 0
+    for key, label in pairs:
+        rigid = json.loads((folder / key / "metrics.json").read_text())
+        mj = json.loads((folder / "mujoco" / key / "metrics.json").read_text())
+        for row in friction_prediction(rigid, mj):
+            total += 1
+            agree += row["agree"]
+            cone, slides, lost = row["rigid_leaves_cone_t"], row["mujoco_slips_t"], row["mujoco_contact_lost_t"]
+            if cone is not None and slides is not None:
+                lags.append(slides - cone)
+            out.append(_row(label, [str(row["palm"]), seconds_text(cone), seconds_text(slides),
+                                    _num(row["mujoco_slip_distance"], 1e3), seconds_text(lost), _yes(row["agree"])]))
+    out += ["", f"The two plants give the same verdict for {agree} of {total} palms."]
+    if lags:
+        out[-1] += (f" Where both slide, MuJoCo's palm starts {min(lags) * 1e3:.0f} to {max(lags) * 1e3:.0f} ms after "
+                    "our plant leaves the cone.")
     return out
 
 

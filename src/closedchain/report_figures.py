@@ -44,12 +44,15 @@ from . import paper
 from .figures import (
     DESIRED_PATH_STYLE,
     DPI,
+    FRICTION_ON_PLANT,
     LENGTH_TASKS,
+    PLANT_LABELS,
     arm_color,
     arm_points,
     default_box_size,
     draw_arm,
     draw_object,
+    plant_label,
     rolling_arms,
     task_label,
     task_scale,
@@ -139,6 +142,18 @@ def _time_span(runs: Mapping[str, SimResult]) -> tuple[float, float]:
     return 0.0, max(float(result.t[-1]) for result in runs.values())
 
 
+def _plants(runs: Mapping[str, SimResult]) -> str:
+    """The plant(s) the runs ran on, for a figure title: "rigid plant", "MuJoCo plant", or both."""
+    labels = list(dict.fromkeys(plant_label(r) for r in runs.values()))
+    return labels[0] if len(labels) == 1 else " and ".join(label.removesuffix(" plant") for label in labels) + " plants"
+
+
+def _plant_title(title: str, runs: Mapping[str, SimResult]) -> str:
+    """``title`` with the plant(s) appended to its first line."""
+    first, *rest = title.split("\n", 1)
+    return "\n".join([f"{first} ({_plants(runs)})", *rest])
+
+
 def _error_figure(series: list[tuple[str, np.ndarray, np.ndarray]], band: float, band_label: str,
                   unit: str, ylabel: str, peak_name: str, title: str, zoom: bool | float,
                   span: tuple[float, float]) -> Figure:
@@ -197,7 +212,7 @@ def plot_position_error(runs: Mapping[str, SimResult], axis: str, *, zoom: bool 
     fig_no = 5 if axis == "x" else 6
     title = f"object centre position error $e_{axis} = {axis}_d - {axis}$ (cf. the paper's Fig. {fig_no})"
     return _error_figure(series, _PAPER_POSITION_MM, _PAPER_POSITION_LABEL, "mm", f"$e_{axis}$ [mm]", "max |e|",
-                         title, zoom, _time_span(runs))
+                         _plant_title(title, runs), zoom, _time_span(runs))
 
 
 def _squeeze(result: SimResult, label: str) -> np.ndarray:
@@ -237,7 +252,7 @@ def plot_force_error(runs: Mapping[str, SimResult], robot: int, *, zoom: bool | 
     if robot == 2:
         title += "\n$F_{21} = F_{12} - m_o (a_O - g) \\cdot e_{12}$: includes the force accelerating the object"
     return _error_figure(series, _PAPER_FORCE_N, _PAPER_FORCE_LABEL, "N", f"$f_d - {force}$ [N]",
-                         f"max $|f_d - {force}|$", title, zoom, _time_span(runs))
+                         f"max $|f_d - {force}|$", _plant_title(title, runs), zoom, _time_span(runs))
 
 
 def _coord_color(name: str, k: int) -> str:
@@ -255,12 +270,13 @@ def _log_minor_label(value: float, _pos: int) -> str:
     return f"{value:g}" if round(mantissa) in (2, 5) else ""
 
 
-def plot_learning_curve(curve: Mapping[str, np.ndarray]) -> Figure:
+def plot_learning_curve(curve: Mapping[str, np.ndarray], *, plant: str = "rigid") -> Figure:
     """Max and RMS tracking errors per trial of a learning controller.
 
     Args:
         curve: :meth:`closedchain.learning.TrialsResult.learning_curve`: "trial" (N,) = 1 ... N and, per
             task coordinate <name>, "max_<name>" (N,) = max |e| and "rms_<name>" (N,) = RMS e [m, rad].
+        plant: the plant the trials ran on (``simulation.plant``), named in the title.
 
     Returns:
         A figure with two axes on a log scale: the object centre (x, y) in mm with the paper's claimed
@@ -298,7 +314,8 @@ def plot_learning_curve(curve: Mapping[str, np.ndarray]) -> Figure:
         _side_legend(ax)
     axs[-1].xaxis.set_major_locator(MaxNLocator(integer=True))
     axs[-1].set_xlabel("trial")
-    fig.suptitle(f"learning curve over {len(trial)} trials: max |e| and RMS e per trial", fontsize=12)
+    fig.suptitle(f"learning curve over {len(trial)} trials: max |e| and RMS e per trial "
+                 f"({PLANT_LABELS.get(plant, f'{plant} plant')})", fontsize=12)
     return fig
 
 
@@ -339,8 +356,9 @@ def plot_friction_margins(runs: Mapping[str, SimResult]) -> Figure:
         _side_legend(ax)
     axs[-1].set_xlim(*_time_span(runs))
     axs[-1].set_xlabel("t [s]")
-    fig.suptitle(rf"friction margins $\mu N_i - |T_i|$, $\mu$ = {first.model.mu:g} (friction is checked, "
-                 "not enforced: < 0 means the palm would slip)", fontsize=12)
+    cone = " ".join(dict.fromkeys(FRICTION_ON_PLANT.get(r.plant, "").strip() for r in runs.values()))
+    fig.suptitle(_plant_title(rf"friction margins $\mu N_i - |T_i|$, $\mu$ = {first.model.mu:g}" + "\n" + cone, runs),
+                 fontsize=12)
     return fig
 
 
@@ -398,7 +416,7 @@ def plot_object_path(runs: Mapping[str, SimResult], *, zoom: bool | float = True
     ax_path.legend(fontsize=8, loc="upper left", frameon=True)
     handles, labels = ax_dev.get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=8, loc="outside lower center", ncol=len(handles), frameon=False)
-    fig.suptitle("object centre in the plane", fontsize=12)
+    fig.suptitle(_plant_title("object centre in the plane", runs), fontsize=12)
     return fig
 
 

@@ -25,7 +25,7 @@ def stages(trials: int, mujoco_check: bool) -> list[str]:
     """The labels ``reproduce_paper`` reports progress under, in order; "figures" comes last."""
     out = ["ct-perfect", "ct-half"] + [f"nn-trial-{k}" for k in range(1, trials + 1)]
     if mujoco_check:
-        out += ["mujoco/ct-half"] + [f"mujoco/nn-trial-{k}" for k in range(1, trials + 1)]
+        out += ["mujoco/ct-perfect", "mujoco/ct-half"] + [f"mujoco/nn-trial-{k}" for k in range(1, trials + 1)]
     return out + ["figures"]
 
 
@@ -69,8 +69,8 @@ def reproduce_paper(
         trials: number of NN trials (>= 1).
         duration: simulated time per run [s] (default the scenario's 2 s).
         overrides: extra ``key=value`` settings applied to all three scenarios.
-        mujoco_check: also run the half-model CT and the NN trials with MuJoCo as the plant (real Coulomb
-            friction, soft contacts), in ``mujoco/``.
+        mujoco_check: also run every run (both CT runs and the NN trials) with MuJoCo as the plant (real
+            Coulomb friction, soft contacts), in ``mujoco/``.
         overwrite: replace an earlier reproduction in ``out_dir`` (only what closedchain wrote there; see
             :func:`closedchain.output.staged_folder`); without it an existing non-empty folder is refused.
         progress: called with (label, fraction done) while running; labels as :func:`stages` lists them.
@@ -83,7 +83,7 @@ def reproduce_paper(
         runs, learned = _run_set(systems, ("ct-perfect", "ct-half"), trials, tmp, "", progress)
         if mujoco_check:
             mj = _systems(duration, [*(overrides or []), "simulation.plant='mujoco'"])
-            _run_set(mj, ("ct-half",), trials, tmp / "mujoco", "mujoco/", progress)
+            _run_set(mj, ("ct-perfect", "ct-half"), trials, tmp / "mujoco", "mujoco/", progress)
         labels = {
             "CT, perfect model": runs["ct-perfect"],
             "CT, half model": runs["ct-half"],
