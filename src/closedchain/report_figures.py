@@ -520,8 +520,8 @@ def save_animation(result: SimResult, path: str | Path, *, t_start: float = 0.0,
     :func:`closedchain.figures.plot_snapshots`.
 
     Frames are the recorded samples nearest to t_start + k / fps [s], k = 0, 1, ... up to t_end, so the
-    animation plays in real time at ``fps`` frames per second. Each frame shows the time in its title, the
-    desired object path as a pale band (as in its legend) and the object centre's path so far.
+    animation plays in real time at ``fps`` frames per second. Each frame shows the time and the plant in its
+    title, the desired object path as a pale band (as in its legend) and the object centre's path so far.
 
     Args:
         result: a finished run; uses ``rec.z`` (J+1, nz) [rad, m], ``p_d`` (J+1, n_task) and ``t`` [s].
@@ -552,7 +552,7 @@ def save_animation(result: SimResult, path: str | Path, *, t_start: float = 0.0,
             for artist in artists:
                 artist.remove()
             artists = _draw_frame(ax, result, int(j), size)
-            stamp = f"t = {result.t[j]:.2f} s"
+            stamp = f"t = {result.t[j]:.2f} s ({plant_label(result)})"
             ax.set_title(f"{title}: {stamp}" if title else stamp, fontsize=11)
             writer.grab_frame()
             if progress is not None:
