@@ -117,3 +117,35 @@ def test_unmodelled_joint_friction_degrades_tracking(system_of):
         "controller.estimate.joint_damping=[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]")))
     for key in ("x", "y", "psi"):
         assert unknown["max_abs_error"][key] > 3 * known["max_abs_error"][key]
+
+
+def _max_position_error(system_of, *sets):
+    return compute_metrics(run_system(system_of("paper", "simulation.duration=1.0", *sets)))["max_position_error"]
+
+
+def test_hold_aware_law_is_second_order_in_the_hold(system_of):
+    """Halving the hold cuts the hold-aware law's error about 4x (second order); the paper's law's about 2x."""
+    mid = ("controller.hold='midpoint'",)
+    plain = [_max_position_error(system_of, f"simulation.dt_ctrl={dt}") for dt in (0.01, 0.005)]
+    aware = [_max_position_error(system_of, f"simulation.dt_ctrl={dt}", *mid) for dt in (0.01, 0.005)]
+    assert 1.6 < plain[0] / plain[1] < 2.4
+    assert aware[0] / aware[1] > 3.5
+    # with a perfect model at the paper's 10 ms hold: the issue's 0.2 mm (seen: 0.068 mm), the plain law 4.5 mm
+    assert aware[0] < 0.2e-3 and plain[0] > 10 * aware[0]
+
+
+def test_hold_aware_law_tends_to_the_papers_as_the_hold_shrinks(system_of):
+    """The two forms differ by the hold's first-order effect: their torques agree as dt_ctrl -> h."""
+    def gap(dt):
+        sets = ("simulation.duration=0.3", f"simulation.dt_ctrl={dt}")
+        a = run_system(system_of("paper", *sets)).tau_history
+        b = run_system(system_of("paper", *sets, "controller.hold='midpoint'")).tau_history
+        return np.max(np.abs(a - b)) / np.max(np.abs(a))
+
+    assert gap(0.001) < 0.2 * gap(0.01)
+
+
+def test_hold_aware_iterations_refine_the_midpoint_prediction(system_of):
+    errors = [_max_position_error(system_of, "controller.hold='midpoint'", f"controller.hold_iterations={n}")
+              for n in (1, 2)]
+    assert errors[1] < 0.5 * errors[0]

@@ -8,7 +8,8 @@ import pytest
 from closedchain import ScenarioError, builtin_names, compile_scenario, compute_metrics, load_scenario, run_system
 from closedchain.scenario import apply_overrides, raw_scenario
 
-BUILTINS = ["paper", "paper-half-model", "paper-nn", "paper-passive", "weld-two-arm", "rolling-three-arm"]
+BUILTINS = ["paper", "paper-half-model", "paper-hold-aware", "paper-nn", "paper-passive", "weld-two-arm",
+            "rolling-three-arm"]
 
 
 def test_builtins_listed():

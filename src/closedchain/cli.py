@@ -25,6 +25,7 @@ from .compare import (STUDY_SUBSTEPS, STUDY_TIME_CONSTANTS, compare_plants, plan
                       write_comparison, write_study)
 from ._jit import announce_compilation
 from .control.registry import build_controller
+from .leaderboard import CONTROLLERS, compare_controllers, parse_controllers, write_leaderboard
 from .learning import run_trials
 from .nn import save_weights
 from .output import (
@@ -458,6 +459,51 @@ def export_mjcf_command(
     except OutputError as exc:
         _fail(str(exc))
     console.print(f"MJCF -> {output}", highlight=False)
+
+
+@app.command("compare-controllers")
+def compare_controllers_command(
+    scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
+    controllers: Annotated[str | None, typer.Option(
+        "--controllers", help=f"comma-separated, of: {', '.join(CONTROLLERS)} (default: all)")] = None,
+    trials: Annotated[int, typer.Option("--trials", help="trials of each learning controller")] = 10,
+    set_: SetOption = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="folder (default results/<name>-controllers)")] = None,
+    overwrite: OverwriteOption = False,
+    quiet: QuietOption = False,
+) -> None:
+    """Every chosen controller on the scenario and its fixed variations: leaderboard.csv, .md and .png."""
+    system = _system(scenario, set_)  # validate before running anything
+    try:
+        names = parse_controllers(controllers)
+    except ScenarioError as exc:
+        _fail(str(exc))
+    out = out or Path("results") / f"{system.scenario.name}-controllers"
+    _check_out(out, overwrite)
+    bar = _LazyProgress("controllers", quiet)
+    try:
+        rows = compare_controllers(scenario, names, trials=trials, overrides=set_ or [],
+                                   progress=lambda done, total: bar(RUN_SHARE * done / total))
+        records = write_leaderboard(rows, system.scenario.name, out, overwrite=overwrite)
+    except ScenarioError as exc:
+        _fail(str(exc))
+    finally:
+        bar.close()
+    if not quiet:
+        tab = Table(title=f"controllers on {system.scenario.name}: max position error of the last trial [mm]")
+        suite = list(dict.fromkeys(r["variation"] for r in records))
+        tab.add_column("controller")
+        for variation in suite:
+            tab.add_column(variation, justify="right")
+        for name in names:
+            cells = []
+            for variation in suite:
+                r = next(r for r in records if r["controller"] == name and r["variation"] == variation)
+                held = "" if r["contact_held"] else " (lost)"
+                cells.append(f"{r['max_position_error'] * 1e3:.3f}{held}")
+            tab.add_row(name, *cells)
+        console.print(tab)
+    console.print(f"leaderboard -> {out}", highlight=False)
 
 
 @app.command("compare-plants")

@@ -24,6 +24,7 @@ from ..model import Model
 from ..scenario.compile import System
 from ..trajectory import TaskTrajectory, desired_at
 from .base import CompiledController
+from .hold_aware import HOLD_FORMS, MIDPOINT, predict_midpoint
 
 
 @inner_kernel
@@ -141,6 +142,9 @@ class CTSettings(NamedTuple):
     Attributes:
         est: the controller's (estimated) model; traj: desired task motion.
         kp, kd: (n_task,) gains [1/s^2], [1/s]; f_d: (n_int,) desired internal forces [N].
+        dt: the control interval the torque is held over [s]; hold: the form of the law
+            (:data:`closedchain.control.hold_aware.HOLD_FORMS`: at the sample, or for the hold's midpoint);
+            hold_iterations: how often the midpoint form predicts the mid-interval state and solves again.
         force_sensor: False (the law reads joint and object states only).
     """
 
@@ -149,6 +153,9 @@ class CTSettings(NamedTuple):
     kp: np.ndarray
     kd: np.ndarray
     f_d: np.ndarray
+    dt: float
+    hold: int
+    hold_iterations: int
     force_sensor: bool = False
 
 
@@ -161,6 +168,7 @@ class CTWork(NamedTuple):
         rhs: (nq + nc,): the two solves'. desired: (3, n_task) p_d, pd_d, pdd_d. zero: (nz,) zeros (the
         linear part's velocity); lam_lin: (nc,), zdd_lin: (nz,) the linear part's discarded outputs.
         v, pd: (n_task,); e_f, f_meas: (n_int,): the training signal's (closedchain.control.neural).
+        z_m, zd_m: (nz,) the predicted mid-interval state of the hold-aware form.
     """
 
     g: np.ndarray
@@ -180,6 +188,8 @@ class CTWork(NamedTuple):
     pd: np.ndarray
     e_f: np.ndarray
     f_meas: np.ndarray
+    z_m: np.ndarray
+    zd_m: np.ndarray
 
 
 def ct_work(model: Model) -> CTWork:
@@ -188,7 +198,7 @@ def ct_work(model: Model) -> CTWork:
     return CTWork(np.zeros(nc), np.zeros((nc, nz)), np.zeros(nc), np.zeros((nz, nz)), np.zeros((nz, nz)),
                   np.zeros(nz), np.zeros((n_int, nc)), np.zeros((nq + nc, nq + nc)), np.zeros(nq + nc),
                   np.zeros((3, n)), np.zeros(nz), np.zeros(nc), np.zeros(nz), np.zeros(n), np.zeros(n),
-                  np.zeros(n_int), np.zeros(n_int))
+                  np.zeros(n_int), np.zeros(n_int), np.zeros(nz), np.zeros(nz))
 
 
 class CTState(NamedTuple):
@@ -211,12 +221,20 @@ def ct_state(est: Model) -> CTState:
 
 @inner_kernel
 def step(settings, state, k, t, z, zd, lam_sensor, tau):
-    """tau = the computed-torque law on the estimated model at (z, zd), for u of paper eq. 12 at t."""
+    """tau = the computed-torque law on the estimated model at (z, zd), for u of paper eq. 12 at t; or, in the
+    hold-aware form, the same law for the middle of the hold (closedchain.control.hold_aware)."""
     tr = settings.traj
     w = state.work
     task_command(settings.est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, settings.kp, settings.kd, t, z, zd,
                  state.u, w.desired)
     computed_torque(settings.est, z, zd, state.u, settings.f_d, tau, state.lam, state.zdd, w)
+    if settings.hold == MIDPOINT:
+        t_m = t + 0.5 * settings.dt
+        for _ in range(settings.hold_iterations):
+            predict_midpoint(z, zd, state.zdd, settings.dt, w.z_m, w.zd_m)
+            task_command(settings.est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, settings.kp, settings.kd, t_m,
+                         w.z_m, w.zd_m, state.u, w.desired)
+            computed_torque(settings.est, w.z_m, w.zd_m, state.u, settings.f_d, tau, state.lam, state.zdd, w)
 
 
 register_step(CTSettings, step)
@@ -237,7 +255,9 @@ class ComputedTorque(CompiledController):
 
 
 def ct_settings(system: System) -> CTSettings:
-    return CTSettings(system.est_model, system.trajectory, system.kp, system.kd, system.f_d)
+    return CTSettings(system.est_model, system.trajectory, system.kp, system.kd, system.f_d,
+                      float(system.settings.dt_ctrl), HOLD_FORMS[system.scenario.controller.hold],
+                      int(system.scenario.controller.hold_iterations))
 
 
 def build(system: System) -> ComputedTorque:

@@ -283,6 +283,12 @@ class Controller(_Strict):
         "computed_torque",
         description="computed_torque, computed_torque_nn (with the neural compensator), or zero_torque (passive runs)",
     )
+    hold: Literal["sample", "midpoint"] = Field(
+        "sample", description="form of the computed-torque law: at the sample (the paper's), or for the middle of "
+        "the interval its torque is held over (hold-aware; docs/controllers.md)")
+    hold_iterations: Count = Field(
+        2, ge=1, le=10, description="hold = midpoint: how often the mid-interval state is predicted and the law solved "
+        "again (1: from the sample law's accelerations; each more uses the previous solve's)")
     kp: Gain | list[Gain] = Field(100.0, description="position gain per task coordinate [1/s^2]")
     kd: Gain | list[Gain] = Field(20.0, description="velocity gain per task coordinate [1/s]")
     est_scale: _quantity(gt=0.0, le=1e3) = Field(

@@ -1,0 +1,35 @@
+"""Hold-aware computed torque: the computed-torque law evaluated for the interval its torque is held over.
+
+The loop holds each torque for one control interval dt (zero-order hold). The paper's law is evaluated at the
+sample t_k and state (z_k, zd_k); over the hold the state and the desired motion move on, so the realised
+accelerations lag the commanded ones by about half an interval, and the tracking error grows in proportion to
+dt. The midpoint form evaluates the same law for the middle of the hold instead:
+
+1. the paper's law at the sample gives the model's accelerations zdd_0;
+2. the state at t_m = t_k + dt/2 is predicted from them, z_m = z + zd dt/2 + zdd_0 dt^2/8 and
+   zd_m = zd + zdd_0 dt/2;
+3. the law at (z_m, zd_m), with u = pdd_d(t_m) + Kd (pd_d(t_m) - P zd_m) + Kp (p_d(t_m) - P z_m), gives new
+   accelerations and the torque; steps 2-3 are repeated ``controller.hold_iterations`` times (default 2), each
+   prediction from the accelerations of the solve before, and the last torque is held.
+
+A constant torque gives, over the interval, about the accelerations it gives at its midpoint (the midpoint rule),
+so the error per interval falls from first to second order in dt. As dt -> 0 both forms give the same torque.
+See docs/controllers.md.
+"""
+
+from __future__ import annotations
+
+from .._jit import inner_kernel
+
+SAMPLE, MIDPOINT = 0, 1
+HOLD_FORMS = {"sample": SAMPLE, "midpoint": MIDPOINT}
+"""``controller.hold`` of a scenario -> the form of the law."""
+
+
+@inner_kernel
+def predict_midpoint(z, zd, zdd, dt, z_m, zd_m):
+    """(z_m, zd_m): the state half an interval on under the accelerations zdd (outputs, (nz,) each)."""
+    half = 0.5 * dt
+    for i in range(z.shape[0]):
+        z_m[i] = z[i] + zd[i] * half + zdd[i] * (0.5 * half * half)
+        zd_m[i] = zd[i] + zdd[i] * half

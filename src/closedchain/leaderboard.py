@@ -1,0 +1,216 @@
+"""Controllers side by side: every chosen controller on a scenario and on a fixed suite of variations of it.
+
+``closedchain compare-controllers SCENARIO`` writes ``leaderboard.csv`` (one row per controller and variation:
+``controller``, ``variation``, ``trials``, the metrics of the last trial under the column names of a sweep's
+``runs.csv``, ``trials_to_1mm`` and ``us_per_control_step``), ``leaderboard.md``, ``leaderboard.png`` and the
+last trial's run folder of each row under ``runs/<controller>/<variation>/``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .control.registry import build_controller
+from .learning import run_trials
+from .metrics import compute_metrics
+from .output import staged_folder, write_run
+from .scenario import ScenarioError, compile_scenario, load_scenario
+from .sim import SimResult, run_system
+from .sweep import flatten_metrics
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A controller of the leaderboard: the scenario settings that make it, and whether it learns over trials."""
+
+    overrides: tuple[str, ...]
+    learns: bool
+    description: str
+
+
+CONTROLLERS: dict[str, Entry] = {
+    "computed_torque": Entry(("controller.type='computed_torque'", "controller.hold='sample'"), False,
+                             "the paper's computed torque, evaluated at each sample"),
+    "hold_aware": Entry(("controller.type='computed_torque'", "controller.hold='midpoint'"), False,
+                        "computed torque evaluated for the middle of each hold (docs/controllers.md)"),
+    "nn": Entry(("controller.type='computed_torque_nn'", "controller.hold='sample'"), True,
+                "the paper's computed torque plus its back-propagation compensator, over trials"),
+    "hold_aware_nn": Entry(("controller.type='computed_torque_nn'", "controller.hold='midpoint'"), True,
+                           "hold-aware computed torque plus the paper's compensator, over trials"),
+}
+"""The controllers ``compare-controllers`` knows, by name."""
+
+EST_SCALES = (0.3, 0.5, 0.7)
+"""Model-error variations: every inertial parameter of the controller's model at this fraction [-]."""
+MASS_FACTORS = (0.7, 1.3)
+"""Plant variations: the object's mass and inertia at this factor, the controller's model left as it was [-]."""
+POSITION_GOAL_M = 1e-3
+"""``trials_to_1mm``: the first trial whose max position error is at most this [m]."""
+COLUMNS_FIRST = ("controller", "variation", "trials")
+
+
+def variations(scenario: str, overrides: list[str]) -> dict[str, list[str]]:
+    """The fixed suite: ``nominal`` (the scenario as given), ``est-<s>`` and ``mass-<f>`` (see the constants)."""
+    sc = load_scenario(scenario, overrides)
+    out: dict[str, list[str]] = {"nominal": []}
+    for s in EST_SCALES:
+        out[f"est-{s:g}"] = [f"controller.est_scale={s!r}", "controller.estimate={}"]
+    est = sc.controller.estimate
+    mass = est.object_mass if est and est.object_mass is not None else sc.object.mass * sc.controller.est_scale
+    inertia = (est.object_inertia if est and est.object_inertia is not None
+               else sc.object.inertia * sc.controller.est_scale)
+    for f in MASS_FACTORS:
+        out[f"mass-x{f:g}"] = [f"object.mass={sc.object.mass * f!r}", f"object.inertia={sc.object.inertia * f!r}",
+                               f"controller.estimate.object_mass={mass!r}",
+                               f"controller.estimate.object_inertia={inertia!r}"]
+    return out
+
+
+def parse_controllers(text: str | None) -> list[str]:
+    """``--controllers a,b,...`` -> names (default: all), each checked against :data:`CONTROLLERS`."""
+    if text is None:
+        return list(CONTROLLERS)
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in CONTROLLERS]
+    if unknown or not names:
+        raise ScenarioError(f"--controllers {text!r}: unknown {', '.join(map(repr, unknown)) or 'empty list'}; "
+                            f"allowed are {', '.join(CONTROLLERS)}")
+    return list(dict.fromkeys(names))
+
+
+@dataclass
+class Row:
+    """One controller on one variation: its last trial, the metrics of every trial, and its compiled scenario."""
+
+    controller: str
+    variation: str
+    result: SimResult
+    system: Any
+    trial_metrics: list[dict]
+
+    def record(self) -> dict[str, Any]:
+        """The leaderboard.csv row."""
+        last = self.trial_metrics[-1]
+        reached = [k + 1 for k, m in enumerate(self.trial_metrics) if m["max_position_error"] <= POSITION_GOAL_M]
+        row = {"controller": self.controller, "variation": self.variation, "trials": len(self.trial_metrics)}
+        row.update(flatten_metrics(last))
+        row["max_abs_internal_force_error_interval"] = last["max_abs_internal_force_error_interval"]
+        row["trials_to_1mm"] = reached[0] if reached else None
+        row["us_per_control_step"] = self.result.wall_time_s / max(1, self.result.summary.end
+                                                                   // self.result.settings.steps_per_ctrl) * 1e6
+        return row
+
+
+def compare_controllers(scenario: str, controllers: list[str], *, trials: int = 10,
+                        overrides: list[str] | None = None,
+                        progress: Callable[[int, int], None] | None = None) -> list[Row]:
+    """Run every controller on every variation; learning controllers over ``trials`` trials."""
+    if trials < 1:
+        raise ScenarioError(f"--trials must be at least 1 (got {trials})")
+    sets = list(overrides or [])
+    suite = variations(scenario, sets)
+    rows = []
+    jobs = [(c, v) for c in controllers for v in suite]
+    for i, (name, variation) in enumerate(jobs):
+        entry = CONTROLLERS[name]
+        system = compile_scenario(load_scenario(scenario, [*sets, *entry.overrides, *suite[variation]]))
+        if entry.learns:
+            learned = run_trials(system, build_controller(system), trials)
+            rows.append(Row(name, variation, learned.results[-1], system, learned.metrics))
+        else:
+            result = run_system(system)
+            rows.append(Row(name, variation, result, system, [compute_metrics(result)]))
+        if progress is not None:
+            progress(i + 1, len(jobs))
+    return rows
+
+
+def _csv(value: Any) -> Any:
+    if isinstance(value, float):
+        return repr(value)
+    return "" if value is None else value
+
+
+def _mm(value: float | None) -> str:
+    return "-" if value is None or not np.isfinite(value) else f"{value * 1e3:.3f}"
+
+
+def _n(value: float | None, fmt: str = ".3f") -> str:
+    return "-" if value is None or not np.isfinite(value) else format(value, fmt)
+
+
+def leaderboard_markdown(records: list[dict], scenario: str) -> str:
+    """leaderboard.md: per variation, the controllers ranked by max position error (the grasp held first)."""
+    lines = [f"# Controllers on `{scenario}`", "",
+             "Each row is the last trial of its controller on that variation; every number is from its",
+             "`runs/<controller>/<variation>/metrics.json`. Ranked by grasp held, then max position error.", ""]
+    for variation in dict.fromkeys(r["variation"] for r in records):
+        mine = [r for r in records if r["variation"] == variation]
+        mine.sort(key=lambda r: (not r["contact_held"], r["max_position_error"]))
+        lines += [f"## {variation}", "",
+                  "| controller | trials | max abs e_x [mm] | max abs e_y [mm] | RMS e_x [mm] | RMS e_y [mm] "
+                  "| max abs e_psi [mrad] | max abs(F - f_d) [N] | min friction margin [N] | contact held "
+                  "| trials to 1 mm | us per control step |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
+        for r in mine:
+            lines.append(
+                f"| {r['controller']} | {r['trials']} | {_mm(r['max_abs_error_x'])} | {_mm(r['max_abs_error_y'])} "
+                f"| {_mm(r['rms_error_x'])} | {_mm(r['rms_error_y'])} | {_mm(r['max_abs_error_psi'])} "
+                f"| {_n(r['max_abs_internal_force_error'], '.4f')} | {_n(r['min_friction_margin'])} "
+                f"| {'yes' if r['contact_held'] else 'no'} | {r['trials_to_1mm'] or '-'} "
+                f"| {_n(r['us_per_control_step'], '.1f')} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot_leaderboard(records: list[dict], scenario: str) -> Figure:
+    """Max position error of every controller on every variation (log scale); hatched: grasp not held."""
+    names = list(dict.fromkeys(r["controller"] for r in records))
+    suite = list(dict.fromkeys(r["variation"] for r in records))
+    fig = Figure(figsize=(max(7.0, 1.2 * len(suite) * max(1, len(names)) / 2), 4.5), layout="constrained")
+    ax = fig.subplots()
+    width = 0.8 / len(names)
+    for i, name in enumerate(names):
+        for j, variation in enumerate(suite):
+            r = next(r for r in records if r["controller"] == name and r["variation"] == variation)
+            value = r["max_position_error"] * 1e3
+            ax.bar(j + (i - (len(names) - 1) / 2) * width, value if np.isfinite(value) else np.nan, width,
+                   color=f"C{i}", hatch=None if r["contact_held"] else "//", edgecolor="k", lw=0.5,
+                   label=name if j == 0 else None)
+    ax.set_xticks(range(len(suite)), suite)
+    ax.set_yscale("log")
+    ax.set_ylabel("max position error, last trial [mm]")
+    ax.axhline(1.5, color="0.3", ls=":", lw=1, label="the paper's 1.5 mm")
+    ax.grid(True, axis="y", alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    ax.set_title(f"controllers on {scenario} and its variations (hatched: grasp not held)", fontsize=11)
+    return fig
+
+
+def write_leaderboard(rows: list[Row], scenario: str, out_dir: Path, *, overwrite: bool = False) -> list[dict]:
+    """leaderboard.csv / .md / .png and runs/<controller>/<variation>/ into out_dir; returns the records."""
+    records = [row.record() for row in rows]
+    columns = list(COLUMNS_FIRST) + [k for k in records[0] if k not in COLUMNS_FIRST]
+    with staged_folder(Path(out_dir), overwrite=overwrite, what="controller comparison") as tmp:
+        for row in rows:
+            write_run(row.result, row.system, tmp / "runs" / row.controller / row.variation, figures=False)
+        with open(tmp / "leaderboard.csv", "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(columns)
+            for r in records:
+                w.writerow([_csv(r.get(c)) for c in columns])
+        (tmp / "leaderboard.md").write_text(leaderboard_markdown(records, scenario), encoding="utf-8")
+        (tmp / "controllers.json").write_text(json.dumps(
+            {name: {"overrides": list(CONTROLLERS[name].overrides), "learns": CONTROLLERS[name].learns,
+                    "description": CONTROLLERS[name].description} for name in dict.fromkeys(r.controller for r in rows)},
+            indent=2) + "\n", encoding="utf-8")
+        plot_leaderboard(records, scenario).savefig(tmp / "leaderboard.png", dpi=120)
+    return records
