@@ -318,6 +318,33 @@ def plants_agree(duration: float = 2.0) -> dict:
     return out
 
 
+def controllers_against_the_paper(trials: int = 10) -> dict:
+    """The targets of beating the paper under its 10 ms hold: the hold-aware law with a perfect model, and every
+    learning controller on the half model after ``trials`` trials (compare-controllers, nominal variation)."""
+    from closedchain import compute_metrics, run_system
+    from closedchain.leaderboard import CONTROLLERS, compare_controllers
+
+    perfect = compute_metrics(run_system(compile_scenario(load_scenario("paper-hold-aware"))))
+    learners = [name for name, entry in CONTROLLERS.items() if entry.learns]
+    rows = [r for r in compare_controllers("paper-half-model", learners, trials=trials) if r.variation == "nominal"]
+    out = {"perfect_model_hold_aware_max_position_error_m": perfect["max_position_error"],
+           "half_model_after_trials": trials, "half_model": {}}
+    for row in rows:
+        rec = row.record()
+        out["half_model"][row.controller] = {
+            k: rec[k] for k in ("max_abs_error_x", "max_abs_error_y", "max_abs_internal_force_error",
+                                "min_friction_margin", "contact_held", "trials_to_1mm", "us_per_control_step")}
+    best = min(out["half_model"].items(), key=lambda kv: max(kv[1]["max_abs_error_x"], kv[1]["max_abs_error_y"]))
+    out["best"] = best[0]
+    out["targets"] = {
+        "perfect_model_hold_aware_le_0.2mm": perfect["max_position_error"] <= 0.2e-3,
+        "half_model_le_0.3mm": max(best[1]["max_abs_error_x"], best[1]["max_abs_error_y"]) <= 0.3e-3,
+        "half_model_force_le_0.1N": best[1]["max_abs_internal_force_error"] <= 0.1,
+        "half_model_grasp_held": bool(best[1]["contact_held"]),
+    }
+    return out
+
+
 def main() -> None:
     results = {
         "machine": {"date": time.strftime("%Y-%m-%d"), "cpus": os.cpu_count(), "python": platform.python_version(),
@@ -330,6 +357,7 @@ def main() -> None:
         "batch": batch_throughput(),
         "mujoco": mujoco_side_by_side(),
         "plants_agree": plants_agree(),
+        "controllers": controllers_against_the_paper(),
     }
     if "--no-tests" not in sys.argv:
         results["cold_make_test"] = cold_make_test()
@@ -358,6 +386,12 @@ def table(r: dict) -> str:
                  f"{max(pa['max_abs_error_difference_m'].values()) * 1e3:.3f} mm, F12 interval "
                  f"{pa['max_abs_internal_force_error_interval_N']['mujoco']:.3f} N, slip "
                  f"{max(pa['slip_distance_mujoco_m'].values()) * 1e3:.2f} mm, targets met: {pa['targets_met']}")
+    co = r["controllers"]
+    best = co["half_model"][co["best"]]
+    lines.append(f"beyond the paper: hold-aware CT, perfect model {co['perfect_model_hold_aware_max_position_error_m'] * 1e3:.3f} mm; "
+                 f"half model, best after {co['half_model_after_trials']} trials: {co['best']} "
+                 f"{max(best['max_abs_error_x'], best['max_abs_error_y']) * 1e3:.3f} mm, "
+                 f"{best['max_abs_internal_force_error']:.3f} N")
     cs = r["cold_start"]
     for key in ("run_paper", "first_sweep_100_runs", "reproduce_paper_no_mujoco"):
         lines.append(f"{key:<28} empty numba cache {cs[key + '_cold_s']:6.1f} s, warm {cs[key + '_warm_s']:5.1f} s")

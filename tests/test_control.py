@@ -149,3 +149,49 @@ def test_hold_aware_iterations_refine_the_midpoint_prediction(system_of):
     errors = [_max_position_error(system_of, "controller.hold='midpoint'", f"controller.hold_iterations={n}")
               for n in (1, 2)]
     assert errors[1] < 0.5 * errors[0]
+
+
+def _ilc_trials(system_of, name, n, *sets):
+    from closedchain import build_controller, run_trials
+
+    system = system_of(name, "controller.type='computed_torque_ilc'", "controller.hold='midpoint'", *sets)
+    return run_trials(system, build_controller(system), n)
+
+
+def test_ilc_error_falls_from_trial_to_trial_on_the_paper_motion(system_of):
+    """The half model's repeating error is learned away: RMS errors fall at every trial (seen: x from 70 mm to
+    0.13 mm, y from 144 mm to 0.04 mm in 10 trials), and the grasp holds once the table has learned."""
+    learned = _ilc_trials(system_of, "paper-half-model", 10)
+    for axis in ("x", "y"):
+        rms = [m["rms_error"][axis] for m in learned.metrics]
+        assert all(b < a for a, b in zip(rms, rms[1:])), rms
+        assert rms[-1] < 3e-3 * rms[0]
+    assert all(m["contact_held"] for m in learned.metrics[4:])
+    assert learned.metrics[-1]["max_position_error"] < 1e-3
+
+
+def test_ilc_with_a_perfect_model_learns_almost_nothing_and_costs_nothing(system_of):
+    sets = ("simulation.duration=1.0",)
+    learned = _ilc_trials(system_of, "paper", 3, *sets)
+    plain = compute_metrics(run_system(system_of("paper", "controller.hold='midpoint'", *sets)))
+    table = learned.results[-1].ctrl_state.ff
+    tau = learned.results[-1].tau_history
+    assert np.max(np.abs(table)) < 0.01 * np.max(np.abs(tau))
+    assert learned.metrics[-1]["max_position_error"] < 1.05 * plain["max_position_error"]
+
+
+def test_ilc_run_folder_reloads_the_table_it_started_from(system_of, tmp_path):
+    from closedchain import load_run
+    from closedchain.output import write_run
+
+    learned = _ilc_trials(system_of, "paper-half-model", 2, "simulation.duration=0.3")
+    system = system_of("paper-half-model", "controller.type='computed_torque_ilc'", "controller.hold='midpoint'",
+                       "simulation.duration=0.3")
+    write_run(learned.results[1], system, tmp_path / "t2", figures=False, controller=learned.controllers[1])
+    assert {"ilc_feedforward_initial.npz", "ilc_feedforward.npz"} <= {p.name for p in (tmp_path / "t2").iterdir()}
+    # the folder's scenario.toml starts from the saved table: running it again repeats trial 2 exactly
+    again = load_run(tmp_path / "t2").system
+    from closedchain import build_controller
+
+    rerun = run_system(again, controller=build_controller(again))
+    np.testing.assert_array_equal(rerun.rec.z, learned.results[1].rec.z)

@@ -45,6 +45,10 @@ CONTROLLERS: dict[str, Entry] = {
                 "the paper's computed torque plus its back-propagation compensator, over trials"),
     "hold_aware_nn": Entry(("controller.type='computed_torque_nn'", "controller.hold='midpoint'"), True,
                            "hold-aware computed torque plus the paper's compensator, over trials"),
+    "ilc": Entry(("controller.type='computed_torque_ilc'", "controller.hold='sample'"), True,
+                 "the paper's computed torque plus iterative learning control over trials"),
+    "hold_aware_ilc": Entry(("controller.type='computed_torque_ilc'", "controller.hold='midpoint'"), True,
+                            "hold-aware computed torque plus iterative learning control over trials"),
 }
 """The controllers ``compare-controllers`` knows, by name."""
 
@@ -88,13 +92,17 @@ def parse_controllers(text: str | None) -> list[str]:
 
 @dataclass
 class Row:
-    """One controller on one variation: its last trial, the metrics of every trial, and its compiled scenario."""
+    """One controller on one variation: its last trial, the metrics of every trial, its compiled scenario, the
+    loop's wall time per control interval [us] and, for a learning controller, the last trial's controller
+    (its run folder keeps what that trial started from)."""
 
     controller: str
     variation: str
     result: SimResult
     system: Any
     trial_metrics: list[dict]
+    us_per_control_step: float
+    last_controller: Any = None
 
     def record(self) -> dict[str, Any]:
         """The leaderboard.csv row."""
@@ -104,9 +112,14 @@ class Row:
         row.update(flatten_metrics(last))
         row["max_abs_internal_force_error_interval"] = last["max_abs_internal_force_error_interval"]
         row["trials_to_1mm"] = reached[0] if reached else None
-        row["us_per_control_step"] = self.result.wall_time_s / max(1, self.result.summary.end
-                                                                   // self.result.settings.steps_per_ctrl) * 1e6
+        row["us_per_control_step"] = self.us_per_control_step
         return row
+
+
+def _us_per_interval(results: list[SimResult]) -> float:
+    """The loop's wall time per control interval [us], the fastest of the runs (a first run in a process also
+    loads the compiled loop, so it is measured again)."""
+    return min(r.wall_time_s / max(1, r.summary.end // r.settings.steps_per_ctrl) for r in results) * 1e6
 
 
 def compare_controllers(scenario: str, controllers: list[str], *, trials: int = 10,
@@ -124,10 +137,13 @@ def compare_controllers(scenario: str, controllers: list[str], *, trials: int = 
         system = compile_scenario(load_scenario(scenario, [*sets, *entry.overrides, *suite[variation]]))
         if entry.learns:
             learned = run_trials(system, build_controller(system), trials)
-            rows.append(Row(name, variation, learned.results[-1], system, learned.metrics))
+            timed = learned.results[1:] or [run_system(system, controller=learned.controllers[0])]
+            rows.append(Row(name, variation, learned.results[-1], system, learned.metrics, _us_per_interval(timed),
+                            learned.controllers[-1]))
         else:
             result = run_system(system)
-            rows.append(Row(name, variation, result, system, [compute_metrics(result)]))
+            rows.append(Row(name, variation, result, system, [compute_metrics(result)],
+                            _us_per_interval([run_system(system)])))
         if progress is not None:
             progress(i + 1, len(jobs))
     return rows
@@ -201,7 +217,8 @@ def write_leaderboard(rows: list[Row], scenario: str, out_dir: Path, *, overwrit
     columns = list(COLUMNS_FIRST) + [k for k in records[0] if k not in COLUMNS_FIRST]
     with staged_folder(Path(out_dir), overwrite=overwrite, what="controller comparison") as tmp:
         for row in rows:
-            write_run(row.result, row.system, tmp / "runs" / row.controller / row.variation, figures=False)
+            write_run(row.result, row.system, tmp / "runs" / row.controller / row.variation, figures=False,
+                      controller=row.last_controller)
         with open(tmp / "leaderboard.csv", "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
             w.writerow(columns)

@@ -1,4 +1,5 @@
-"""Learning over trials: the same motion repeated from the same start, the net's weights kept between trials."""
+"""Learning over trials: the same motion repeated from the same start, what the controller learned (a net's
+weights, an ILC table) kept between trials."""
 
 from __future__ import annotations
 
@@ -55,11 +56,12 @@ def run_trials(
     plant=None,
     progress: Callable[[int, float], None] | None = None,
 ) -> TrialsResult:
-    """Run ``n_trials`` trials of the scenario, each from its initial state, carrying the weights over.
+    """Run ``n_trials`` trials of the scenario, each from its initial state, carrying what was learned over.
 
     Args:
         system: the compiled scenario (its duration is one trial).
-        controller: a learning controller; its ``initial`` weights start trial 1.
+        controller: a learning controller (``learned(state)`` and ``starting_from(learned)``: the neural
+            compensator, ILC); its ``initial`` weights or table start trial 1.
         n_trials: number of trials (>= 1).
         plant: the plant to drive (default the scenario's).
         progress: called with (trial, fraction of that trial done).
@@ -74,5 +76,5 @@ def run_trials(
         result = run_system(system, controller=ctrl, plant=plant, progress=report)
         controllers.append(ctrl)
         results.append(result)
-        ctrl = ctrl.starting_from(result.ctrl_state.weights)
+        ctrl = ctrl.starting_from(ctrl.learned(result.ctrl_state))
     return TrialsResult(results, controllers, [compute_metrics(r) for r in results])

@@ -25,7 +25,6 @@ import numpy as np
 import tomli_w
 
 from .model import INT_F12, ROLLING
-from .nn import save_weights
 from .scenario import Scenario, ScenarioError, System
 from .sim import SimResult
 
@@ -88,13 +87,6 @@ def trajectory_columns(result: SimResult) -> tuple[list[str], np.ndarray]:
     names += ["res_pos", "res_vel"]
     cols += [rec.res[:, 0], rec.res[:, 1]]
     return names, np.column_stack(cols)
-
-
-def with_weights_file(scenario: Scenario, path: str) -> Scenario:
-    """The scenario with its net's initial weights read from ``path`` (relative to the scenario file)."""
-    ctrl = scenario.controller
-    nn = ctrl.nn.model_copy(update={"weights": path})
-    return scenario.model_copy(update={"controller": ctrl.model_copy(update={"nn": nn})})
 
 
 def resolved_scenario_toml(scenario: Scenario) -> str:
@@ -278,9 +270,10 @@ def write_run(result: SimResult, system: System, out_dir: Path, *, figures: bool
     """Write a run folder; returns the metrics written.
 
     Everything goes into a temporary folder beside ``out_dir`` and is moved into place at the end. For a
-    neural compensator (``controller`` with ``initial`` weights and a final state holding weights) the net is
-    saved too: ``nn_weights_initial.npz`` (what the run started from: reloading it with the same settings
-    repeats the run exactly) and ``nn_weights.npz`` (what it ended with). An existing folder is replaced only
+    learning controller (one with ``save_learned``) what it learned is saved too: for the neural compensator
+    ``nn_weights_initial.npz`` (what the run started from: reloading it with the same settings repeats the run
+    exactly) and ``nn_weights.npz`` (what it ended with), for ILC ``ilc_feedforward_initial.npz`` and
+    ``ilc_feedforward.npz``; the run's scenario.toml names the initial file. An existing folder is replaced only
     if closedchain wrote it and ``overwrite`` is given (see :func:`staged_folder`).
     """
     from .figures import save_figures
@@ -294,11 +287,8 @@ def write_run(result: SimResult, system: System, out_dir: Path, *, figures: bool
         np.savetxt(tmp / "trajectory.csv", table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         scenario = system.scenario
-        final = getattr(result.ctrl_state, "weights", None)
-        if controller is not None and final is not None and getattr(controller, "initial", None) is not None:
-            save_weights(tmp / "nn_weights_initial.npz", controller.initial, controller.meta)
-            save_weights(tmp / "nn_weights.npz", final, controller.meta)
-            scenario = with_weights_file(scenario, "nn_weights_initial.npz")  # the folder holds what it needs
+        if controller is not None and hasattr(controller, "save_learned") and result.ctrl_state is not None:
+            scenario = controller.save_learned(tmp, result.ctrl_state, scenario)  # the folder holds what it needs
         (tmp / "scenario.toml").write_text(resolved_scenario_toml(scenario))
         if figures:
             size = system.scenario.object.size

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from .control.neural import WEIGHTS_FINAL, WEIGHTS_INITIAL
 from .model import INT_F12, ROLLING, Model, task_names
 from .monitor import (
     END,
@@ -59,8 +60,6 @@ from .sim import SimResult, interval_torques
 TRAJECTORY = "trajectory.csv"
 METRICS = "metrics.json"
 SCENARIO = "scenario.toml"
-WEIGHTS_INITIAL = "nn_weights_initial.npz"
-WEIGHTS_FINAL = "nn_weights.npz"
 
 _T_TOL = 1e-9
 """Relative tolerance on the t column against r s h [-]: the writer computes the same product, so only a file

@@ -2,6 +2,7 @@
 
 from .base import CompiledController, Controller, Measurement
 from .computed_torque import ComputedTorque, computed_torque, computed_torque_linear, ct_work
+from .ilc import ILCComputedTorque, ILCState
 from .neural import NetInputs, NNComputedTorque, NNState
 from .registry import CONTROLLERS, build_controller
 from .torque_replay import TorqueReplay
@@ -12,6 +13,8 @@ __all__ = [
     "CompiledController",
     "ComputedTorque",
     "Controller",
+    "ILCComputedTorque",
+    "ILCState",
     "Measurement",
     "NNComputedTorque",
     "NNState",

@@ -23,13 +23,19 @@ import numpy as np
 from .._jit import inner_kernel, kernel
 from ..contact import internal_forces
 from ..loop import register_step
-from ..nn import Weights, backprop_step, forward, initial_weights, load_weights
+from ..nn import Weights, backprop_step, forward, initial_weights, load_weights, save_weights
 from ..scenario.compile import System
 from ..scenario.load import ScenarioError
 from ..trajectory import desired_at
 from .base import CompiledController
 from .computed_torque import CTSettings, CTState, computed_torque_linear, ct_settings, ct_state
 from .computed_torque import step as ct_step
+
+
+WEIGHTS_INITIAL = "nn_weights_initial.npz"
+"""In a run folder: the weights the run started from (its scenario.toml names them)."""
+WEIGHTS_FINAL = "nn_weights.npz"
+"""In a run folder: the weights the run ended with."""
 
 
 class NetInputs(NamedTuple):
@@ -80,6 +86,18 @@ def task_rates(model, zd, out):
         for j in range(model.nz):
             acc += model.task_P[r, j] * zd[j]
         out[r] = acc
+
+
+@inner_kernel
+def remember_sample(model, u, z, zd, pend_u, pend_pd, pend_z, counts):
+    """Keep what the next sample's training signal needs of this one: the command u, the task rate P zd and the
+    state z (into pend_u, pend_pd, pend_z); counts[0] = 1 says that there is a previous sample."""
+    for i in range(u.shape[0]):
+        pend_u[i] = u[i]
+    task_rates(model, zd, pend_pd)
+    for i in range(z.shape[0]):
+        pend_z[i] = z[i]
+    counts[0] = 1
 
 
 TRAINING_ERRORS = {"feedback": 0, "motion": 1, "force": 2}
@@ -187,12 +205,7 @@ def step(settings, state, k, t, z, zd, lam_sensor, tau):
         tau[i] = tau[i] + settings.tau_scale * state.y[i]
     for i in range(state.X.shape[0]):
         state.pend_X[i] = state.X[i]
-    for i in range(state.ct.u.shape[0]):
-        state.pend_u[i] = state.ct.u[i]
-    task_rates(ct.est, zd, state.pend_pd)
-    for i in range(z.shape[0]):
-        state.pend_z[i] = z[i]
-    state.counts[0] = 1
+    remember_sample(ct.est, state.ct.u, z, zd, state.pend_u, state.pend_pd, state.pend_z, state.counts)
 
 
 register_step(NNSettings, step)
@@ -227,6 +240,19 @@ class NNComputedTorque(CompiledController):
                        np.zeros(n_in1 - 1), np.zeros(n_in1 - 1), np.zeros(est.n_task), np.zeros(est.n_task),
                        np.zeros(est.nz), np.zeros(n_h), np.zeros(n_h), np.zeros(est.nq), np.zeros(est.nq),
                        np.zeros(2, dtype=np.int64))
+
+    @staticmethod
+    def learned(state: NNState) -> Weights:
+        """What a run learned: the weights it ended with."""
+        return state.weights
+
+    def save_learned(self, folder, state: NNState, scenario):
+        """Write the start and end weights into a run folder; returns the scenario that starts from the first."""
+        save_weights(folder / WEIGHTS_INITIAL, self.initial, self.meta)
+        save_weights(folder / WEIGHTS_FINAL, state.weights, self.meta)
+        ctrl = scenario.controller
+        nn = ctrl.nn.model_copy(update={"weights": WEIGHTS_INITIAL})
+        return scenario.model_copy(update={"controller": ctrl.model_copy(update={"nn": nn})})
 
     def starting_from(self, weights: Weights) -> NNComputedTorque:
         """The same controller, starting from other weights."""

@@ -12,12 +12,14 @@ from ..nn import Weights
 from ..scenario.compile import System
 from .base import Controller
 from .computed_torque import build as build_computed_torque
+from .ilc import build as build_ilc
 from .neural import build as build_neural
 from .zero_torque import build as build_zero_torque
 
 CONTROLLERS: dict[str, Callable[[System], Controller]] = {
     "computed_torque": build_computed_torque,
     "computed_torque_nn": build_neural,
+    "computed_torque_ilc": build_ilc,
     "zero_torque": build_zero_torque,
 }
 """Builders of the controllers a scenario can name, each from the compiled scenario."""

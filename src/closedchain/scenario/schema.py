@@ -240,6 +240,15 @@ class EstimatedModel(_Strict):
     joint_damping: list[list[Damping]] | None = Field(None, description="estimated joint friction per arm [N m s/rad]")
 
 
+class ILC(_Strict):
+    """Iterative learning control over trials: a feed-forward torque per sample (docs/controllers.md)."""
+
+    gain: _quantity(gt=0.0, le=2.0) = Field(
+        1.0, description="learning gain on the feedback-error update of each sample's torque, in (0, 2] [-]")
+    train: bool = Field(True, description="update the table over the run (false: apply a fixed, e.g. loaded, table)")
+    feedforward: str | None = Field(None, description="file of the initial table (.npz written by closedchain; default zeros)")
+
+
 class NeuralNet(_Strict):
     """The online back-propagation compensator added to the computed torque (docs/model.md §7, paper Fig. 2).
 
@@ -279,9 +288,10 @@ class NeuralNet(_Strict):
 class Controller(_Strict):
     """Computed-torque position + internal-force control in object space (docs/model.md §5)."""
 
-    type: Literal["computed_torque", "computed_torque_nn", "zero_torque"] = Field(
+    type: Literal["computed_torque", "computed_torque_nn", "computed_torque_ilc", "zero_torque"] = Field(
         "computed_torque",
-        description="computed_torque, computed_torque_nn (with the neural compensator), or zero_torque (passive runs)",
+        description="computed_torque, computed_torque_nn (with the neural compensator), computed_torque_ilc (with "
+        "iterative learning over trials), or zero_torque (passive runs)",
     )
     hold: Literal["sample", "midpoint"] = Field(
         "sample", description="form of the computed-torque law: at the sample (the paper's), or for the middle of "
@@ -301,6 +311,7 @@ class Controller(_Strict):
         40.0, description="desired internal force(s) [N]: F12 for two palms, else one per internal-force member"
     )
     nn: NeuralNet = Field(default_factory=NeuralNet, description="the neural compensator (type computed_torque_nn)")
+    ilc: ILC = Field(default_factory=ILC, description="iterative learning control (type computed_torque_ilc)")
 
 
 class MujocoSettings(_Strict):
