@@ -351,3 +351,27 @@ def test_the_friction_section_compares_each_palm_from_both_plants_metrics(tmp_pa
     assert rows == [["CT, half model", "1", "0.280", "0.284", "12.1", "-", "yes"],
                     ["CT, half model", "2", "0.239", "0.242", "14.58", "0.251", "yes"]]
     assert "same verdict for 2 of 2 palms" in lines[-1] and "starts 3 to 4 ms after" in lines[-1]
+
+
+def test_the_beyond_section_reads_each_run_and_compares_it_with_the_papers_claim(tmp_path):
+    import json
+
+    from closedchain.report import _beyond_lines
+
+    perfect, ilc = _mujoco_metrics(True, 1.9, 0.005), _mujoco_metrics(False, -0.2, 0.7)
+    perfect["max_abs_error"].update(x=6e-5, y=3e-5)
+    ilc["max_abs_error"].update(x=3.6e-4, y=2.8e-4)
+    for m in (perfect, ilc):
+        m["max_position_error"] = max(m["max_abs_error"]["x"], m["max_abs_error"]["y"])
+    for key, metrics in (("hold-aware-perfect", perfect), ("hold-aware-ilc", ilc)):
+        (tmp_path / "beyond" / key).mkdir(parents=True)
+        (tmp_path / "beyond" / key / "metrics.json").write_text(json.dumps(metrics))
+    lines = _beyond_lines(tmp_path, 10, None)
+    rows = {cells[0]: cells for cells in ([c.strip() for c in line.strip("|").split("|")] for line in lines
+                                          if line.startswith("| hold-aware"))}
+    assert rows["hold-aware CT, perfect model"][1:3] == ["0.060", "0.030"]
+    assert rows["hold-aware CT + ILC, half model, trial 10"][-1] == "no"
+    text = "\n".join(lines)
+    # the paper's 1.5 mm against max(|e_x|, |e_y|) of each run
+    assert "perfect model: 0.060 mm, 25.0 times below the paper's 1.5 mm" in text
+    assert "trial 10: 0.360 mm, 4.2 times below" in text and "grasp not held" in text

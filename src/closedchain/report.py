@@ -97,12 +97,16 @@ def write_report(folder: Path, *, trials: int) -> Path:
     nn_keys = [k for k, _ in runs if k.startswith("nn-trial-")]
     scenario = tomllib.loads((folder / nn_keys[-1] / "scenario.toml").read_text()) if nn_keys else None
     lines += _assessment(runs, metrics, claim_pos, claim_force, scenario)
+    lines += _beyond_lines(folder, trials, metrics.get(f"nn-trial-{trials}"))
     lines += _mujoco_lines(folder, trials)
     lines += ["", "## Figures", ""]
     first = tomllib.loads((folder / runs[0][0] / "scenario.toml").read_text()) if runs else None
     hold = f"{first['simulation']['dt_ctrl'] * 1e3:g} ms" if first else "one control interval"
     for name, caption in FIGURES:
         caption = caption.format(hold=hold)
+        if (folder / name).is_file():
+            lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
+    for name, caption in BEYOND_FIGURES:
         if (folder / name).is_file():
             lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
     if (folder / "animation.gif").is_file():
@@ -152,6 +156,53 @@ def _yes(flag: bool) -> str:
 CONE_EDGE_N = 1e-9
 """A friction margin mu N - |T| within this of 0 is the cone's edge [N]: the rounding of mu N - |T| at forces of
 tens of newtons is about 1e-14 N."""
+
+
+BEYOND_FIGURES = [
+    ("beyond_fig5_x_error.png", "Fig. 5 beyond the paper: object position error in x"),
+    ("beyond_fig6_y_error.png", "Fig. 6 beyond the paper: object position error in y"),
+    ("beyond_fig7_force_error_robot1.png", "Fig. 7 beyond the paper: contact-force error of robot 1 (F12)"),
+    ("beyond_fig8_force_error_robot2.png", "Fig. 8 beyond the paper: contact-force error of robot 2 (F21)"),
+]
+
+
+def _beyond_lines(folder: Path, trials: int, paper_nn: dict | None) -> list[str]:
+    """The section on the controllers that beat the paper under its 10 ms hold, from ``beyond/*/metrics.json``."""
+    runs = [("hold-aware-perfect", "hold-aware CT, perfect model"),
+            ("hold-aware-ilc", f"hold-aware CT + ILC, half model, trial {trials}")]
+    found = [(k, label) for k, label in runs if (folder / "beyond" / k / "metrics.json").is_file()]
+    if not found:
+        return []
+    out = [
+        "",
+        "## Beyond the paper, under the same 10 ms hold",
+        "",
+        "The paper's law is exact only at each sample; over the 10 ms its torque is held, the motion moves on. The",
+        "hold-aware form of computed torque solves the same law for the middle of each hold (docs/controllers.md),",
+        "and iterative learning control (ILC) learns the half model's repeating error over the same trials the",
+        f"network gets, as a feed-forward torque per sample (`beyond/`: the perfect-model run and the last of {trials}",
+        "ILC trials).",
+        "",
+        _header("run", ["contact held"]),
+        "|---|" + "---:|" * len(METRIC_COLUMNS) + "---|",
+    ]
+    if paper_nn is not None:
+        out.append(_row(f"the paper's CT + NN, trial {trials} (above)",
+                        _metric_cells(paper_nn) + [_yes(paper_nn["contact_held"])]))
+    beyond = {key: json.loads((folder / "beyond" / key / "metrics.json").read_text()) for key, _ in found}
+    for key, label in found:
+        m = beyond[key]
+        out.append(_row(label, _metric_cells(m) + [_yes(m["contact_held"])]))
+    claim = paper.POSITION_CLAIM_M
+    out.append("")
+    for key, label in found:
+        m = beyond[key]
+        ratio = claim / _pos(m)
+        verdict = f"{ratio:.1f} times below" if ratio > 1 else f"{1 / ratio:.1f} times above"
+        out.append(f"* {label}: {_mm(_pos(m))} mm, {verdict} the paper's {claim * 1e3:.1f} mm; contact force within "
+                   f"{_g(m['max_abs_squeeze_error']['1'])} N of {paper.FORCE_N:.0f} N (paper: about "
+                   f"{paper.FORCE_CLAIM_N:.2f} N); grasp {'held' if m['contact_held'] else 'not held'}.")
+    return out
 
 
 def _mujoco_runs(folder: Path, trials: int) -> list[tuple[str, str]]:

@@ -576,6 +576,26 @@ REPRODUCTION_FILES = {
 }
 """Name -> file name of everything :func:`save_reproduction_figures` writes."""
 
+BEYOND_FILES = {name: f"beyond_{REPRODUCTION_FILES[name]}" for name in
+                ("fig5_x_error", "fig6_y_error", "fig7_force_error_robot1", "fig8_force_error_robot2")}
+"""Name -> file name of the paper's Figs. 5-8 redrawn for the controllers beyond it (:func:`save_beyond_figures`)."""
+
+
+def save_beyond_figures(runs: Mapping[str, SimResult], out_dir: str | Path) -> dict[str, Path]:
+    """The paper's Figs. 5-8 for the runs that go beyond it (label -> run, in legend order), into out_dir."""
+    out = Path(out_dir)
+    figures = {
+        "fig5_x_error": plot_position_error(runs, "x"),
+        "fig6_y_error": plot_position_error(runs, "y"),
+        "fig7_force_error_robot1": plot_force_error(runs, 1),
+        "fig8_force_error_robot2": plot_force_error(runs, 2),
+    }
+    paths = {}
+    for name, fig in figures.items():
+        paths[name] = out / BEYOND_FILES[name]
+        fig.savefig(paths[name], dpi=DPI)
+    return paths
+
 
 def save_reproduction_figures(runs: Mapping[str, SimResult], curve: Mapping[str, np.ndarray],
                               final_nn_label: str, out_dir: str | Path) -> dict[str, Path]:

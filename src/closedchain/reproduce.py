@@ -11,9 +11,9 @@ from pathlib import Path
 
 from .control.registry import build_controller
 from .learning import run_trials
-from .output import staged_folder, write_run, write_trials
+from .output import staged_folder, write_learning_curve, write_run, write_trials
 from .report import write_report
-from .report_figures import save_reproduction_figures
+from .report_figures import save_beyond_figures, save_reproduction_figures
 from .scenario import ScenarioError, System, compile_scenario, load_scenario
 from .sim import SimResult, run_system
 
@@ -21,9 +21,18 @@ FIGURES_WEIGHT = 4.0
 """How many runs' worth of time the figures and the animation take (for the progress bar) [-]."""
 
 
+BEYOND = "beyond"
+"""The folder of the runs that go beyond the paper under its 10 ms hold (docs/controllers.md)."""
+BEYOND_RUNS = ("hold-aware-perfect", "hold-aware-ilc")
+"""Under ``beyond/``: hold-aware computed torque with a perfect model, and on the half model plus ILC (the
+last of the trials)."""
+BEYOND_ILC = ("controller.type='computed_torque_ilc'", "controller.hold='midpoint'")
+
+
 def stages(trials: int, mujoco_check: bool) -> list[str]:
     """The labels ``reproduce_paper`` reports progress under, in order; "figures" comes last."""
     out = ["ct-perfect", "ct-half"] + [f"nn-trial-{k}" for k in range(1, trials + 1)]
+    out += [f"{BEYOND}/{BEYOND_RUNS[0]}"] + [f"{BEYOND}/{BEYOND_RUNS[1]}-trial-{k}" for k in range(1, trials + 1)]
     if mujoco_check:
         out += ["mujoco/ct-perfect", "mujoco/ct-half"] + [f"mujoco/nn-trial-{k}" for k in range(1, trials + 1)]
     return out + ["figures"]
@@ -50,6 +59,23 @@ def _run_set(systems: dict[str, System], keys: tuple[str, ...], trials: int, fol
     learned = run_trials(systems["nn"], build_controller(systems["nn"]), trials, progress=report)
     write_trials(learned, systems["nn"], folder, prefix="nn-trial-")
     return runs, learned
+
+
+def _beyond(duration: float | None, overrides: list[str], trials: int, folder: Path,
+            progress: Callable[[str, float], None] | None) -> dict[str, SimResult]:
+    """The hold-aware runs of ``beyond/``: written to their folders, returned by their key."""
+    sets = ([f"simulation.duration={duration}"] if duration is not None else []) + list(overrides)
+    perfect_key, ilc_key = BEYOND_RUNS
+    perfect_sys = compile_scenario(load_scenario("paper-hold-aware", sets))
+    report = (lambda f: progress(f"{BEYOND}/{perfect_key}", f)) if progress else None
+    perfect = run_system(perfect_sys, progress=report)
+    write_run(perfect, perfect_sys, folder / perfect_key, figures=False)
+    ilc_sys = compile_scenario(load_scenario("paper-half-model", [*sets, *BEYOND_ILC]))
+    report = (lambda k, f: progress(f"{BEYOND}/{ilc_key}-trial-{k}", f)) if progress else None
+    learned = run_trials(ilc_sys, build_controller(ilc_sys), trials, progress=report)
+    write_run(learned.results[-1], ilc_sys, folder / ilc_key, figures=False, controller=learned.controllers[-1])
+    write_learning_curve(learned, folder / f"{ilc_key}-learning_curve.csv")
+    return {perfect_key: perfect, ilc_key: learned.results[-1]}
 
 
 def reproduce_paper(
@@ -81,6 +107,7 @@ def reproduce_paper(
     out_dir = Path(out_dir)
     with staged_folder(out_dir, overwrite=overwrite, what="reproduction of the paper") as tmp:
         runs, learned = _run_set(systems, ("ct-perfect", "ct-half"), trials, tmp, "", progress)
+        beyond = _beyond(duration, overrides or [], trials, tmp / BEYOND, progress)
         if mujoco_check:
             mj = _systems(duration, [*(overrides or []), "simulation.plant='mujoco'"])
             _run_set(mj, ("ct-perfect", "ct-half"), trials, tmp / "mujoco", "mujoco/", progress)
@@ -94,6 +121,11 @@ def reproduce_paper(
         if progress:
             progress("figures", 0.0)
         save_reproduction_figures(labels, learned.learning_curve(), final_label, tmp)
+        save_beyond_figures({
+            f"the paper's CT + NN, trial {trials}": learned.results[-1],
+            "hold-aware CT, perfect model": beyond[BEYOND_RUNS[0]],
+            f"hold-aware CT + ILC, half model, trial {trials}": beyond[BEYOND_RUNS[1]],
+        }, tmp)
         report_path = write_report(tmp, trials=trials)
     if progress:
         progress("figures", 1.0)
