@@ -23,7 +23,8 @@ def rows():
 
 def test_the_suite_varies_the_model_and_the_plant():
     suite = variations("paper", SHORT)
-    assert list(suite) == ["nominal", *[f"est-{s:g}" for s in EST_SCALES], *[f"mass-x{f:g}" for f in MASS_FACTORS]]
+    assert list(suite) == ["nominal", *[f"est-{s:g}" for s in EST_SCALES], *[f"mass-x{f:g}" for f in MASS_FACTORS],
+                           "noise", "delay"]
     assert suite["nominal"] == []
     # a heavier object in the plant, the controller's model keeping the nominal one (est_scale 1 here)
     assert "object.mass=0.39" in suite["mass-x1.3"][0] and "controller.estimate.object_mass=0.3" in suite["mass-x1.3"][2]
@@ -36,6 +37,8 @@ def test_hold_aware_beats_the_papers_law_with_a_perfect_model_and_model_error_hu
         assert errors[0] > errors[1] > errors[2] > rows[(name, "nominal")]["max_position_error"]
         # an unmodelled 30 % of object mass costs less than the half-value model
         assert rows[(name, "mass-x1.3")]["max_position_error"] < rows[(name, "est-0.5")]["max_position_error"]
+        # a one-sample delay costs more than the sensing noise
+        assert rows[(name, "delay")]["max_position_error"] > rows[(name, "noise")]["max_position_error"]
 
 
 def test_cli_writes_the_leaderboard_and_each_rows_run(tmp_path):
@@ -48,7 +51,7 @@ def test_cli_writes_the_leaderboard_and_each_rows_run(tmp_path):
     assert list(table[0])[:3] == ["controller", "variation", "trials"]
     assert {"max_abs_error_x", "max_abs_internal_force_error", "min_friction_margin", "contact_held",
             "us_per_control_step", "trials_to_1mm"} <= set(table[0])
-    assert len(table) == 2 * (1 + len(EST_SCALES) + len(MASS_FACTORS))
+    assert len(table) == 2 * (3 + len(EST_SCALES) + len(MASS_FACTORS))
     for row in table:
         assert row["trials"] == ("2" if CONTROLLERS[row["controller"]].learns else "1")
         metrics = json.loads((out / "runs" / row["controller"] / row["variation"] / "metrics.json").read_text())

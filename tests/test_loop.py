@@ -18,8 +18,10 @@ from closedchain.batch import run_batch_full
 from closedchain.monitor import EVENT_KINDS, GRASP_EVENTS
 
 DURATION = "simulation.duration=0.3"
+SENSING = ("sensing.joint_noise=1e-4", "sensing.object_rate_noise=1e-3", "sensing.force_noise=0.3",
+           "sensing.force_bias=0.1", "sensing.joint_resolution=1e-4", "sensing.delay=true", "sensing.torque_limit=500")
 CASES = [(), ("simulation.on_event='stop'",), ("simulation.project=true",),
-         ("simulation.on_event='stop'", "simulation.project=true")]
+         ("simulation.on_event='stop'", "simulation.project=true"), SENSING]
 
 EXACT_KEYS = ("max_abs_error", "max_position_error", "max_abs_internal_force_error", "min_normal_force",
               "min_friction_margin", "max_tangential_ratio", "contact_range", "max_constraint_residual",
@@ -52,7 +54,7 @@ def _agree(batch_run, single):
         assert batch_run.metrics["rms_error"][name] == pytest.approx(value, rel=1e-12, abs=0.0)
 
 
-@pytest.mark.parametrize("extra", CASES, ids=["continue", "stop", "project", "stop+project"])
+@pytest.mark.parametrize("extra", CASES, ids=["continue", "stop", "project", "stop+project", "sensing"])
 def test_batch_equals_single_runs_for_every_builtin(extra):
     systems = [compile_scenario(load_scenario(name, [DURATION, *extra])) for name in builtin_names()]
     by_type: dict[str, list] = {}

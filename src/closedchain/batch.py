@@ -65,7 +65,7 @@ def run_batch_full(systems: list[System], *, threads: int | None = None) -> list
         if not isinstance(c, CompiledController):
             raise ValueError(f"scenario {s.scenario.name!r}: controller {s.scenario.controller.type!r} is not compiled; "
                              "run it with run_system")
-    problems = [make_problem(s.model, s.settings, s.trajectory, s.f_d, RECORD_NONE) for s in systems]
+    problems = [make_problem(s.model, s.settings, s.trajectory, s.f_d, RECORD_NONE, s.sensing) for s in systems]
     runs = [new_run(p, s.z0, s.zd0) for p, s in zip(problems, systems, strict=True)]
     states = [c.init() for c in controllers]
 

@@ -56,13 +56,18 @@ EST_SCALES = (0.3, 0.5, 0.7)
 """Model-error variations: every inertial parameter of the controller's model at this fraction [-]."""
 MASS_FACTORS = (0.7, 1.3)
 """Plant variations: the object's mass and inertia at this factor, the controller's model left as it was [-]."""
+NOISE = ("sensing.joint_noise=1e-4", "sensing.joint_rate_noise=1e-3", "sensing.object_noise=1e-4",
+         "sensing.object_angle_noise=1e-4", "sensing.object_rate_noise=1e-3", "sensing.object_angle_rate_noise=1e-3",
+         "sensing.force_noise=0.2")
+"""The ``noise`` variation: Gaussian noise on every measured coordinate and on the force sensor."""
 POSITION_GOAL_M = 1e-3
 """``trials_to_1mm``: the first trial whose max position error is at most this [m]."""
 COLUMNS_FIRST = ("controller", "variation", "trials")
 
 
 def variations(scenario: str, overrides: list[str]) -> dict[str, list[str]]:
-    """The fixed suite: ``nominal`` (the scenario as given), ``est-<s>`` and ``mass-<f>`` (see the constants)."""
+    """The fixed suite: ``nominal`` (the scenario as given), ``est-<s>``, ``mass-x<f>`` (see the constants),
+    ``noise`` (:data:`NOISE`) and ``delay`` (each torque applied one control interval late)."""
     sc = load_scenario(scenario, overrides)
     out: dict[str, list[str]] = {"nominal": []}
     for s in EST_SCALES:
@@ -75,6 +80,8 @@ def variations(scenario: str, overrides: list[str]) -> dict[str, list[str]]:
         out[f"mass-x{f:g}"] = [f"object.mass={sc.object.mass * f!r}", f"object.inertia={sc.object.inertia * f!r}",
                                f"controller.estimate.object_mass={mass!r}",
                                f"controller.estimate.object_inertia={inertia!r}"]
+    out["noise"] = list(NOISE)
+    out["delay"] = ["sensing.delay=true"]
     return out
 
 

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import loop_kernel
+from ._jit import inner_kernel, loop_kernel
 from .dynamics import contact_forces
 from .integrator import RK4Workspace, project_state, rk4_hold, rk4_workspace
 from .model import ROLLING, Model
@@ -80,12 +80,43 @@ class RunSettings(NamedTuple):
         return "stop" if self.stop_on_event else "continue"
 
 
+class Sensing(NamedTuple):
+    """What the controller measures and how its torque reaches the joints (the scenario's ``[sensing]``).
+
+    Noise is drawn once with the run, one row per control sample, so that a run is the same however the loop
+    is called (in pieces, in a batch). Off, every array is empty or zero and measurement is the true state.
+
+    Attributes:
+        z_noise, zd_noise: (K or 0, nz) noise added to the measured state at each sample [rad, m; rad/s, m/s];
+        z_step: (nz,) quantisation step of each measured coordinate (0: none) [rad, m];
+        lam_noise: (K or 0, nc) noise of the force sensor [N, N m]; lam_bias: (nc,) its bias [N, N m];
+        delay: apply each torque one sample late (a computation delay of one control interval);
+        tau_limit: (nq,) the largest |torque| each joint can give [N m] (inf: none).
+    """
+
+    z_noise: np.ndarray
+    zd_noise: np.ndarray
+    z_step: np.ndarray
+    lam_noise: np.ndarray
+    lam_bias: np.ndarray
+    delay: bool
+    tau_limit: np.ndarray
+
+    @classmethod
+    def off(cls, model: Model) -> Sensing:
+        """Exact measurement and actuation."""
+        nz, nc = model.nz, model.nc
+        return cls(np.zeros((0, nz)), np.zeros((0, nz)), np.zeros(nz), np.zeros((0, nc)), np.zeros(nc), False,
+                   np.full(model.nq, np.inf))
+
+
 class Problem(NamedTuple):
     """What the loop runs, besides the controller.
 
     Attributes:
         model: the plant's model; settings: run settings; traj: desired task motion (for the task errors);
-        f_d: (n_int,) desired internal forces [N] (for the force errors); stride: recording stride.
+        f_d: (n_int,) desired internal forces [N] (for the force errors); stride: recording stride;
+        sensing: measurement and actuation (:class:`Sensing`).
     """
 
     model: Model
@@ -93,6 +124,7 @@ class Problem(NamedTuple):
     traj: TaskTrajectory
     f_d: np.ndarray
     stride: int
+    sensing: Sensing
 
 
 class LoopWork(NamedTuple):
@@ -101,19 +133,54 @@ class LoopWork(NamedTuple):
 
     Attributes:
         plant: the rigid plant's :class:`closedchain.integrator.RK4Workspace`; lam_sensor: (nc,) the force
-        sensor's reading [N]; tau: (nq,) the controller's torque [N m]; desired: (3, n_task) the desired task
-        position, rate and acceleration of the sample being watched.
+        sensor's reading [N]; tau: (nq,) the torque applied over the interval [N m]; desired: (3, n_task) the
+        desired task position, rate and acceleration of the sample being watched; z_meas, zd_meas (nz,),
+        lam_meas (nc,): what the controller measures (:func:`sense`); tau_cmd: (nq,) the controller's torque;
+        tau_prev: (nq,) the previous sample's, for a computation delay.
     """
 
     plant: RK4Workspace
     lam_sensor: np.ndarray
     tau: np.ndarray
     desired: np.ndarray
+    z_meas: np.ndarray
+    zd_meas: np.ndarray
+    lam_meas: np.ndarray
+    tau_cmd: np.ndarray
+    tau_prev: np.ndarray
 
 
 def new_work(model: Model) -> LoopWork:
     """Work arrays for a run of ``model``."""
-    return LoopWork(rk4_workspace(model), np.zeros(model.nc), np.zeros(model.nq), np.zeros((3, model.n_task)))
+    nz, nc, nq = model.nz, model.nc, model.nq
+    return LoopWork(rk4_workspace(model), np.zeros(nc), np.zeros(nq), np.zeros((3, model.n_task)), np.zeros(nz),
+                    np.zeros(nz), np.zeros(nc), np.zeros(nq), np.zeros(nq))
+
+
+@inner_kernel
+def sense(sn, k, z, zd, lam, z_meas, zd_meas, lam_meas):
+    """What the controller measures at sample k: the true state and force-sensor reading with the sample's
+    noise added, coordinates quantised to their steps, and the sensor's bias."""
+    noisy = k < sn.z_noise.shape[0]
+    for i in range(z.shape[0]):
+        v = z[i] + sn.z_noise[k, i] if noisy else z[i]
+        q = sn.z_step[i]
+        z_meas[i] = q * np.floor(v / q + 0.5) if q > 0.0 else v
+        zd_meas[i] = zd[i] + sn.zd_noise[k, i] if noisy else zd[i]
+    force_noisy = k < sn.lam_noise.shape[0]
+    for r in range(lam.shape[0]):
+        lam_meas[r] = (lam[r] + sn.lam_noise[k, r] if force_noisy else lam[r]) + sn.lam_bias[r]
+
+
+@inner_kernel
+def actuate(sn, k, tau_cmd, tau_prev, tau):
+    """The torque applied over interval k: the command, or with a delay the previous sample's (at k = 0 the
+    first command, as if the controller had run before the start), each clipped to its joint's limit."""
+    for i in range(tau_cmd.shape[0]):
+        v = tau_prev[i] if sn.delay and k > 0 else tau_cmd[i]
+        tau_prev[i] = tau_cmd[i]
+        lim = sn.tau_limit[i]
+        tau[i] = min(max(v, -lim), lim)
 
 
 class RunState(NamedTuple):
@@ -187,13 +254,17 @@ def _closed_loop(problem, ctrl_settings, ctrl_state, run, k0, k1):
     zd = run.zd
     ws = run.work.plant
     sc = run.interval
-    lam_sensor = run.work.lam_sensor
-    tau = run.work.tau
-    desired = run.work.desired
+    w = run.work
+    lam_sensor = w.lam_sensor
+    tau = w.tau
+    desired = w.desired
     for k in range(k0, k1):
         if ctrl_settings.force_sensor and k > 0:
             contact_forces(model, z, zd, run.tau, ws, lam_sensor)
-        step(ctrl_settings, ctrl_state, k, (k * n_sub) * h, z, zd, lam_sensor, tau)  # noqa: F821 (see above)
+        sense(problem.sensing, k, z, zd, lam_sensor, w.z_meas, w.zd_meas, w.lam_meas)
+        step(ctrl_settings, ctrl_state, k, (k * n_sub) * h, w.z_meas, w.zd_meas, w.lam_meas,  # noqa: F821
+             w.tau_cmd)
+        actuate(problem.sensing, k, w.tau_cmd, w.tau_prev, tau)
         done = rk4_hold(model, z, zd, tau, h, n_sub, ws, sc.z, sc.zd, sc.lam, sc.res, sc.f_int, sc.contact, sc.cond)
         if st.project and done == n_sub:
             project_state(model, z, zd, _PROJECTION[0], PROJECTION_TOL)

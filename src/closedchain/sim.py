@@ -21,7 +21,7 @@ import numpy as np
 from .control.base import CompiledController, Controller, Measurement
 from .control.registry import build_controller
 from .control.torque_replay import TorqueReplay
-from .loop import Problem, RunSettings, RunState, kept_rows, new_run, run_intervals
+from .loop import Problem, RunSettings, RunState, Sensing, actuate, kept_rows, new_run, run_intervals, sense
 from .metrics import summary_metrics
 from .model import Model, task_names
 from .monitor import Event, Records, Summary, completed, end_run, events_of, observe_interval
@@ -129,13 +129,13 @@ def _result(problem: Problem, run: RunState, wall: float, ctrl_state: Any, plant
 
 
 def make_problem(model: Model, settings: RunSettings, trajectory: TaskTrajectory, f_d: np.ndarray | None,
-                 stride: int) -> Problem:
+                 stride: int, sensing: Sensing | None = None) -> Problem:
     """The loop's problem; f_d as a C-contiguous float64 array (zeros if None), like the model's arrays, so that
-    every run shares one compiled loop."""
+    every run shares one compiled loop; ``sensing`` default exact measurement and actuation."""
     if stride < 0:
         raise ValueError(f"the recording stride must be >= 0 (got {stride})")
     f = np.zeros(model.n_int) if f_d is None else np.ascontiguousarray(f_d, dtype=float)
-    return Problem(model, settings, trajectory, f, int(stride))
+    return Problem(model, settings, trajectory, f, int(stride), Sensing.off(model) if sensing is None else sensing)
 
 
 def simulate(
@@ -149,6 +149,7 @@ def simulate(
     f_d: np.ndarray | None = None,
     plant: Plant | None = None,
     stride: int = RECORD_ALL,
+    sensing: Sensing | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> SimResult:
     """Run the closed loop from (z0, zd0) for settings.duration.
@@ -163,9 +164,10 @@ def simulate(
         f_d: (n_int,) desired internal forces, for the force errors [N].
         plant: the plant to drive; default our rigid plant of ``model``.
         stride: what to keep: every ``stride``-th plant step (1: all, 0: running metrics only).
+        sensing: what the controller measures and how its torque is applied (default: exactly).
         progress: called with the fraction done, a few times a second.
     """
-    problem = make_problem(model, settings, trajectory, f_d, stride)
+    problem = make_problem(model, settings, trajectory, f_d, stride, sensing)
     check_record_size(model, settings, stride)
     run = new_run(problem, z0, zd0)
     state = controller.init()
@@ -230,13 +232,18 @@ def _python_loop(problem: Problem, controller: Controller, state: Any, run: RunS
     n_sub = st.steps_per_ctrl
     sc = run.interval
     z, zd = run.z, run.zd
+    w = run.work
     for k in range(st.n_ctrl):
         if controller.uses_force_sensor and k > 0:
             lam_sensor = plant.contact_forces(z, zd, run.tau)
         else:
             lam_sensor = np.zeros(model.nc)
-        tau, state, _info = controller.step(state, Measurement(k, (k * n_sub) * st.h, z.copy(), zd.copy(), lam_sensor))
-        tau = np.ascontiguousarray(tau, dtype=float)
+        sense(problem.sensing, k, z, zd, lam_sensor, w.z_meas, w.zd_meas, w.lam_meas)
+        cmd, state, _info = controller.step(state, Measurement(k, (k * n_sub) * st.h, w.z_meas.copy(),
+                                                               w.zd_meas.copy(), w.lam_meas.copy()))
+        w.tau_cmd[:] = np.asarray(cmd, dtype=float)
+        tau = np.empty(model.nq)
+        actuate(problem.sensing, k, w.tau_cmd, w.tau_prev, tau)
         done = plant.advance(z, zd, tau, st.h, n_sub, sc)
         if st.project and done == n_sub:
             plant.project(z, zd)
@@ -249,10 +256,12 @@ def _python_loop(problem: Problem, controller: Controller, state: Any, run: RunS
 
 
 def run_system(system: System, *, controller: Controller | None = None, plant: Plant | None = None,
-               stride: int | None = None, progress: Callable[[float], None] | None = None) -> SimResult:
+               stride: int | None = None, sensing: Sensing | None = None,
+               progress: Callable[[float], None] | None = None) -> SimResult:
     """Run a compiled scenario with its own controller and plant (or the ones given).
 
-    ``stride`` (what the records keep) defaults to the scenario's ``simulation.record_every``.
+    ``stride`` (what the records keep) defaults to the scenario's ``simulation.record_every``, ``sensing`` to
+    the scenario's ``[sensing]``.
     """
     return simulate(
         system.model,
@@ -264,14 +273,18 @@ def run_system(system: System, *, controller: Controller | None = None, plant: P
         f_d=system.f_d,
         plant=plant if plant is not None else make_plant(system),
         stride=system.scenario.simulation.record_every if stride is None else stride,
+        sensing=system.sensing if sensing is None else sensing,
         progress=progress,
     )
 
 
 def replay(system: System, tau_history: np.ndarray, **kwargs) -> SimResult:
-    """Open-loop run of the scenario's plant from its initial state under a torque history (K, nq) [N m]."""
+    """Open-loop run of the scenario's plant from its initial state under a torque history (K, nq) [N m].
+
+    The history is applied as it is: a recorded run's torques already went through its delay and limits, so
+    the scenario's sensing and actuation are left out."""
     tau_history = np.asarray(tau_history, dtype=float)
     expected = (system.settings.n_ctrl, system.model.nq)
     if tau_history.shape != expected:
         raise ValueError(f"torque history has shape {tau_history.shape}, the scenario needs {expected} (K, nq)")
-    return run_system(system, controller=TorqueReplay.of(tau_history), **kwargs)
+    return run_system(system, controller=TorqueReplay.of(tau_history), sensing=Sensing.off(system.model), **kwargs)

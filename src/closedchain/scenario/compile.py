@@ -10,7 +10,7 @@ import numpy as np
 
 from ..contact import internal_force_map
 from ..integrator import start_pose
-from ..loop import RunSettings
+from ..loop import RunSettings, Sensing
 from ..model import INT_F12, INT_LINKAGE, INT_NONE, ROLLING, WELD, Model, build_task_matrix, task_names, with_inertial_scale
 from ..trajectory import TaskTrajectory
 from .load import ScenarioError
@@ -27,6 +27,7 @@ class System:
         z0, zd0: (nz,) initial state; p0: (n_task,) initial task coordinates.
         trajectory: desired task motion; settings: run settings.
         kp, kd: (n_task,) gains [1/s^2], [1/s]; f_d: (n_int,) desired internal forces [N].
+        sensing: what the controller measures and how its torque is applied (``[sensing]``).
     """
 
     scenario: Scenario
@@ -40,6 +41,7 @@ class System:
     kp: np.ndarray
     kd: np.ndarray
     f_d: np.ndarray
+    sensing: Sensing
 
     @property
     def task_names(self) -> list[str]:
@@ -361,6 +363,25 @@ def _check_grasp_physics(sc: Scenario, model: Model, f_d: np.ndarray) -> None:
             )
 
 
+def _sensing(sc: Scenario, model: Model, settings: RunSettings) -> Sensing:
+    """The loop's :class:`closedchain.loop.Sensing` of ``[sensing]``: noise drawn once, per sample, from its seed."""
+    cfg = sc.sensing
+    nq, nz, nc, K = model.nq, model.nz, model.nc, settings.n_ctrl
+    z_std = np.concatenate([np.full(nq, cfg.joint_noise), [cfg.object_noise] * 2, [cfg.object_angle_noise]])
+    zd_std = np.concatenate([np.full(nq, cfg.joint_rate_noise), [cfg.object_rate_noise] * 2,
+                             [cfg.object_angle_rate_noise]])
+    rng = np.random.default_rng(cfg.seed)
+    noisy = bool(np.any(z_std) or np.any(zd_std))
+    z_noise = rng.standard_normal((K, nz)) * z_std if noisy else np.zeros((0, nz))
+    zd_noise = rng.standard_normal((K, nz)) * zd_std if noisy else np.zeros((0, nz))
+    lam_noise = rng.standard_normal((K, nc)) * cfg.force_noise if cfg.force_noise > 0 else np.zeros((0, nc))
+    z_step = np.concatenate([np.full(nq, cfg.joint_resolution), np.zeros(3)])
+    limit = _vector(cfg.torque_limit, nq, "sensing.torque_limit", "N m") if cfg.torque_limit is not None \
+        else np.full(nq, np.inf)
+    return Sensing(np.ascontiguousarray(z_noise), np.ascontiguousarray(zd_noise), z_step,
+                   np.ascontiguousarray(lam_noise), np.full(nc, float(cfg.force_bias)), bool(cfg.delay), limit)
+
+
 def compile_scenario(sc: Scenario) -> System:
     """Build the :class:`System` for a validated scenario; raise :class:`ScenarioError` on a bad set-up."""
     model = _plant_model(sc)
@@ -410,4 +431,4 @@ def compile_scenario(sc: Scenario) -> System:
     settings = RunSettings.make(sim.duration, sim.h, sim.dt_ctrl, project=sim.project, on_event=sim.on_event,
                                 residual_tol=sim.residual_tol, singular_tol=sim.singular_tol, slip_tol=sc.mujoco.slip_tol)
     _check_desired_path(sc, model, traj, settings)
-    return System(sc, model, est, z0, zd0, p0, traj, settings, kp, kd, f_d)
+    return System(sc, model, est, z0, zd0, p0, traj, settings, kp, kd, f_d, _sensing(sc, model, settings))

@@ -41,6 +41,7 @@ Inertia = _quantity(gt=0.0, le=1e9)
 Damping = _quantity(ge=0.0, le=1e6)
 Gain = _quantity(ge=0.0, le=1e8)
 Force = _quantity(ge=-1e6, le=1e6)
+TorqueLimit = _quantity(gt=0.0, le=1e6)
 Rate = _quantity(ge=0.0, le=1e6)
 Velocity = _quantity(ge=-1e3, le=1e3)
 Duration = _quantity(gt=0.0, le=1e5)
@@ -314,6 +315,24 @@ class Controller(_Strict):
     ilc: ILC = Field(default_factory=ILC, description="iterative learning control (type computed_torque_ilc)")
 
 
+class SensingSettings(_Strict):
+    """What the controllers measure and how their torques reach the joints; every option off by default
+    (docs/controllers.md). Noise is Gaussian, drawn once per run from ``seed``, one draw per control sample."""
+
+    joint_resolution: _quantity(ge=0.0, le=1.0) = Field(0.0, description="encoder quantisation step of the joint angles (0: none) [rad]")
+    joint_noise: _quantity(ge=0.0, le=1.0) = Field(0.0, description="standard deviation of the measured joint angles [rad]")
+    joint_rate_noise: _quantity(ge=0.0, le=100.0) = Field(0.0, description="standard deviation of the measured joint rates [rad/s]")
+    object_noise: _quantity(ge=0.0, le=1.0) = Field(0.0, description="standard deviation of the measured object position x, y [m]")
+    object_angle_noise: _quantity(ge=0.0, le=1.0) = Field(0.0, description="standard deviation of the measured object angle [rad]")
+    object_rate_noise: _quantity(ge=0.0, le=100.0) = Field(0.0, description="standard deviation of the measured object velocity [m/s]")
+    object_angle_rate_noise: _quantity(ge=0.0, le=100.0) = Field(0.0, description="standard deviation of the measured object angular rate [rad/s]")
+    force_noise: _quantity(ge=0.0, le=1e4) = Field(0.0, description="standard deviation of each force-sensor component [N, N m]")
+    force_bias: _quantity(ge=-1e4, le=1e4) = Field(0.0, description="bias of each force-sensor component [N, N m]")
+    delay: bool = Field(False, description="apply each torque one control interval late (a one-sample computation delay)")
+    torque_limit: TorqueLimit | list[TorqueLimit] | None = Field(None, description="largest |torque| of each joint, one value or one per joint (none: unlimited) [N m]")
+    seed: Count = Field(0, ge=0, le=2**63 - 1, description="seed of numpy.random.default_rng for the noise [-]")
+
+
 class MujocoSettings(_Strict):
     """How a scenario is exported to MuJoCo (the independent plant; see docs/mujoco.md)."""
 
@@ -353,6 +372,7 @@ class Scenario(_Strict):
     controller: Controller = Field(default_factory=Controller)
     trajectory: Trajectory = Field(default_factory=Trajectory)
     mujoco: MujocoSettings = Field(default_factory=MujocoSettings, description="export to MuJoCo")
+    sensing: SensingSettings = Field(default_factory=SensingSettings, description="measurement and actuation")
 
     @model_validator(mode="after")
     def _grasps_fit_object(self):
