@@ -153,6 +153,33 @@ def test_train_then_reuse_weights(tmp_path):
     assert saved["controller"]["type"] == "computed_torque_nn" and saved["controller"]["nn"]["train"] is False
 
 
+def test_train_ilc_then_start_a_run_from_its_table(tmp_path):
+    """The learned table continues where training stopped: a run started from it (learning off) repeats the
+    last trial's error level, far below a run from zeros."""
+    import json
+
+    out = tmp_path / "ilc"
+    sets = ["--set", "simulation.duration=0.5", "--set", "controller.hold='midpoint'"]
+    result = runner.invoke(app, ["train", "paper-half-model", "--learner", "ilc", "--trials", "6", *sets,
+                                 "--out", str(out), "-q"])
+    assert result.exit_code == 0, result.output
+    table = out / "ilc_feedforward.npz"
+    assert table.exists() and (out / "trial-6" / "ilc_feedforward_initial.npz").exists()
+    runs = {}
+    for name, extra in (("cold", []), ("warm", ["--set", f"controller.ilc.feedforward={json.dumps(str(table))}"])):
+        result = runner.invoke(app, ["run", "paper-half-model", *sets, "--set", "controller.type='computed_torque_ilc'",
+                                     "--set", "controller.ilc.train=false", *extra, "-o", str(tmp_path / name), "-q"])
+        assert result.exit_code == 0, result.output
+        runs[name] = json.loads((tmp_path / name / "metrics.json").read_text())["max_position_error"]
+    trained = json.loads((out / "trial-6" / "metrics.json").read_text())["max_position_error"]
+    assert runs["warm"] < 0.1 * runs["cold"] and runs["warm"] < 3 * trained
+
+
+def test_train_refuses_an_unknown_learner(tmp_path):
+    result = runner.invoke(app, ["train", "paper", "--learner", "pid", "-o", str(tmp_path / "x")])
+    assert result.exit_code == 2 and "nn, ilc" in result.output and not (tmp_path / "x").exists()
+
+
 def test_missing_weights_file_exits_2(tmp_path):
     out = tmp_path / "never"
     result = runner.invoke(app, ["run", "paper-half-model", "--nn-weights", str(tmp_path / "none.npz"), "-o", str(out)])

@@ -24,6 +24,7 @@ from rich.table import Table
 from .compare import (STUDY_SUBSTEPS, STUDY_TIME_CONSTANTS, compare_plants, plant_study, seconds_text,
                       write_comparison, write_study)
 from ._jit import announce_compilation
+from .control.ilc import FEEDFORWARD_FINAL, save_feedforward
 from .control.registry import build_controller
 from .leaderboard import CONTROLLERS, compare_controllers, parse_controllers, write_leaderboard
 from .learning import run_trials
@@ -375,11 +376,18 @@ def train(
     set_: SetOption = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="folder (default results/<name>-train)")] = None,
     nn_weights: NNWeightsOption = None,
+    learner: Annotated[str, typer.Option(
+        "--learner", help="nn (the paper's neural compensator) or ilc (iterative learning control)")] = "nn",
     overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
 ) -> None:
-    """Train the neural compensator over repeated trials of a scenario (weights kept between trials)."""
-    system = _system(scenario, ["controller.type='computed_torque_nn'"] + _nn_overrides(nn_weights) + (set_ or []))
+    """Train a learning controller over repeated trials of a scenario (what it learned kept between trials)."""
+    kinds = {"nn": "computed_torque_nn", "ilc": "computed_torque_ilc"}
+    if learner not in kinds:
+        _fail(f"--learner {learner!r}: allowed are {', '.join(kinds)}")
+    if nn_weights is not None and learner != "nn":
+        _fail("--nn-weights starts a net: it needs --learner nn")
+    system = _system(scenario, [f"controller.type='{kinds[learner]}'"] + _nn_overrides(nn_weights) + (set_ or []))
     controller = _controller(system)
     out = out or Path("results") / f"{system.scenario.name}-train"
     _check_out(out, overwrite)
@@ -391,7 +399,11 @@ def train(
     try:
         with staged_folder(out, overwrite=overwrite, what=f"training of {system.scenario.name}") as tmp:
             write_trials(learned, system, tmp, prefix="trial-", figures="last")
-            save_weights(tmp / "nn_weights.npz", learned.end_weights[-1], controller.meta)
+            if learner == "nn":
+                save_weights(tmp / "nn_weights.npz", learned.end_weights[-1], controller.meta)
+            else:
+                save_feedforward(tmp / FEEDFORWARD_FINAL, controller.learned(learned.results[-1].ctrl_state),
+                                 controller.meta)
             plot_learning_curve(learned.learning_curve(), plant=system.scenario.simulation.plant).savefig(
                 tmp / "learning_curve.png", dpi=120)
     except OutputError as exc:
