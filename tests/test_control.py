@@ -195,3 +195,17 @@ def test_ilc_run_folder_reloads_the_table_it_started_from(system_of, tmp_path):
 
     rerun = run_system(again, controller=build_controller(again))
     np.testing.assert_array_equal(rerun.rec.z, learned.results[1].rec.z)
+
+
+def test_internal_force_pi_loop_corrects_the_models_force_error_and_regulates_what_it_measures(system_of):
+    sets = ("controller.est_scale=0.7", "simulation.duration=1.0")
+    open_loop = compute_metrics(run_system(system_of("paper", *sets)))
+    pi = ("controller.force_kp=0.5", "controller.force_ki=50")
+    closed = compute_metrics(run_system(system_of("paper", *sets, *pi)))
+    key = "max_abs_internal_force_error_interval"
+    assert closed[key] < open_loop[key] / 3  # seen: 0.26 N -> 0.062 N over 2 s
+    # the motion is the law's business, not the force loop's
+    assert closed["max_position_error"] == pytest.approx(open_loop["max_position_error"], rel=1e-3)
+    # a biased sensor: the loop holds the measured force, so the true one is off by the bias's share of F12
+    biased = compute_metrics(run_system(system_of("paper", *sets, *pi, "sensing.force_bias=1.0")))
+    assert biased[key] > 0.5 and biased[key] > 5 * closed[key]

@@ -24,6 +24,7 @@ from ..model import Model
 from ..scenario.compile import System
 from ..trajectory import TaskTrajectory, desired_at
 from .base import CompiledController
+from .force_feedback import force_command
 from .hold_aware import HOLD_FORMS, MIDPOINT, predict_midpoint
 
 
@@ -145,7 +146,8 @@ class CTSettings(NamedTuple):
         dt: the control interval the torque is held over [s]; hold: the form of the law
             (:data:`closedchain.control.hold_aware.HOLD_FORMS`: at the sample, or for the hold's midpoint);
             hold_iterations: how often the midpoint form predicts the mid-interval state and solves again.
-        force_sensor: False (the law reads joint and object states only).
+        force_kp [-], force_ki [1/s]: gains of the internal-force PI loop (closedchain.control.force_feedback).
+        force_sensor: whether the law reads the force sensor (only with internal-force feedback).
     """
 
     est: Model
@@ -156,6 +158,8 @@ class CTSettings(NamedTuple):
     dt: float
     hold: int
     hold_iterations: int
+    force_kp: float = 0.0
+    force_ki: float = 0.0
     force_sensor: bool = False
 
 
@@ -206,17 +210,23 @@ class CTState(NamedTuple):
 
     Attributes:
         u: (n_task,) commanded task acceleration [m/s^2, rad/s^2]; lam: (nc,) the model's contact forces [N, N m];
-        zdd: (nz,) the model's accelerations; work: :class:`CTWork`.
+        zdd: (nz,) the model's accelerations; work: :class:`CTWork`; f_c: (n_int,) the internal force the law
+        was asked for [N]; f_integral: (n_int,) the force loop's integral [N s]; f_meas: (n_int,) its reading [N].
     """
 
     u: np.ndarray
     lam: np.ndarray
     zdd: np.ndarray
     work: CTWork
+    f_c: np.ndarray
+    f_integral: np.ndarray
+    f_meas: np.ndarray
 
 
 def ct_state(est: Model) -> CTState:
-    return CTState(np.zeros(est.n_task), np.zeros(est.nc), np.zeros(est.nz), ct_work(est))
+    n = est.n_int
+    return CTState(np.zeros(est.n_task), np.zeros(est.nc), np.zeros(est.nz), ct_work(est), np.zeros(n), np.zeros(n),
+                   np.zeros(n))
 
 
 @inner_kernel
@@ -225,16 +235,18 @@ def step(settings, state, k, t, z, zd, lam_sensor, tau):
     hold-aware form, the same law for the middle of the hold (closedchain.control.hold_aware)."""
     tr = settings.traj
     w = state.work
+    force_command(settings.est, z, lam_sensor, settings.f_d, settings.force_kp, settings.force_ki, settings.dt, k,
+                  state.f_integral, state.f_meas, state.f_c)
     task_command(settings.est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, settings.kp, settings.kd, t, z, zd,
                  state.u, w.desired)
-    computed_torque(settings.est, z, zd, state.u, settings.f_d, tau, state.lam, state.zdd, w)
+    computed_torque(settings.est, z, zd, state.u, state.f_c, tau, state.lam, state.zdd, w)
     if settings.hold == MIDPOINT:
         t_m = t + 0.5 * settings.dt
         for _ in range(settings.hold_iterations):
             predict_midpoint(z, zd, state.zdd, settings.dt, w.z_m, w.zd_m)
             task_command(settings.est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, settings.kp, settings.kd, t_m,
                          w.z_m, w.zd_m, state.u, w.desired)
-            computed_torque(settings.est, w.z_m, w.zd_m, state.u, settings.f_d, tau, state.lam, state.zdd, w)
+            computed_torque(settings.est, w.z_m, w.zd_m, state.u, state.f_c, tau, state.lam, state.zdd, w)
 
 
 register_step(CTSettings, step)
@@ -255,9 +267,11 @@ class ComputedTorque(CompiledController):
 
 
 def ct_settings(system: System) -> CTSettings:
+    ctrl = system.scenario.controller
     return CTSettings(system.est_model, system.trajectory, system.kp, system.kd, system.f_d,
                       float(system.settings.dt_ctrl), HOLD_FORMS[system.scenario.controller.hold],
-                      int(system.scenario.controller.hold_iterations))
+                      int(system.scenario.controller.hold_iterations), float(ctrl.force_kp), float(ctrl.force_ki),
+                      bool(ctrl.force_kp > 0 or ctrl.force_ki > 0))
 
 
 def build(system: System) -> ComputedTorque:

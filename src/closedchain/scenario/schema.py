@@ -300,6 +300,10 @@ class Controller(_Strict):
     hold_iterations: Count = Field(
         2, ge=1, le=10, description="hold = midpoint: how often the mid-interval state is predicted and the law solved "
         "again (1: from the sample law's accelerations; each more uses the previous solve's)")
+    force_kp: _quantity(ge=0.0, le=100.0) = Field(
+        0.0, description="proportional gain of the internal-force PI loop on the force sensor (0: open loop, the "
+        "paper's) [-]")
+    force_ki: _quantity(ge=0.0, le=1e4) = Field(0.0, description="integral gain of the internal-force PI loop [1/s]")
     kp: Gain | list[Gain] = Field(100.0, description="position gain per task coordinate [1/s^2]")
     kd: Gain | list[Gain] = Field(20.0, description="velocity gain per task coordinate [1/s]")
     est_scale: _quantity(gt=0.0, le=1e3) = Field(
