@@ -165,6 +165,7 @@ def test_train_ilc_then_start_a_run_from_its_table(tmp_path):
     assert result.exit_code == 0, result.output
     table = out / "ilc_feedforward.npz"
     assert table.exists() and (out / "trial-6" / "ilc_feedforward_initial.npz").exists()
+    assert "feed-forward table ->" in result.output and "nn_weights" not in result.output
     runs = {}
     for name, extra in (("cold", []), ("warm", ["--set", f"controller.ilc.feedforward={json.dumps(str(table))}"])):
         result = runner.invoke(app, ["run", "paper-half-model", *sets, "--set", "controller.type='computed_torque_ilc'",

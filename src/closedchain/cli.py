@@ -410,7 +410,9 @@ def train(
         _fail(str(exc))
     rows = [(str(k), m) for k, m in enumerate(learned.metrics, start=1)]
     console.print(_metrics_table(f"learning curve of {system.scenario.name} (maxima over each trial)", "trial", rows))
-    console.print(f"trained weights -> {out / 'nn_weights.npz'}", highlight=False)
+    learned_file = "nn_weights.npz" if learner == "nn" else FEEDFORWARD_FINAL
+    console.print(f"trained {'weights' if learner == 'nn' else 'feed-forward table'} -> {out / learned_file}",
+                  highlight=False)
 
 
 @app.command()
