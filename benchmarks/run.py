@@ -326,21 +326,28 @@ def controllers_against_the_paper(trials: int = 10) -> dict:
 
     perfect = compute_metrics(run_system(compile_scenario(load_scenario("paper-hold-aware"))))
     learners = [name for name, entry in CONTROLLERS.items() if entry.learns]
-    rows = [r for r in compare_controllers("paper-half-model", learners, trials=trials) if r.variation == "nominal"]
+    rows = [r for r in compare_controllers("paper-half-model", learners, trials=trials)
+            if r.variation in ("nominal", "noise", "delay")]
+    keys = ("max_abs_error_x", "max_abs_error_y", "max_abs_internal_force_error", "min_friction_margin",
+            "contact_held", "trials_to_1mm", "us_per_control_step")
     out = {"perfect_model_hold_aware_max_position_error_m": perfect["max_position_error"],
-           "half_model_after_trials": trials, "half_model": {}}
+           "half_model_after_trials": trials, "half_model": {}, "half_model_noise": {}, "half_model_delay": {}}
     for row in rows:
         rec = row.record()
-        out["half_model"][row.controller] = {
-            k: rec[k] for k in ("max_abs_error_x", "max_abs_error_y", "max_abs_internal_force_error",
-                                "min_friction_margin", "contact_held", "trials_to_1mm", "us_per_control_step")}
+        part = "half_model" if row.variation == "nominal" else f"half_model_{row.variation}"
+        out[part][row.controller] = {k: rec[k] for k in keys}
     best = min(out["half_model"].items(), key=lambda kv: max(kv[1]["max_abs_error_x"], kv[1]["max_abs_error_y"]))
     out["best"] = best[0]
+    noisy, late = out["half_model_noise"][best[0]], out["half_model_delay"][best[0]]
     out["targets"] = {
         "perfect_model_hold_aware_le_0.2mm": perfect["max_position_error"] <= 0.2e-3,
         "half_model_le_0.3mm": max(best[1]["max_abs_error_x"], best[1]["max_abs_error_y"]) <= 0.3e-3,
         "half_model_force_le_0.1N": best[1]["max_abs_internal_force_error"] <= 0.1,
         "half_model_grasp_held": bool(best[1]["contact_held"]),
+        "best_with_noise_held_and_le_1.5mm": bool(noisy["contact_held"])
+        and max(noisy["max_abs_error_x"], noisy["max_abs_error_y"]) <= 1.5e-3,
+        "best_with_delay_held_and_le_1.5mm": bool(late["contact_held"])
+        and max(late["max_abs_error_x"], late["max_abs_error_y"]) <= 1.5e-3,
     }
     return out
 
