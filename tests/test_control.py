@@ -209,3 +209,15 @@ def test_internal_force_pi_loop_corrects_the_models_force_error_and_regulates_wh
     # a biased sensor: the loop holds the measured force, so the true one is off by the bias's share of F12
     biased = compute_metrics(run_system(system_of("paper", *sets, *pi, "sensing.force_bias=1.0")))
     assert biased[key] > 0.5 and biased[key] > 5 * closed[key]
+
+
+@pytest.mark.parametrize("extra", [(), ("controller.nn.train=false",), ("controller.nn.training_error='motion'",)])
+def test_the_force_loop_reads_the_sensor_inside_every_controller_built_on_computed_torque(system_of, extra):
+    """The network's own use of the force sensor must not decide whether its computed-torque part gets one:
+    a force loop reading zeros would command about f_d + Ki f_d t (seen: 997 N off with the net frozen)."""
+    from closedchain import build_controller
+
+    sets = ("simulation.duration=0.5", "controller.force_kp=0.5", "controller.force_ki=50", *extra)
+    system = system_of("paper-nn", *sets)
+    assert build_controller(system).settings.force_sensor and build_controller(system).frozen().settings.force_sensor
+    assert compute_metrics(run_system(system))["max_abs_internal_force_error"] < 1.0

@@ -135,7 +135,8 @@ class NNSettings(NamedTuple):
         inputs: how the net's inputs are built; dt: control interval [s]; eta: learning rate [-];
         tau_scale: output scale tau_s [N m]; train: update the weights online;
         error_mode: TRAINING_ERRORS of the training error ("feedback", "motion" or "force");
-        force_sensor: whether the training reads the force sensor (train and error_mode != motion).
+        force_sensor: whether the step reads the force sensor: for the training (train and error_mode != motion)
+            or for the computed-torque part's internal-force loop.
     """
 
     ct: CTSettings
@@ -261,7 +262,9 @@ class NNComputedTorque(CompiledController):
 
     def frozen(self) -> NNComputedTorque:
         """The same controller with learning off (the weights stay as they start)."""
-        return NNComputedTorque(self.settings._replace(train=False, force_sensor=False), self.initial, self.meta)
+        ct = self.settings.ct
+        return NNComputedTorque(self.settings._replace(train=False, force_sensor=ct.force_sensor), self.initial,
+                                self.meta)
 
 
 def _input_scales(system: System, idx: np.ndarray) -> np.ndarray:
@@ -334,7 +337,9 @@ def build(system: System, *, weights: Weights | None = None) -> NNComputedTorque
     inputs = net_inputs(system)
     initial = _initial(system, inputs, weights)
     error_mode = TRAINING_ERRORS[cfg.training_error]
-    settings = NNSettings(ct_settings(system), inputs, float(system.settings.dt_ctrl), float(cfg.eta),
+    ct = ct_settings(system)
+    # the sensor is read for the training's force error, and by the computed-torque part's own force loop
+    settings = NNSettings(ct, inputs, float(system.settings.dt_ctrl), float(cfg.eta),
                           float(cfg.tau_scale), bool(cfg.train), error_mode,
-                          bool(cfg.train and cfg.training_error != "motion"))
+                          bool(ct.force_sensor or (cfg.train and cfg.training_error != "motion")))
     return NNComputedTorque(settings, initial, nn_meta(system, inputs))
