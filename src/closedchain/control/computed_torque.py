@@ -269,8 +269,8 @@ class ComputedTorque(CompiledController):
 def ct_settings(system: System) -> CTSettings:
     ctrl = system.scenario.controller
     return CTSettings(system.est_model, system.trajectory, system.kp, system.kd, system.f_d,
-                      float(system.settings.dt_ctrl), HOLD_FORMS[system.scenario.controller.hold],
-                      int(system.scenario.controller.hold_iterations), float(ctrl.force_kp), float(ctrl.force_ki),
+                      float(system.settings.dt_ctrl), HOLD_FORMS[ctrl.hold], int(ctrl.hold_iterations),
+                      float(ctrl.force_kp), float(ctrl.force_ki),
                       bool(ctrl.force_kp > 0 or ctrl.force_ki > 0))
 
 

@@ -19,8 +19,11 @@ from ..contact import internal_forces
 
 @inner_kernel
 def force_command(model, z, lam_sensor, f_d, kp, ki, dt, k, integral, f_meas, f_c):
-    """f_c (n_int,): the internal force the law is asked for at sample k; integral (n_int,) is updated."""
-    if k == 0:
+    """f_c (n_int,): the internal force the law is asked for at sample k; integral (n_int,) is updated.
+
+    With both gains 0 (the default) the loop is off: f_c = f_d, and the sensor's reading is not even mapped.
+    """
+    if k == 0 or (kp == 0.0 and ki == 0.0):
         for m in range(f_d.shape[0]):
             f_c[m] = f_d[m]
         return
