@@ -61,12 +61,10 @@ class MujocoPlant:
         self._probe = mujoco.MjData(self.mj)
         m = self.model
         self._geom_arm = {}
-        self._palm_geom_of = {}
         self._eq_arm = {}
         for a in range(m.n_arms):
             if m.grasp_type[a] == ROLLING:
                 self._geom_arm[mujoco.mj_name2id(self.mj, mujoco.mjtObj.mjOBJ_GEOM, palm_geom_name(a))] = a
-                self._palm_geom_of[a] = mujoco.mj_name2id(self.mj, mujoco.mjtObj.mjOBJ_GEOM, palm_geom_name(a))
             else:
                 self._eq_arm[mujoco.mj_name2id(self.mj, mujoco.mjtObj.mjOBJ_EQUALITY, f"arm{a + 1}_weld")] = a
         self._last_body = [
@@ -74,7 +72,8 @@ class MujocoPlant:
             for a in range(m.n_arms)
         ]
         self._object_body = mujoco.mj_name2id(self.mj, mujoco.mjtObj.mjOBJ_BODY, "object")
-        self._palm_geoms = np.array(sorted(self._geom_arm, key=self._geom_arm.get), dtype=int)
+        self._palm_geoms = np.array(list(self._geom_arm), dtype=int)  # the rolling arms' palms, in arm order
+        self._palm_index = {arm: k for k, arm in enumerate(self._geom_arm.values())}
         self.preload = np.zeros(len(self._palm_geoms))
         self._preloaded = not self._palm_geoms.size
         self._jacp = np.zeros((3, self.mj.nv))
@@ -151,8 +150,7 @@ class MujocoPlant:
                 con = p.contact[int(p.efc_id[i])]
                 arm = self._geom_arm.get(int(con.geom[0]), self._geom_arm.get(int(con.geom[1]), -1))
                 if arm >= 0:
-                    k = int(np.searchsorted(self._palm_geoms, self._palm_geom_of[arm]))
-                    acc[k] = p.efc_J[i * nv : (i + 1) * nv] @ p.qacc
+                    acc[self._palm_index[arm]] = p.efc_J[i * nv : (i + 1) * nv] @ p.qacc
         return acc
 
     def _preload(self, z, zd, tau) -> None:
