@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 
 from .plants.mjcf import export_mjcf
 from .model import ROLLING
-from .output import staged_folder, write_run
+from .output import csv_cell, staged_folder, write_run
 from .scenario import System, compile_scenario, load_scenario
 from .metrics import compute_metrics
 from .sim import SimResult, replay, run_system
@@ -228,8 +228,7 @@ def write_study(rows: list[dict], scenario: str, out_dir: Path, *, overwrite: bo
             w = csv.writer(f)
             w.writerow(STUDY_COLUMNS)
             for r in rows:
-                w.writerow(["" if r[c] is None else (repr(r[c]) if isinstance(r[c], float) else r[c])
-                            for c in STUDY_COLUMNS])
+                w.writerow([csv_cell(r[c]) for c in STUDY_COLUMNS])
         plot_study(rows, scenario).savefig(tmp / "study.png", dpi=120)
 
 

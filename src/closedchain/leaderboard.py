@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from .control.registry import build_controller
 from .learning import run_trials
 from .metrics import compute_metrics
-from .output import staged_folder, write_run
+from .output import csv_cell, staged_folder, write_run
 from .scenario import ScenarioError, compile_scenario, load_scenario
 from .sim import SimResult, run_system
 from .sweep import flatten_metrics
@@ -159,12 +159,6 @@ def compare_controllers(scenario: str, controllers: list[str], *, trials: int = 
     return rows
 
 
-def _csv(value: Any) -> Any:
-    if isinstance(value, float):
-        return repr(value)
-    return "" if value is None else value
-
-
 def _mm(value: float | None) -> str:
     return "-" if value is None or not np.isfinite(value) else f"{value * 1e3:.3f}"
 
@@ -233,7 +227,7 @@ def write_leaderboard(rows: list[Row], scenario: str, out_dir: Path, *, overwrit
             w = csv.writer(f)
             w.writerow(columns)
             for r in records:
-                w.writerow([_csv(r.get(c)) for c in columns])
+                w.writerow([csv_cell(r.get(c)) for c in columns])
         (tmp / "leaderboard.md").write_text(leaderboard_markdown(records, scenario), encoding="utf-8")
         (tmp / "controllers.json").write_text(json.dumps(
             {name: {"overrides": list(CONTROLLERS[name].overrides), "learns": CONTROLLERS[name].learns,

@@ -89,6 +89,13 @@ def trajectory_columns(result: SimResult) -> tuple[list[str], np.ndarray]:
     return names, np.column_stack(cols)
 
 
+def csv_cell(value: Any) -> Any:
+    """A value as a table cell of the CSV files closedchain writes: floats to all 17 digits, None empty."""
+    if isinstance(value, float):
+        return repr(value)
+    return "" if value is None else value
+
+
 def resolved_scenario_toml(scenario: Scenario) -> str:
     """The scenario with every default filled in, as TOML."""
     return tomli_w.dumps(scenario.model_dump(mode="json", exclude_none=True))

@@ -371,7 +371,7 @@ def finish_sweep(out_dir: Path, scenario: str, base: dict, varies: list[Vary], t
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from .output import staged_folder, write_run
+    from .output import csv_cell, staged_folder, write_run
     from .sweep_figures import save_sweep_figures
 
     keys = [v.key for v in varies]
@@ -388,7 +388,7 @@ def finish_sweep(out_dir: Path, scenario: str, base: dict, varies: list[Vary], t
             writer = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
             writer.writeheader()
             for rec in records:
-                writer.writerow({c: _csv(rec.get(c)) for c in columns})
+                writer.writerow({c: csv_cell(rec.get(c)) for c in columns})
         arrays = {c: [rec.get(c) for rec in records] for c in columns}
         pq.write_table(pa.table(arrays), tmp / "runs.parquet")
         summary = summarize(records, keys)
@@ -403,12 +403,6 @@ def finish_sweep(out_dir: Path, scenario: str, base: dict, varies: list[Vary], t
             system = compile_scenario(validate(apply_overrides(base, _overrides(table[i])), scenario))
             write_run(run_system(system), system, tmp / "runs" / str(i))
     return summary
-
-
-def _csv(value: Any) -> Any:
-    if isinstance(value, float):
-        return repr(value)
-    return "" if value is None else value
 
 
 def diverged(row: dict) -> bool:
