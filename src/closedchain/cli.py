@@ -43,6 +43,7 @@ from .output import (
 from .plants.mjcf import MARKER as MJCF_MARKER
 from .plants.mjcf import export_mjcf
 from .report_figures import plot_learning_curve
+from .report import run_labels
 from .reproduce import FIGURES_WEIGHT, reproduce_paper, stages
 from .rundir import load_run
 from .scenario import ScenarioError, builtin_names, compile_scenario, load_scenario, raw_scenario
@@ -449,9 +450,7 @@ def reproduce(
         _fail(str(exc))
     finally:
         bar.close()
-    runs = [("ct-perfect", "CT, perfect model"), ("ct-half", "CT, half model")]
-    runs += [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
-    rows = [(label, json.loads((out / key / "metrics.json").read_text())) for key, label in runs]
+    rows = [(label, json.loads((out / key / "metrics.json").read_text())) for key, label in run_labels(trials)]
     console.print(_metrics_table("reproduction of Pajaziti & Kopacek (1998): maxima over each run", "run", rows))
     console.print(f"report -> {report}", highlight=False)
 

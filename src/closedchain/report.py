@@ -33,10 +33,15 @@ def _mm(value: float) -> str:
     return f"{value * 1e3:.3f}"
 
 
-def _runs(folder: Path, trials: int) -> list[tuple[str, str]]:
+def run_labels(trials: int) -> list[tuple[str, str]]:
+    """(folder, label) of every run of the reproduction, in the report's order."""
     runs = [("ct-perfect", "CT, perfect model"), ("ct-half", "CT, half model")]
-    runs += [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
-    return [(key, label) for key, label in runs if (folder / key / "metrics.json").is_file()]
+    return runs + [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
+
+
+def _runs(folder: Path, trials: int) -> list[tuple[str, str]]:
+    """The runs of :func:`run_labels` whose metrics.json is in ``folder``."""
+    return [(key, label) for key, label in run_labels(trials) if (folder / key / "metrics.json").is_file()]
 
 
 def _scenario_line(folder: Path, key: str) -> str:
@@ -158,6 +163,13 @@ CONE_EDGE_N = 1e-9
 tens of newtons is about 1e-14 N."""
 
 
+BEYOND = "beyond"
+"""The folder of the runs that go beyond the paper under its 10 ms hold (docs/controllers.md)."""
+BEYOND_RUNS = {"hold-aware-perfect": "hold-aware CT, perfect model",
+               "hold-aware-ilc": "hold-aware CT + ILC, half model"}
+"""Under ``beyond/``, folder -> label: hold-aware computed torque with a perfect model, and on the half model
+plus ILC (the last of the trials)."""
+
 BEYOND_FIGURES = [
     ("beyond_fig5_x_error.png", "Fig. 5 beyond the paper: object position error in x"),
     ("beyond_fig6_y_error.png", "Fig. 6 beyond the paper: object position error in y"),
@@ -168,9 +180,9 @@ BEYOND_FIGURES = [
 
 def _beyond_lines(folder: Path, trials: int, paper_nn: dict | None) -> list[str]:
     """The section on the controllers that beat the paper under its 10 ms hold, from ``beyond/*/metrics.json``."""
-    runs = [("hold-aware-perfect", "hold-aware CT, perfect model"),
-            ("hold-aware-ilc", f"hold-aware CT + ILC, half model, trial {trials}")]
-    found = [(k, label) for k, label in runs if (folder / "beyond" / k / "metrics.json").is_file()]
+    perfect_key, ilc_key = BEYOND_RUNS
+    runs = [(perfect_key, BEYOND_RUNS[perfect_key]), (ilc_key, f"{BEYOND_RUNS[ilc_key]}, trial {trials}")]
+    found = [(k, label) for k, label in runs if (folder / BEYOND / k / "metrics.json").is_file()]
     if not found:
         return []
     out = [
@@ -189,7 +201,7 @@ def _beyond_lines(folder: Path, trials: int, paper_nn: dict | None) -> list[str]
     if paper_nn is not None:
         out.append(_row(f"the paper's CT + NN, trial {trials} (above)",
                         _metric_cells(paper_nn) + [_yes(paper_nn["contact_held"])]))
-    beyond = {key: json.loads((folder / "beyond" / key / "metrics.json").read_text()) for key, _ in found}
+    beyond = {key: json.loads((folder / BEYOND / key / "metrics.json").read_text()) for key, _ in found}
     for key, label in found:
         m = beyond[key]
         out.append(_row(label, _metric_cells(m) + [_yes(m["contact_held"])]))
@@ -205,14 +217,8 @@ def _beyond_lines(folder: Path, trials: int, paper_nn: dict | None) -> list[str]
     return out
 
 
-def _mujoco_runs(folder: Path, trials: int) -> list[tuple[str, str]]:
-    runs = [("ct-perfect", "CT, perfect model"), ("ct-half", "CT, half model")]
-    runs += [(f"nn-trial-{k}", f"CT + NN, trial {k}") for k in range(1, trials + 1)]
-    return [(k, label) for k, label in runs if (folder / "mujoco" / k / "metrics.json").is_file()]
-
-
 def _mujoco_lines(folder: Path, trials: int) -> list[str]:
-    runs = _mujoco_runs(folder, trials)
+    runs = _runs(folder / "mujoco", trials)
     if not runs:
         return []
     extra = ["slip palm 1 [mm]", "slip palm 2 [mm]", "longest contact loss [ms]", "contact held"]

@@ -581,15 +581,20 @@ BEYOND_FILES = {name: f"beyond_{REPRODUCTION_FILES[name]}" for name in
 """Name -> file name of the paper's Figs. 5-8 redrawn for the controllers beyond it (:func:`save_beyond_figures`)."""
 
 
-def save_beyond_figures(runs: Mapping[str, SimResult], out_dir: str | Path) -> dict[str, Path]:
-    """The paper's Figs. 5-8 for the runs that go beyond it (label -> run, in legend order), into out_dir."""
-    out = Path(out_dir)
-    figures = {
+def _papers_figures(runs: Mapping[str, SimResult]) -> dict[str, Figure]:
+    """The paper's Figs. 5-8 for the runs (label -> run, in legend order), by their names in REPRODUCTION_FILES."""
+    return {
         "fig5_x_error": plot_position_error(runs, "x"),
         "fig6_y_error": plot_position_error(runs, "y"),
         "fig7_force_error_robot1": plot_force_error(runs, 1),
         "fig8_force_error_robot2": plot_force_error(runs, 2),
     }
+
+
+def save_beyond_figures(runs: Mapping[str, SimResult], out_dir: str | Path) -> dict[str, Path]:
+    """The paper's Figs. 5-8 for the runs that go beyond it (label -> run, in legend order), into out_dir."""
+    out = Path(out_dir)
+    figures = _papers_figures(runs)
     paths = {}
     for name, fig in figures.items():
         paths[name] = out / BEYOND_FILES[name]
@@ -615,10 +620,7 @@ def save_reproduction_figures(runs: Mapping[str, SimResult], curve: Mapping[str,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figures = {
-        "fig5_x_error": plot_position_error(runs, "x"),
-        "fig6_y_error": plot_position_error(runs, "y"),
-        "fig7_force_error_robot1": plot_force_error(runs, 1),
-        "fig8_force_error_robot2": plot_force_error(runs, 2),
+        **_papers_figures(runs),
         "learning_curve": plot_learning_curve(curve),
         "friction_margins": plot_friction_margins(runs),
         "object_path": plot_object_path(runs),

@@ -10,9 +10,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .control.registry import build_controller
+from .leaderboard import CONTROLLERS
 from .learning import run_trials
 from .output import staged_folder, write_learning_curve, write_run, write_trials
-from .report import write_report
+from .report import BEYOND, BEYOND_RUNS, write_report
 from .report_figures import save_beyond_figures, save_reproduction_figures
 from .scenario import ScenarioError, System, compile_scenario, load_scenario
 from .sim import SimResult, run_system
@@ -21,18 +22,11 @@ FIGURES_WEIGHT = 4.0
 """How many runs' worth of time the figures and the animation take (for the progress bar) [-]."""
 
 
-BEYOND = "beyond"
-"""The folder of the runs that go beyond the paper under its 10 ms hold (docs/controllers.md)."""
-BEYOND_RUNS = ("hold-aware-perfect", "hold-aware-ilc")
-"""Under ``beyond/``: hold-aware computed torque with a perfect model, and on the half model plus ILC (the
-last of the trials)."""
-BEYOND_ILC = ("controller.type='computed_torque_ilc'", "controller.hold='midpoint'")
-
-
 def stages(trials: int, mujoco_check: bool) -> list[str]:
     """The labels ``reproduce_paper`` reports progress under, in order; "figures" comes last."""
     out = ["ct-perfect", "ct-half"] + [f"nn-trial-{k}" for k in range(1, trials + 1)]
-    out += [f"{BEYOND}/{BEYOND_RUNS[0]}"] + [f"{BEYOND}/{BEYOND_RUNS[1]}-trial-{k}" for k in range(1, trials + 1)]
+    perfect_key, ilc_key = BEYOND_RUNS
+    out += [f"{BEYOND}/{perfect_key}"] + [f"{BEYOND}/{ilc_key}-trial-{k}" for k in range(1, trials + 1)]
     if mujoco_check:
         out += ["mujoco/ct-perfect", "mujoco/ct-half"] + [f"mujoco/nn-trial-{k}" for k in range(1, trials + 1)]
     return out + ["figures"]
@@ -70,7 +64,7 @@ def _beyond(duration: float | None, overrides: list[str], trials: int, folder: P
     report = (lambda f: progress(f"{BEYOND}/{perfect_key}", f)) if progress else None
     perfect = run_system(perfect_sys, progress=report)
     write_run(perfect, perfect_sys, folder / perfect_key, figures=False)
-    ilc_sys = compile_scenario(load_scenario("paper-half-model", [*sets, *BEYOND_ILC]))
+    ilc_sys = compile_scenario(load_scenario("paper-half-model", [*sets, *CONTROLLERS["hold_aware_ilc"].overrides]))
     report = (lambda k, f: progress(f"{BEYOND}/{ilc_key}-trial-{k}", f)) if progress else None
     learned = run_trials(ilc_sys, build_controller(ilc_sys), trials, progress=report)
     write_run(learned.results[-1], ilc_sys, folder / ilc_key, figures=False, controller=learned.controllers[-1])
@@ -121,10 +115,11 @@ def reproduce_paper(
         if progress:
             progress("figures", 0.0)
         save_reproduction_figures(labels, learned.learning_curve(), final_label, tmp)
+        perfect_key, ilc_key = BEYOND_RUNS
         save_beyond_figures({
             f"the paper's CT + NN, trial {trials}": learned.results[-1],
-            "hold-aware CT, perfect model": beyond[BEYOND_RUNS[0]],
-            f"hold-aware CT + ILC, half model, trial {trials}": beyond[BEYOND_RUNS[1]],
+            BEYOND_RUNS[perfect_key]: beyond[perfect_key],
+            f"{BEYOND_RUNS[ilc_key]}, trial {trials}": beyond[ilc_key],
         }, tmp)
         report_path = write_report(tmp, trials=trials)
     if progress:
