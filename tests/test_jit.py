@@ -104,12 +104,19 @@ def test_the_compiled_loop_leaks_no_array_of_the_kernels_it_calls(system_of):
 
     if _jit.JIT_DISABLED:
         pytest.skip("the JIT is disabled")
+    from closedchain.control.registry import CONTROLLERS
+
+    runs = []
     for name in builtin_names():
         system = system_of(name, "simulation.duration=0.05")
-        controllers = [build_controller(system)]
+        runs.append((name, system, build_controller(system)))
         if name == "paper":
-            controllers.append(TorqueReplay.of(np.zeros((system.settings.n_ctrl, system.model.nq))))
-        for controller in controllers:
-            _loop_allocations(system, controller)  # compiled or loaded first
-            alloc, free = _loop_allocations(system, controller)
-            assert alloc == free, (name, type(controller).__name__, alloc, free)
+            runs.append((name, system, TorqueReplay.of(np.zeros((system.settings.n_ctrl, system.model.nq)))))
+    covered = {system.scenario.controller.type for _, system, _ in runs}
+    for kind in sorted(set(CONTROLLERS) - covered):  # every other controller type, on the paper's problem
+        system = system_of("paper-half-model", "simulation.duration=0.05", f"controller.type={kind!r}")
+        runs.append((kind, system, build_controller(system)))
+    for name, system, controller in runs:
+        _loop_allocations(system, controller)  # compiled or loaded first
+        alloc, free = _loop_allocations(system, controller)
+        assert alloc == free, (name, type(controller).__name__, alloc, free)

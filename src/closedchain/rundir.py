@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from .control.neural import WEIGHTS_FINAL, WEIGHTS_INITIAL
+from .control.registry import NETS
 from .model import INT_F12, ROLLING, Model, task_names
 from .monitor import (
     END,
@@ -377,7 +378,7 @@ def _read_weights(path: Path) -> Weights:
 
 def _weights(folder: Path, scenario: Scenario) -> tuple[Weights | None, Weights | None]:
     """The net's start and end weights, for a neural compensator (None, None otherwise)."""
-    if scenario.controller.type != "computed_torque_nn":
+    if scenario.controller.type not in NETS:
         return None, None
     start = Path(scenario.controller.nn.weights) if scenario.controller.nn.weights else folder / WEIGHTS_INITIAL
     return _read_weights(start), _read_weights(folder / WEIGHTS_FINAL)

@@ -230,23 +230,48 @@ def ct_state(est: Model) -> CTState:
 
 
 @inner_kernel
-def step(settings, state, k, t, z, zd, lam_sensor, tau):
-    """tau = the computed-torque law on the estimated model at (z, zd), for u of paper eq. 12 at t; or, in the
-    hold-aware form, the same law for the middle of the hold (closedchain.control.hold_aware)."""
+def ct_law(settings, state, k, t, z, zd, lam_sensor, tau, corrected, du, df, u_nom):
+    """The law of :func:`step`; with ``corrected`` its references are moved before the solve whose torque is
+    held: the task command by du (n_task,) and the internal force by df (n_int,), and u_nom (n_task,) gets the
+    command before the move (reference compensation). The hold-aware form predicts the mid-interval state from
+    the unmoved command's accelerations (what the move is meant to achieve), so only its last solve is moved.
+    Without ``corrected`` du, df and u_nom are not touched."""
     tr = settings.traj
     w = state.work
+    midpoint = settings.hold == MIDPOINT
     force_command(settings.est, z, lam_sensor, settings.f_d, settings.force_kp, settings.force_ki, settings.dt, k,
                   state.f_integral, state.f_meas, state.f_c)
+    if corrected:
+        for m in range(df.shape[0]):
+            state.f_c[m] += df[m]
     task_command(settings.est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, settings.kp, settings.kd, t, z, zd,
                  state.u, w.desired)
+    if corrected and not midpoint:
+        _move_command(state.u, du, u_nom)
     computed_torque(settings.est, z, zd, state.u, state.f_c, tau, state.lam, state.zdd, w)
-    if settings.hold == MIDPOINT:
+    if midpoint:
         t_m = t + 0.5 * settings.dt
-        for _ in range(settings.hold_iterations):
+        for it in range(settings.hold_iterations):
             predict_midpoint(z, zd, state.zdd, settings.dt, w.z_m, w.zd_m)
             task_command(settings.est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, settings.kp, settings.kd, t_m,
                          w.z_m, w.zd_m, state.u, w.desired)
+            if corrected and it == settings.hold_iterations - 1:
+                _move_command(state.u, du, u_nom)
             computed_torque(settings.est, w.z_m, w.zd_m, state.u, state.f_c, tau, state.lam, state.zdd, w)
+
+
+@inner_kernel
+def _move_command(u, du, u_nom):
+    for r in range(u.shape[0]):
+        u_nom[r] = u[r]
+        u[r] += du[r]
+
+
+@inner_kernel
+def step(settings, state, k, t, z, zd, lam_sensor, tau):
+    """tau = the computed-torque law on the estimated model at (z, zd), for u of paper eq. 12 at t; or, in the
+    hold-aware form, the same law for the middle of the hold (closedchain.control.hold_aware)."""
+    ct_law(settings, state, k, t, z, zd, lam_sensor, tau, False, state.u, state.f_c, state.u)
 
 
 register_step(CTSettings, step)

@@ -255,16 +255,14 @@ class NNComputedTorque(CompiledController):
         nn = ctrl.nn.model_copy(update={"weights": WEIGHTS_INITIAL})
         return scenario.model_copy(update={"controller": ctrl.model_copy(update={"nn": nn})})
 
-    def starting_from(self, weights: Weights) -> NNComputedTorque:
+    def starting_from(self, weights: Weights):
         """The same controller, starting from other weights."""
-        return NNComputedTorque(self.settings, Weights(np.array(weights.W1, float), np.array(weights.W2, float)),
-                                self.meta)
+        return type(self)(self.settings, Weights(np.array(weights.W1, float), np.array(weights.W2, float)), self.meta)
 
-    def frozen(self) -> NNComputedTorque:
+    def frozen(self):
         """The same controller with learning off (the weights stay as they start)."""
         ct = self.settings.ct
-        return NNComputedTorque(self.settings._replace(train=False, force_sensor=ct.force_sensor), self.initial,
-                                self.meta)
+        return type(self)(self.settings._replace(train=False, force_sensor=ct.force_sensor), self.initial, self.meta)
 
 
 def _input_scales(system: System, idx: np.ndarray) -> np.ndarray:
@@ -297,13 +295,14 @@ def net_inputs(system: System) -> NetInputs:
                      float(cfg.input_gain), bool(cfg.force_input and system.model.n_int > 0))
 
 
-def nn_meta(system: System, inputs: NetInputs) -> dict:
+def nn_meta(system: System, inputs: NetInputs, n_out: int) -> dict:
     """A description of the net saved beside its weights, checked when they are loaded."""
     cfg = system.scenario.controller.nn
     return {
+        "controller": system.scenario.controller.type,
         "n_in": inputs.size(system.model.n_int),
         "n_hidden": cfg.hidden,
-        "n_out": system.model.nq,
+        "n_out": n_out,
         "tau_scale": cfg.tau_scale,
         "inputs": list(cfg.inputs),
         "force_input": inputs.force_input,
@@ -311,22 +310,24 @@ def nn_meta(system: System, inputs: NetInputs) -> dict:
     }
 
 
-def _initial(system: System, inputs: NetInputs, weights: Weights | None) -> Weights:
+def initial_net(system: System, inputs: NetInputs, n_out: int, weights: Weights | None = None) -> Weights:
+    """The weights a net of ``n_out`` outputs starts from: ``weights``, else the file ``controller.nn.weights``
+    names, else drawn (:func:`closedchain.nn.initial_weights`); checked against the net's shapes."""
     cfg = system.scenario.controller.nn
     n_in = inputs.size(system.model.n_int)
-    shapes = ((cfg.hidden, n_in + 1), (system.model.nq, cfg.hidden + 1))
+    shapes = ((cfg.hidden, n_in + 1), (n_out, cfg.hidden + 1))
     if weights is None and cfg.weights:
         try:
             weights, _ = load_weights(cfg.weights)
         except ValueError as exc:
             raise ScenarioError(str(exc)) from None
     if weights is None:
-        return initial_weights(n_in, cfg.hidden, system.model.nq, seed=cfg.seed, init_range=cfg.init_range)
+        return initial_weights(n_in, cfg.hidden, n_out, seed=cfg.seed, init_range=cfg.init_range)
     if (weights.W1.shape, weights.W2.shape) != shapes:
         raise ScenarioError(
             f"controller.nn.weights: the weights have shapes {weights.W1.shape} and {weights.W2.shape}; this "
             f"scenario's net needs {shapes[0]} and {shapes[1]} ({n_in} inputs, {cfg.hidden} hidden, "
-            f"{system.model.nq} outputs)"
+            f"{n_out} outputs)"
         )
     return Weights(np.array(weights.W1, float), np.array(weights.W2, float))
 
@@ -335,11 +336,11 @@ def build(system: System, *, weights: Weights | None = None) -> NNComputedTorque
     """The scenario's neural compensator; ``weights`` overrides its initial weights."""
     cfg = system.scenario.controller.nn
     inputs = net_inputs(system)
-    initial = _initial(system, inputs, weights)
+    initial = initial_net(system, inputs, system.model.nq, weights)
     error_mode = TRAINING_ERRORS[cfg.training_error]
     ct = ct_settings(system)
     # the sensor is read for the training's force error, and by the computed-torque part's own force loop
     settings = NNSettings(ct, inputs, float(system.settings.dt_ctrl), float(cfg.eta),
                           float(cfg.tau_scale), bool(cfg.train), error_mode,
                           bool(ct.force_sensor or (cfg.train and cfg.training_error != "motion")))
-    return NNComputedTorque(settings, initial, nn_meta(system, inputs))
+    return NNComputedTorque(settings, initial, nn_meta(system, inputs, system.model.nq))

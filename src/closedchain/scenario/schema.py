@@ -250,6 +250,27 @@ class ILC(_Strict):
     feedforward: str | None = Field(None, description="file of the initial table (.npz written by closedchain; default zeros)")
 
 
+class ReferenceCompensation(_Strict):
+    """Output scales of the reference-compensation net (type computed_torque_rc; the net itself is ``nn``)."""
+
+    acc_scale: Scale = Field(1.0, description="scale of the net's task outputs: the move of the task command "
+                             "[m/s^2, rad/s^2]")
+    force_scale: Scale = Field(1.0, description="scale of the net's internal-force outputs: the move of the force "
+                               "command [N]")
+
+
+class Lewis(_Strict):
+    """Lewis, Yesildirek and Liu's stable tuning of the net (type computed_torque_lewis; the net itself is ``nn``)."""
+
+    acc_scale: Scale = Field(1.0, description="scale of the net's outputs: the move of the task command [m/s^2, rad/s^2]")
+    F: _quantity(ge=0.0, le=1e6) = Field(
+        300.0, description="tuning gain of the output weights, per unit filtered error and second [s/m]")
+    G: _quantity(ge=0.0, le=1e6) = Field(
+        2.0, description="tuning gain of the hidden weights, per unit filtered error and second [s/m]")
+    kappa: _quantity(ge=0.0, le=1e6) = Field(
+        0.1, description="e-modification gain: weights decay at F kappa |r| (keeps them bounded) [-]")
+
+
 class NeuralNet(_Strict):
     """The online back-propagation compensator added to the computed torque (docs/model.md §7, paper Fig. 2).
 
@@ -289,9 +310,11 @@ class NeuralNet(_Strict):
 class Controller(_Strict):
     """Computed-torque position + internal-force control in object space (docs/model.md §5)."""
 
-    type: Literal["computed_torque", "computed_torque_nn", "computed_torque_ilc", "zero_torque"] = Field(
+    type: Literal["computed_torque", "computed_torque_nn", "computed_torque_rc", "computed_torque_lewis",
+                  "computed_torque_ilc", "zero_torque"] = Field(
         "computed_torque",
-        description="computed_torque, computed_torque_nn (with the neural compensator), computed_torque_ilc (with "
+        description="computed_torque, computed_torque_nn (with the neural compensator), computed_torque_rc (a net "
+        "moving the references), computed_torque_lewis (a net with Lewis's stable tuning), computed_torque_ilc (with "
         "iterative learning over trials), or zero_torque (passive runs)",
     )
     hold: Literal["sample", "midpoint"] = Field(
@@ -315,7 +338,11 @@ class Controller(_Strict):
     f_d: Force | list[Force] = Field(
         40.0, description="desired internal force(s) [N]: F12 for two palms, else one per internal-force member"
     )
-    nn: NeuralNet = Field(default_factory=NeuralNet, description="the neural compensator (type computed_torque_nn)")
+    nn: NeuralNet = Field(default_factory=NeuralNet, description="the net of types computed_torque_nn, "
+                          "computed_torque_rc and computed_torque_lewis")
+    reference: ReferenceCompensation = Field(default_factory=ReferenceCompensation,
+                                             description="reference compensation (type computed_torque_rc)")
+    lewis: Lewis = Field(default_factory=Lewis, description="stable on-line tuning (type computed_torque_lewis)")
     ilc: ILC = Field(default_factory=ILC, description="iterative learning control (type computed_torque_ilc)")
 
 
