@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import types
 from pathlib import Path
 
 import mujoco
@@ -352,6 +353,45 @@ def controllers_against_the_paper(trials: int = 10) -> dict:
     return out
 
 
+def _steps(settings, state, z, zd, lam, tau, n, K, dt):
+    """n calls of the controller step ``step`` (a global of each copy, see :func:`_harness`), sample k mod K."""
+    for i in range(n):
+        k = i % K
+        step(settings, state, k, k * dt, z, zd, lam, tau)  # noqa: F821
+
+
+def _harness(step):
+    """A compiled copy of :func:`_steps` for one controller's compiled step."""
+    return numba.njit(types.FunctionType(_steps.__code__, {**globals(), "step": step}, "steps"))
+
+
+def controller_steps(n: int = 20000) -> dict:
+    """Each controller's compiled step alone [us per call], on paper-half-model with the hold-aware law (the
+    costlier form), at the start state with the force sensor's reading of the start: the target is <= 10 us."""
+    from closedchain.control.registry import CONTROLLERS, build_controller
+    from closedchain.dynamics import forward_dynamics
+
+    out = {}
+    for kind in CONTROLLERS:
+        if kind == "zero_torque":
+            continue
+        for hold in ("sample", "midpoint"):
+            system = compile_scenario(load_scenario("paper-half-model", [f"controller.type={kind!r}",
+                                                                         f"controller.hold={hold!r}"]))
+            ctrl = build_controller(system)
+            z, zd = system.z0.copy(), system.zd0.copy()
+            lam = forward_dynamics(system.model, z, zd, np.zeros(system.model.nq))[1]
+            tau = np.zeros(system.model.nq)
+            K, dt = system.settings.n_ctrl, system.settings.dt_ctrl
+            run = _harness(ctrl.step_kernel)
+            run(ctrl.settings, ctrl.init(), z, zd, lam, tau, 10, K, dt)  # compile
+            state = ctrl.init()
+            seconds = _best(lambda: run(ctrl.settings, state, z, zd, lam, tau, n, K, dt), repeats=3)
+            out[f"{kind}/{hold}"] = seconds / n * 1e6
+    return {"us_per_step": out, "target_us": 10.0,
+            "met": {key: us <= 10.0 for key, us in out.items()}}
+
+
 def main() -> None:
     results = {
         "machine": {"date": time.strftime("%Y-%m-%d"), "cpus": os.cpu_count(), "python": platform.python_version(),
@@ -365,6 +405,7 @@ def main() -> None:
         "mujoco": mujoco_side_by_side(),
         "plants_agree": plants_agree(),
         "controllers": controllers_against_the_paper(),
+        "controller_steps": controller_steps(),
     }
     if "--no-tests" not in sys.argv:
         results["cold_make_test"] = cold_make_test()
@@ -399,6 +440,8 @@ def table(r: dict) -> str:
                  f"half model, best after {co['half_model_after_trials']} trials: {co['best']} "
                  f"{max(best['max_abs_error_x'], best['max_abs_error_y']) * 1e3:.3f} mm, "
                  f"{best['max_abs_internal_force_error']:.3f} N")
+    steps = ", ".join(f"{k} {v:.1f}" for k, v in r["controller_steps"]["us_per_step"].items())
+    lines.append(f"controller step alone [us]: {steps}")
     cs = r["cold_start"]
     for key in ("run_paper", "first_sweep_100_runs", "reproduce_paper_no_mujoco"):
         lines.append(f"{key:<28} empty numba cache {cs[key + '_cold_s']:6.1f} s, warm {cs[key + '_warm_s']:5.1f} s")

@@ -60,16 +60,12 @@ def forward(W1, W2, X, a, S, y):
         y[o] = acc
 
 
-@kernel(allocates=True)
-def backprop_step(W1, W2, X, eps, eta):
-    """One back-propagation step at inputs X with output error eps (n_out,), in place on W1 and W2."""
+@kernel
+def backprop_at(W1, W2, X, a, S, eps, eta, back):
+    """One back-propagation step at inputs X with output error eps (n_out,), in place on W1 and W2, from the
+    hidden layer at X as :func:`forward` left it with the current weights (a, S); back: (n_hidden,) work."""
     n_h, n_in1 = W1.shape
     n_in = n_in1 - 1
-    a = np.empty(n_h)
-    S = np.empty(n_h)
-    y = np.empty(W2.shape[0])
-    forward(W1, W2, X, a, S, y)
-    back = np.zeros(n_h)
     for i in range(n_h):
         acc = 0.0
         for o in range(W2.shape[0]):
@@ -84,6 +80,17 @@ def backprop_step(W1, W2, X, eps, eta):
         for j in range(n_in):
             W1[i, j] += eta * back[i] * X[j]
         W1[i, n_in] += eta * back[i]
+
+
+@kernel(allocates=True)
+def backprop_step(W1, W2, X, eps, eta):
+    """One back-propagation step at inputs X with output error eps (n_out,), in place on W1 and W2."""
+    n_h = W1.shape[0]
+    a = np.empty(n_h)
+    S = np.empty(n_h)
+    y = np.empty(W2.shape[0])
+    forward(W1, W2, X, a, S, y)
+    backprop_at(W1, W2, X, a, S, eps, eta, np.empty(n_h))
 
 
 def save_weights(path: Path, weights: Weights, meta: dict) -> None:

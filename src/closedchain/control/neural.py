@@ -23,7 +23,7 @@ import numpy as np
 from .._jit import inner_kernel, kernel
 from ..contact import internal_forces
 from ..loop import register_step
-from ..nn import Weights, backprop_step, forward, initial_weights, load_weights, save_weights
+from ..nn import Weights, backprop_at, forward, initial_weights, load_weights, save_weights
 from ..scenario.compile import System
 from ..scenario.load import ScenarioError
 from ..trajectory import desired_at
@@ -157,7 +157,8 @@ class NNState(NamedTuple):
         W1: (n_hidden, n_in + 1), W2: (nq, n_hidden + 1) current weights.
         X: (n_in,) this sample's inputs; pend_X, pend_u (n_task,), pend_pd (n_task,), pend_z (nz,): inputs,
             command, task rate and state of the previous sample (what the next update trains on).
-        a, S: (n_hidden,) hidden pre-activation and output; y: (nq,) net output; delta: (nq,) training signal.
+        a, S: (n_hidden,) hidden pre-activation and output; back: (n_hidden,) work; y: (nq,) net output;
+        delta: (nq,) training signal.
         counts: (2,) has a previous sample (0 / 1), back-propagation steps so far.
     """
 
@@ -171,6 +172,7 @@ class NNState(NamedTuple):
     pend_z: np.ndarray
     a: np.ndarray
     S: np.ndarray
+    back: np.ndarray
     y: np.ndarray
     delta: np.ndarray
     counts: np.ndarray
@@ -199,7 +201,8 @@ def step(settings, state, k, t, z, zd, lam_sensor, tau):
                         z, zd, lam_sensor, state.delta, state.ct.work)
         for i in range(state.delta.shape[0]):
             state.delta[i] = state.delta[i] / settings.tau_scale
-        backprop_step(state.W1, state.W2, state.pend_X, state.delta, settings.eta)
+        # a, S: the hidden layer at pend_X, left by the last forward (the weights have not changed since)
+        backprop_at(state.W1, state.W2, state.pend_X, state.a, state.S, state.delta, settings.eta, state.back)
         state.counts[1] += 1
     forward(state.W1, state.W2, state.X, state.a, state.S, state.y)
     for i in range(tau.shape[0]):
@@ -239,8 +242,8 @@ class NNComputedTorque(CompiledController):
         n_h, n_in1 = self.initial.W1.shape
         return NNState(ct_state(est), np.array(self.initial.W1, dtype=float), np.array(self.initial.W2, dtype=float),
                        np.zeros(n_in1 - 1), np.zeros(n_in1 - 1), np.zeros(est.n_task), np.zeros(est.n_task),
-                       np.zeros(est.nz), np.zeros(n_h), np.zeros(n_h), np.zeros(est.nq), np.zeros(est.nq),
-                       np.zeros(2, dtype=np.int64))
+                       np.zeros(est.nz), np.zeros(n_h), np.zeros(n_h), np.zeros(n_h), np.zeros(est.nq),
+                       np.zeros(est.nq), np.zeros(2, dtype=np.int64))
 
     @staticmethod
     def learned(state: NNState) -> Weights:

@@ -32,7 +32,7 @@ import numpy as np
 from .._jit import inner_kernel
 from ..contact import internal_forces
 from ..loop import register_step
-from ..nn import Weights, backprop_step, forward
+from ..nn import Weights, backprop_at, forward
 from ..scenario.compile import System
 from .computed_torque import CTSettings, CTState, ct_law, ct_settings, ct_state
 from .neural import NNComputedTorque, NetInputs, initial_net, net_features, net_inputs, nn_meta, task_rates
@@ -63,7 +63,7 @@ class RCState(NamedTuple):
 
     Attributes:
         ct: the computed-torque part's state; W1, W2: weights; X, pend_X: (n_in,) this and the previous
-        sample's inputs; a, S: (n_hidden,); y, eps: (n_task + n_int,) output and output error; du: (n_task,),
+        sample's inputs; a, S, back: (n_hidden,); y, eps: (n_task + n_int,) output and output error; du: (n_task,),
         df: (n_int,) the moves; u_nom, pend_u: (n_task,) the unmoved command now and at the previous sample;
         pend_pd: (n_task,) the previous task rate; counts: (2,) has a previous sample, updates so far.
     """
@@ -75,6 +75,7 @@ class RCState(NamedTuple):
     pend_X: np.ndarray
     a: np.ndarray
     S: np.ndarray
+    back: np.ndarray
     y: np.ndarray
     eps: np.ndarray
     du: np.ndarray
@@ -125,7 +126,8 @@ def step(settings, state, k, t, z, zd, lam_sensor, tau):
     if settings.train and state.counts[0] == 1:
         reference_error(est, ct.f_d, settings.dt, state.pend_u, state.pend_pd, z, zd, lam_sensor, settings.acc_scale,
                         settings.force_scale, True, w.pd, w.f_meas, state.eps)
-        backprop_step(state.W1, state.W2, state.pend_X, state.eps, settings.eta)
+        # a, S: the hidden layer at pend_X, left by the last forward (the weights have not changed since)
+        backprop_at(state.W1, state.W2, state.pend_X, state.a, state.S, state.eps, settings.eta, state.back)
         state.counts[1] += 1
     forward(state.W1, state.W2, state.X, state.a, state.S, state.y)
     for r in range(n):
@@ -156,7 +158,8 @@ class RCComputedTorque(NNComputedTorque):
         n_h, n_in1 = self.initial.W1.shape
         n_out = est.n_task + est.n_int
         return RCState(ct_state(est), np.array(self.initial.W1, dtype=float), np.array(self.initial.W2, dtype=float),
-                       np.zeros(n_in1 - 1), np.zeros(n_in1 - 1), np.zeros(n_h), np.zeros(n_h), np.zeros(n_out),
+                       np.zeros(n_in1 - 1), np.zeros(n_in1 - 1), np.zeros(n_h), np.zeros(n_h), np.zeros(n_h),
+                       np.zeros(n_out),
                        np.zeros(n_out), np.zeros(est.n_task), np.zeros(est.n_int), np.zeros(est.n_task),
                        np.zeros(est.n_task), np.zeros(est.n_task), np.zeros(2, dtype=np.int64))
 
