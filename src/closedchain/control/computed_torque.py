@@ -36,8 +36,6 @@ def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd, w):
     """
     nz = model.nz
     nc = model.nc
-    nq = model.nq
-    n_int = model.n_int
     g = w.g
     A = w.A
     adzd = w.adzd
@@ -55,6 +53,32 @@ def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd, w):
     M = w.M
     hv = w.hv
     mass_and_bias(model, z, zd, M, hv)
+    rhs = w.rhs
+    for i in range(nz):
+        acc = hv[i] if with_bias else 0.0
+        for j in range(nz):
+            acc += M[i, j] * zdd[j]
+        rhs[i] = acc
+    piv2 = torque_for_force(model, z, A, f_d, tau, lam, w)
+    return min(piv1, piv2)
+
+
+@inner_kernel
+def torque_for_force(model, z, A, f_d, tau, lam, w):
+    """tau and the contact forces that give the generalised force F with the internal forces f_d:
+    [[S, A^T], [0, C^T]] [tau; lam] = [F; f_d] (square: nz + n_int = nq + nc).
+
+    Args:
+        A: (nc, nz) constraint Jacobian at z; f_d: (n_int,) internal forces [N].
+        tau: (nq,) output [N m]; lam: (nc,) output contact forces [N, N m].
+        w: the :class:`CTWork` of ``model``; F (nz,) [N m, N] is read from ``w.rhs[:nz]``.
+
+    Returns:
+        the smallest pivot of the solve (0 = singular).
+    """
+    nz = model.nz
+    nc = model.nc
+    nq = model.nq
     Cmap = w.Cmap
     internal_force_map(model, z, A, Cmap)
     n2 = nq + nc
@@ -68,20 +92,16 @@ def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd, w):
             K2[i, i] = 1.0
         for r in range(nc):
             K2[i, nq + r] = A[r, i]
-        acc = hv[i] if with_bias else 0.0
-        for j in range(nz):
-            acc += M[i, j] * zdd[j]
-        rhs[i] = acc
-    for m in range(n_int):
+    for m in range(model.n_int):
         for r in range(nc):
             K2[nz + m, nq + r] = Cmap[m, r]
         rhs[nz + m] = f_d[m]
-    piv2 = solve_inplace(K2, rhs)
+    piv = solve_inplace(K2, rhs)
     for i in range(nq):
         tau[i] = rhs[i]
     for r in range(nc):
         lam[r] = rhs[nq + r]
-    return min(piv1, piv2)
+    return piv
 
 
 @inner_kernel
