@@ -109,6 +109,8 @@ def test_the_compiled_loop_leaks_no_array_of_the_kernels_it_calls(system_of):
         controllers = [build_controller(system)]
         if name == "paper":
             controllers.append(TorqueReplay.of(np.zeros((system.settings.n_ctrl, system.model.nq))))
+            controllers.append(build_controller(system_of(name, "simulation.duration=0.05",
+                                                          "controller.type='computed_torque_adaptive'")))
         for controller in controllers:
             _loop_allocations(system, controller)  # compiled or loaded first
             alloc, free = _loop_allocations(system, controller)

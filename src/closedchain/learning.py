@@ -1,5 +1,5 @@
 """Learning over trials: the same motion repeated from the same start, what the controller learned (a net's
-weights, an ILC table) kept between trials."""
+weights, an ILC table, adaptive estimates) kept between trials."""
 
 from __future__ import annotations
 
@@ -61,7 +61,7 @@ def run_trials(
     Args:
         system: the compiled scenario (its duration is one trial).
         controller: a learning controller (``learned(state)`` and ``starting_from(learned)``: the neural
-            compensator, ILC); its ``initial`` weights or table start trial 1.
+            compensator, ILC, adaptive computed torque); its ``initial`` weights, table or estimates start trial 1.
         n_trials: number of trials (>= 1).
         plant: the plant to drive (default the scenario's).
         progress: called with (trial, fraction of that trial done).

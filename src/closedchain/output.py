@@ -280,7 +280,8 @@ def write_run(result: SimResult, system: System, out_dir: Path, *, figures: bool
     learning controller (one with ``save_learned``) what it learned is saved too: for the neural compensator
     ``nn_weights_initial.npz`` (what the run started from: reloading it with the same settings repeats the run
     exactly) and ``nn_weights.npz`` (what it ended with), for ILC ``ilc_feedforward_initial.npz`` and
-    ``ilc_feedforward.npz``; the run's scenario.toml names the initial file. An existing folder is replaced only
+    ``ilc_feedforward.npz``, for adaptive computed torque ``adaptive_estimates_initial.npz`` and
+    ``adaptive_estimates.npz``; the run's scenario.toml names the initial file. An existing folder is replaced only
     if closedchain wrote it and ``overwrite`` is given (see :func:`staged_folder`).
     """
     from .figures import save_figures

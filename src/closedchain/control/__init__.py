@@ -1,5 +1,6 @@
 """Controllers: one interface (``init``, ``step``), one module each, chosen by name from the scenario."""
 
+from .adaptive import AdaptiveComputedTorque, AdaptiveState
 from .base import CompiledController, Controller, Measurement
 from .computed_torque import ComputedTorque, computed_torque, computed_torque_linear, ct_work
 from .ilc import ILCComputedTorque, ILCState
@@ -9,6 +10,8 @@ from .torque_replay import TorqueReplay
 from .zero_torque import ZeroTorque
 
 __all__ = [
+    "AdaptiveComputedTorque",
+    "AdaptiveState",
     "CONTROLLERS",
     "CompiledController",
     "ComputedTorque",

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from ..nn import Weights
 from ..scenario.compile import System
 from .base import Controller
+from .adaptive import build as build_adaptive
 from .computed_torque import build as build_computed_torque
 from .ilc import build as build_ilc
 from .neural import build as build_neural
@@ -20,6 +21,7 @@ CONTROLLERS: dict[str, Callable[[System], Controller]] = {
     "computed_torque": build_computed_torque,
     "computed_torque_nn": build_neural,
     "computed_torque_ilc": build_ilc,
+    "computed_torque_adaptive": build_adaptive,
     "zero_torque": build_zero_torque,
 }
 """Builders of the controllers a scenario can name, each from the compiled scenario."""

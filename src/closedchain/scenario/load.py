@@ -103,7 +103,8 @@ def _origin_of(loc: str, origins: dict[str, str]) -> str | None:
     return None
 
 
-FILE_FIELDS = (("controller", "nn", "weights"), ("controller", "ilc", "feedforward"))
+FILE_FIELDS = (("controller", "nn", "weights"), ("controller", "ilc", "feedforward"),
+               ("controller", "adaptive", "initial"))
 """Fields that name files; in a scenario file a relative path is relative to that file's folder."""
 
 

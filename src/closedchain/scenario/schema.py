@@ -250,6 +250,23 @@ class ILC(_Strict):
     feedforward: str | None = Field(None, description="file of the initial table (.npz written by closedchain; default zeros)")
 
 
+class Adaptive(_Strict):
+    """Adaptive computed torque: the inertial parameters' scales estimated on line (Slotine-Li; docs/controllers.md)."""
+
+    gain: _quantity(gt=0.0, le=1e4) = Field(
+        30.0, description="adaptation gain gamma of the scales phi_p = theta_p / theta_p,est on the normalised "
+        "gradient (J^T Y)^T s / (1 + |J^T Y|^2 / y_scale^2) [1/J]")
+    y_scale: _quantity(gt=0.0, le=1e6) = Field(
+        10.0, description="force scale Y_0 of the step's normalisation: regressors much larger than it slow the "
+        "step down [N, N m]")
+    train: bool = Field(True, description="adapt the estimates over the run (false: keep them as they start)")
+    min_fraction: _quantity(gt=0.0, le=1.0) = Field(
+        0.1, description="smallest scale phi_p an estimate may take, in (0, 1]: masses and inertias stay positive [-]")
+    initial: str | None = Field(
+        None, description="file of the initial estimates (an adaptive_estimates .npz written by closedchain: its last "
+        "row; default the controller's model, phi = 1)")
+
+
 class NeuralNet(_Strict):
     """The online back-propagation compensator added to the computed torque (docs/model.md §7, paper Fig. 2).
 
@@ -289,10 +306,12 @@ class NeuralNet(_Strict):
 class Controller(_Strict):
     """Computed-torque position + internal-force control in object space (docs/model.md §5)."""
 
-    type: Literal["computed_torque", "computed_torque_nn", "computed_torque_ilc", "zero_torque"] = Field(
+    type: Literal["computed_torque", "computed_torque_nn", "computed_torque_ilc", "computed_torque_adaptive",
+                  "zero_torque"] = Field(
         "computed_torque",
         description="computed_torque, computed_torque_nn (with the neural compensator), computed_torque_ilc (with "
-        "iterative learning over trials), or zero_torque (passive runs)",
+        "iterative learning over trials), computed_torque_adaptive (Slotine-Li adaptive computed torque, the "
+        "inertial parameters estimated on line), or zero_torque (passive runs)",
     )
     hold: Literal["sample", "midpoint"] = Field(
         "sample", description="form of the computed-torque law: at the sample (the paper's), or for the middle of "
@@ -317,6 +336,8 @@ class Controller(_Strict):
     )
     nn: NeuralNet = Field(default_factory=NeuralNet, description="the neural compensator (type computed_torque_nn)")
     ilc: ILC = Field(default_factory=ILC, description="iterative learning control (type computed_torque_ilc)")
+    adaptive: Adaptive = Field(default_factory=Adaptive,
+                               description="adaptive computed torque (type computed_torque_adaptive)")
 
 
 class SensingSettings(_Strict):
