@@ -56,6 +56,8 @@ CONTROLLERS: dict[str, Entry] = {
                    "the paper's computed torque with a net under Lewis's stable tuning laws, over trials"),
     "hold_aware_lewis": Entry(("controller.type='computed_torque_lewis'", "controller.hold='midpoint'"), True,
                               "hold-aware computed torque with a net under Lewis's stable tuning laws, over trials"),
+    "adaptive": Entry(("controller.type='computed_torque_adaptive'", "controller.hold='sample'"), True,
+                      "Slotine-Li adaptive computed torque: the inertial parameters estimated on line, over trials"),
     "ilc": Entry(("controller.type='computed_torque_ilc'", "controller.hold='sample'"), True,
                  "the paper's computed torque plus iterative learning control over trials"),
     "hold_aware_ilc": Entry(("controller.type='computed_torque_ilc'", "controller.hold='midpoint'"), True,

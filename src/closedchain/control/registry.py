@@ -10,6 +10,7 @@ from collections.abc import Callable
 
 from ..nn import Weights
 from ..scenario.compile import System
+from .adaptive import build as build_adaptive
 from .base import Controller
 from .computed_torque import build as build_computed_torque
 from .ilc import build as build_ilc
@@ -24,6 +25,7 @@ CONTROLLERS: dict[str, Callable[[System], Controller]] = {
     "computed_torque_rc": build_rc,
     "computed_torque_lewis": build_lewis,
     "computed_torque_ilc": build_ilc,
+    "computed_torque_adaptive": build_adaptive,
     "zero_torque": build_zero_torque,
 }
 """Builders of the controllers a scenario can name, each from the compiled scenario."""
