@@ -176,9 +176,33 @@ def test_train_ilc_then_start_a_run_from_its_table(tmp_path):
     assert runs["warm"] < 0.1 * runs["cold"] and runs["warm"] < 3 * trained
 
 
+@pytest.mark.parametrize("learner, kind, file, field", [
+    ("rc", "computed_torque_rc", "nn_weights.npz", "nn.weights"),
+    ("lewis", "computed_torque_lewis", "nn_weights.npz", "nn.weights"),
+    ("adaptive", "computed_torque_adaptive", "adaptive_estimates.npz", "adaptive.initial"),
+])
+def test_train_every_learner_and_start_a_run_from_what_it_learned(tmp_path, learner, kind, file, field):
+    """Each learning controller trains from the CLI; what the last trial ended with lies beside the trial
+    folders (the same file as the last trial's), and a run starts from it."""
+    import json
+
+    out = tmp_path / learner
+    sets = ["--set", "simulation.duration=0.3"]
+    result = runner.invoke(app, ["train", "paper-half-model", "--learner", learner, "--trials", "2", *sets,
+                                 "--out", str(out), "-q"])
+    assert result.exit_code == 0, result.output
+    assert (out / file).read_bytes() == (out / "trial-2" / file).read_bytes()
+    assert f"-> {out / file}" in result.output.replace("\n", "")
+    result = runner.invoke(app, ["run", "paper-half-model", *sets, "--set", f"controller.type={kind!r}",
+                                 "--set", f"controller.{field}={json.dumps(str(out / file))}",
+                                 "-o", str(tmp_path / "again"), "-q"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((tmp_path / "again" / "metrics.json").read_text())["contact_held"]
+
+
 def test_train_refuses_an_unknown_learner(tmp_path):
     result = runner.invoke(app, ["train", "paper", "--learner", "pid", "-o", str(tmp_path / "x")])
-    assert result.exit_code == 2 and "nn, ilc" in result.output and not (tmp_path / "x").exists()
+    assert result.exit_code == 2 and "nn, rc, lewis, adaptive, ilc" in result.output and not (tmp_path / "x").exists()
 
 
 def test_missing_weights_file_exits_2(tmp_path):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import shutil
 import signal
 import time
 from pathlib import Path
@@ -24,11 +25,9 @@ from rich.table import Table
 from .compare import (STUDY_SUBSTEPS, STUDY_TIME_CONSTANTS, compare_plants, plant_study, seconds_text,
                       write_comparison, write_study)
 from ._jit import announce_compilation
-from .control.ilc import FEEDFORWARD_FINAL, save_feedforward
-from .control.registry import build_controller
+from .control.registry import LEARNERS, NETS, build_controller
 from .leaderboard import CONTROLLERS, compare_controllers, parse_controllers, write_leaderboard
 from .learning import run_trials
-from .nn import save_weights
 from .output import (
     OutputError,
     adding_files,
@@ -161,10 +160,10 @@ NNWeightsOption = Annotated[
 ]
 
 
-def _nn_overrides(weights: Path | None) -> list[str]:
+def _nn_overrides(weights: Path | None, kind: str = "computed_torque_nn") -> list[str]:
     if weights is None:
         return []
-    return ["controller.type='computed_torque_nn'", f"controller.nn.weights={json.dumps(str(weights))}"]
+    return [f"controller.type={kind!r}", f"controller.nn.weights={json.dumps(str(weights))}"]
 
 
 def _system(scenario: str, overrides: list[str] | None):
@@ -378,17 +377,18 @@ def train(
     out: Annotated[Path | None, typer.Option("--out", "-o", help="folder (default results/<name>-train)")] = None,
     nn_weights: NNWeightsOption = None,
     learner: Annotated[str, typer.Option(
-        "--learner", help="nn (the paper's neural compensator) or ilc (iterative learning control)")] = "nn",
+        "--learner", help="nn (the paper's neural compensator), rc (reference compensation), lewis (Lewis's stable "
+        "tuning), adaptive (Slotine-Li adaptive computed torque) or ilc (iterative learning control)")] = "nn",
     overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Train a learning controller over repeated trials of a scenario (what it learned kept between trials)."""
-    kinds = {"nn": "computed_torque_nn", "ilc": "computed_torque_ilc"}
-    if learner not in kinds:
-        _fail(f"--learner {learner!r}: allowed are {', '.join(kinds)}")
-    if nn_weights is not None and learner != "nn":
-        _fail("--nn-weights starts a net: it needs --learner nn")
-    system = _system(scenario, [f"controller.type='{kinds[learner]}'"] + _nn_overrides(nn_weights) + (set_ or []))
+    if learner not in LEARNERS:
+        _fail(f"--learner {learner!r}: allowed are {', '.join(LEARNERS)}")
+    kind = LEARNERS[learner]
+    if nn_weights is not None and kind not in NETS:
+        _fail(f"--nn-weights starts a net: it needs a --learner with one ({', '.join(k for k, v in LEARNERS.items() if v in NETS)})")
+    system = _system(scenario, [f"controller.type='{kind}'"] + _nn_overrides(nn_weights, kind) + (set_ or []))
     controller = _controller(system)
     out = out or Path("results") / f"{system.scenario.name}-train"
     _check_out(out, overwrite)
@@ -400,20 +400,15 @@ def train(
     try:
         with staged_folder(out, overwrite=overwrite, what=f"training of {system.scenario.name}") as tmp:
             write_trials(learned, system, tmp, prefix="trial-", figures="last")
-            if learner == "nn":
-                save_weights(tmp / "nn_weights.npz", learned.end_weights[-1], controller.meta)
-            else:
-                save_feedforward(tmp / FEEDFORWARD_FINAL, controller.learned(learned.results[-1].ctrl_state),
-                                 controller.meta)
+            # what the last trial ended with, beside the trial folders (the same file as in trial-<N>/)
+            shutil.copyfile(tmp / f"trial-{trials}" / controller.learned_file, tmp / controller.learned_file)
             plot_learning_curve(learned.learning_curve(), plant=system.scenario.simulation.plant).savefig(
                 tmp / "learning_curve.png", dpi=120)
     except OutputError as exc:
         _fail(str(exc))
     rows = [(str(k), m) for k, m in enumerate(learned.metrics, start=1)]
     console.print(_metrics_table(f"learning curve of {system.scenario.name} (maxima over each trial)", "trial", rows))
-    learned_file = "nn_weights.npz" if learner == "nn" else FEEDFORWARD_FINAL
-    console.print(f"trained {'weights' if learner == 'nn' else 'feed-forward table'} -> {out / learned_file}",
-                  highlight=False)
+    console.print(f"trained {controller.learned_what} -> {out / controller.learned_file}", highlight=False)
 
 
 @app.command()

@@ -457,6 +457,8 @@ class AdaptiveComputedTorque(CompiledController):
 
     step_kernel = staticmethod(step)
     name = "computed_torque_adaptive"
+    learned_file = ESTIMATES_FINAL
+    learned_what = "parameter estimates"
     initial: np.ndarray = None
     n_ctrl: int = 0
     names: tuple[str, ...] = ()

@@ -138,6 +138,8 @@ class ILCComputedTorque(CompiledController):
 
     step_kernel = staticmethod(step)
     name = "computed_torque_ilc"
+    learned_file = FEEDFORWARD_FINAL
+    learned_what = "feed-forward table"
     initial: np.ndarray = None
     meta: dict = field(default_factory=dict)
 

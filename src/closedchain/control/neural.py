@@ -226,6 +226,8 @@ class NNComputedTorque(CompiledController):
 
     step_kernel = staticmethod(step)
     name = "computed_torque_nn"
+    learned_file = WEIGHTS_FINAL
+    learned_what = "weights"
     initial: Weights = None
     meta: dict = field(default_factory=dict)
 

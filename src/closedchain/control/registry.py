@@ -38,6 +38,16 @@ NETS: dict[str, Callable[..., Controller]] = {
 """The controllers built on a net (``controller.nn``): their builders take ``weights``, and their run folders
 hold the weights they started and ended with."""
 
+LEARNERS: dict[str, str] = {
+    "nn": "computed_torque_nn",
+    "rc": "computed_torque_rc",
+    "lewis": "computed_torque_lewis",
+    "adaptive": "computed_torque_adaptive",
+    "ilc": "computed_torque_ilc",
+}
+"""``closedchain train --learner``: the controllers that learn over trials (``learned``, ``starting_from``,
+``save_learned``, and the file ``learned_file`` of a run folder that holds what the run ended with)."""
+
 
 def build_controller(system: System, *, weights: Weights | None = None) -> Controller:
     """The controller ``system.scenario.controller.type`` names; ``weights`` overrides a net's initial weights."""
