@@ -1,0 +1,69 @@
+"""Spatial (3-D) serial arms: their data, a URDF loader and their joint-space dynamics.
+
+* :mod:`.arm`: :class:`ArmSpec` (what people write) and :func:`build_arms`, which validates any number of arms
+  into one flat :class:`SpatialArms` record for the compiled kernels.
+* :mod:`.urdf`: :func:`load_urdf`, a serial chain from a URDF file (fixed joints merged).
+* :mod:`.dynamics`: forward kinematics, the grasp frames' Jacobians and Jdot qd, inverse dynamics and the bias
+  by recursive Newton-Euler, the mass matrix by the composite-rigid-body algorithm.
+* :mod:`.robots`: the arm descriptions shipped with the package (``robots.path("cc6")``).
+
+docs/spatial.md gives the layout and the conventions (frames, roll-pitch-yaw, [angular; linear] 6-vectors).
+"""
+
+from . import robots
+from .arm import (
+    PRISMATIC,
+    REVOLUTE,
+    ArmSpec,
+    JointSpec,
+    LinkSpec,
+    SpatialArms,
+    arm_from_dict,
+    build_arms,
+)
+from .dynamics import (
+    SpatialFrames,
+    SpatialWork,
+    bias,
+    dynamics_workspace,
+    forward_kinematics,
+    frames_at,
+    frames_workspace,
+    grasp_bias_acceleration,
+    grasp_jacobian,
+    grasp_terms,
+    inverse_dynamics,
+    mass_and_bias,
+    mass_matrix,
+    rnea,
+)
+from .urdf import UrdfError, load_urdf, rpy_matrix
+
+__all__ = [
+    "PRISMATIC",
+    "REVOLUTE",
+    "ArmSpec",
+    "JointSpec",
+    "LinkSpec",
+    "SpatialArms",
+    "SpatialFrames",
+    "SpatialWork",
+    "UrdfError",
+    "arm_from_dict",
+    "bias",
+    "build_arms",
+    "dynamics_workspace",
+    "forward_kinematics",
+    "frames_at",
+    "frames_workspace",
+    "grasp_bias_acceleration",
+    "grasp_jacobian",
+    "grasp_terms",
+    "inverse_dynamics",
+    "load_urdf",
+    "mass_and_bias",
+    "mass_matrix",
+    "robots",
+    "rnea",
+    "rpy_matrix",
+]
