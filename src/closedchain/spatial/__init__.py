@@ -5,6 +5,8 @@
 * :mod:`.urdf`: :func:`load_urdf`, a serial chain from a URDF file (fixed joints merged).
 * :mod:`.dynamics`: forward kinematics, the grasp frames' Jacobians and Jdot qd, inverse dynamics and the bias
   by recursive Newton-Euler, the mass matrix by the composite-rigid-body algorithm.
+* :mod:`.chain`: arms welded to one free object (:func:`build_chain`, :class:`SpatialChain`), its constraints,
+  KKT forward dynamics (:func:`kkt_accel`), projection, RK4 step and internal wrenches.
 * :mod:`.robots`: the arm descriptions shipped with the package (``robots.path("cc6")``).
 
 docs/spatial.md gives the layout and the conventions (frames, roll-pitch-yaw, [angular; linear] 6-vectors).
@@ -37,12 +39,36 @@ from .dynamics import (
     mass_matrix,
     rnea,
 )
+from .chain import (
+    ChainWork,
+    GraspSpec,
+    ObjectSpec,
+    SpatialChain,
+    build_chain,
+    chain_workspace,
+    internal_wrench_basis,
+    grasp_map,
+    kkt_accel,
+    project_state,
+    rk4_step,
+)
 from .urdf import UrdfError, load_urdf, rpy_matrix
 
 __all__ = [
     "PRISMATIC",
     "REVOLUTE",
     "ArmSpec",
+    "ChainWork",
+    "GraspSpec",
+    "ObjectSpec",
+    "SpatialChain",
+    "build_chain",
+    "chain_workspace",
+    "grasp_map",
+    "internal_wrench_basis",
+    "kkt_accel",
+    "project_state",
+    "rk4_step",
     "JointSpec",
     "LinkSpec",
     "SpatialArms",

@@ -1,0 +1,617 @@
+"""The spatial closed chain: arms welded to one free rigid object, and its KKT forward dynamics (compiled).
+
+State and conventions (docs/spatial.md, "The closed chain"):
+
+* configuration x (nq + 7,) = [q (nq); p_WO (3); quaternion of R_WO (4), (w, x, y, z), unit];
+* velocity nu (nq + 6,) = [qd (nq); v_WO (3); omega_WO (3)]: the world-frame velocity of the object's centre
+  of mass and the object's angular velocity in **world** axes. The configuration moves as
+  pdot = v,  quaternion-dot = 1/2 [0; omega] (x) quaternion  (Hamilton product, world omega on the left);
+  :func:`configuration_rate` writes this map, :func:`integrate_pose` the exact step for constant nu;
+* the object O has its frame at its centre of mass; arm a's grasp frame G_a is welded to the frame O_a fixed in
+  the object at X_O,Oa = (R_O,Oa, p_O,Oa).
+
+Weld a, 6 rows, [angular; linear] like every spatial 6-vector, object minus arm:
+
+    g_a = [1/2 vee(E - E^T);  p_W,Oa - p_WG],     E = R_W,Oa R_WG^T,
+
+so g_a = 0 exactly when the frames coincide (for misalignments below 180 deg). Its rate is the relative twist,
+A_a nu = [omega_O - omega_G; v_Oa - v_G], with
+    A_a = [-J_a | 0, I; I, -[r_a]x]     (object columns v, omega; r_a = p_W,Oa - p_WO),
+which is the exact Jacobian of the position rows and of the orientation rows at E = 1 (elsewhere it differs
+from d(vee)/dt by O(|g|), which only the Baumgarte term and the projection see). Adot nu (at nudot = 0):
+    [-Jdot qd_ang;  omega x (omega x r_a) - Jdot qd_lin].
+
+Equations of motion (the planar docs/model.md §4.1, in 3-D):
+
+    M nudot + h = S tau + A^T lam,     A nudot = -Adot nu - 2 w_b A nu - w_b^2 g,
+    M = blockdiag(M_arms(q), m 1, I_W),  I_W = R_WO I_O R_WO^T,  h = [h_arms; -m g; omega x I_W omega].
+
+lam_a (6,) = [n_a; f_a] is the wrench that arm a applies to the object at the point p_W,Oa, in world axes
+(moment about that point, then force); the arm receives its opposite. The KKT system [[M, -A^T], [A, 0]]
+[nudot; lam] = [S tau - h; c] is solved by Cholesky factors: L L^T = M, then the Schur complement
+A M^-1 A^T = Y Y^T with Y = A L^-T, both with :func:`closedchain.kinematics.cholesky_inplace`.
+
+Legend of frame letters: W world, O object (its centre of mass), Oa the object's grasp frame of arm a, G an arm's
+grasp frame; see :mod:`closedchain.spatial.arm` for the arms' letters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from .._jit import kernel
+from ..kinematics import cholesky_inplace, cholesky_solve
+from .arm import DEFAULT_GRAVITY, SpatialArms, _array, _from_mapping, build_arms, check_inertia, check_rotation
+from .dynamics import (
+    SpatialFrames,
+    SpatialWork,
+    bias,
+    dynamics_workspace,
+    forward_kinematics,
+    frames_workspace,
+    grasp_bias_acceleration,
+    grasp_jacobian,
+    mass_matrix,
+)
+
+DEFAULT_BAUMGARTE = 20.0
+"""Baumgarte rate w_b used when none is given [1/s] (the planar scenarios' default)."""
+
+
+# --- data ---------------------------------------------------------------------------------------------------------
+
+
+def _identity() -> np.ndarray:
+    return np.eye(3)
+
+
+def _zero3() -> np.ndarray:
+    return np.zeros(3)
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """The free rigid object; its frame O sits at its centre of mass."""
+
+    mass: float
+    """Mass [kg], positive."""
+    inertia: Sequence[Sequence[float]]
+    """(3, 3) rotational inertia about the centre of mass in the object's axes [kg m^2]: symmetric positive
+    definite, each principal moment at most the sum of the other two."""
+    name: str = "object"
+    """Name (used in error messages)."""
+
+
+@dataclass(frozen=True)
+class GraspSpec:
+    """A weld: the object frame O_a that arm a's grasp frame G is welded to, placed in the object's frame."""
+
+    rotation: Sequence[Sequence[float]] = field(default_factory=_identity)
+    """(3, 3) R_O,Oa [-]."""
+    position: Sequence[float] = field(default_factory=_zero3)
+    """(3,) p_O,Oa from the centre of mass [m]."""
+
+
+class SpatialChain(NamedTuple):
+    """Flat record of arms welded to one free object. Treat it as read-only; gravity is ``arms.gravity``."""
+
+    arms: SpatialArms
+    """The arms (their ``gravity`` is the chain's)."""
+    n_arms: int
+    """Number of arms (= welds)."""
+    nq: int
+    """Number of joints."""
+    nx: int
+    """Size of the configuration x, nq + 7."""
+    nv: int
+    """Size of the velocity nu, nq + 6."""
+    nc: int
+    """Number of constraint rows, 6 n_arms."""
+    obj_mass: float
+    """Object mass [kg]."""
+    obj_inertia: np.ndarray
+    """(3, 3) object inertia about its centre of mass, object axes [kg m^2]."""
+    grasp_R: np.ndarray
+    """(n_arms, 3, 3) R_O,Oa: rotation of arm a's object grasp frame in the object frame [-]."""
+    grasp_p: np.ndarray
+    """(n_arms, 3) p_O,Oa: its origin from the centre of mass, object axes [m]."""
+    baumgarte: float
+    """Baumgarte rate w_b (0 switches the stabilisation off) [1/s]."""
+
+
+def build_chain(arms, obj, grasps, gravity: Sequence[float] = DEFAULT_GRAVITY, *,
+                baumgarte: float = DEFAULT_BAUMGARTE) -> SpatialChain:
+    """Validate and pack arms, an object and one weld per arm into a :class:`SpatialChain`.
+
+    Args:
+        arms: a :class:`SpatialArms`, or arm specifications for :func:`closedchain.spatial.build_arms`.
+        obj: an :class:`ObjectSpec` or a dict of its fields.
+        grasps: one :class:`GraspSpec` (or dict) per arm, in the arms' order.
+        gravity: (3,) gravitational acceleration in the world [m/s^2] (replaces that of a given SpatialArms).
+        baumgarte: Baumgarte rate w_b >= 0 [1/s].
+
+    Raises:
+        ValueError: naming the object or grasp and the field: non-positive mass, an inertia that is not symmetric
+            positive definite or breaks the triangle inequalities, a grasp rotation that is not a rotation, a
+            value that is not finite, a wrong number of grasps, unknown dict keys, or a negative Baumgarte rate.
+    """
+    g = _array(gravity, (3,), "build_chain", "gravity")
+    arms = arms._replace(gravity=g) if isinstance(arms, SpatialArms) else build_arms(arms, g)
+    spec = _from_mapping(ObjectSpec, obj, "object")
+    m, _, inertia = check_inertia(spec.mass, np.zeros(3), spec.inertia, f"object {spec.name!r}")
+    grasps = list(grasps)
+    if len(grasps) != arms.n_arms:
+        raise ValueError(f"build_chain: grasps must have one entry per arm ({arms.n_arms}), got {len(grasps)}")
+    R, p = [], []
+    for a, grasp in enumerate(grasps):
+        where = f"grasp {a}"
+        grasp = _from_mapping(GraspSpec, grasp, where)
+        R.append(check_rotation(grasp.rotation, where, "rotation"))
+        p.append(_array(grasp.position, (3,), where, "position"))
+    try:
+        wb = float(baumgarte)
+    except (TypeError, ValueError):
+        raise ValueError(f"build_chain: baumgarte must be a number [1/s], got {baumgarte!r}") from None
+    if not np.isfinite(wb) or wb < 0.0:
+        raise ValueError(f"build_chain: baumgarte must be finite and >= 0 [1/s], got {wb}")
+    n, nq = arms.n_arms, arms.nq
+    return SpatialChain(arms=arms, n_arms=n, nq=nq, nx=nq + 7, nv=nq + 6, nc=6 * n, obj_mass=m,
+                        obj_inertia=np.ascontiguousarray(inertia), grasp_R=np.ascontiguousarray(np.array(R)),
+                        grasp_p=np.ascontiguousarray(np.array(p)), baumgarte=wb)
+
+
+class ChainWork(NamedTuple):
+    """Work arrays of the chain kernels; after :func:`kkt_accel` the terms at (x, nu) (contents otherwise scratch)."""
+
+    frames: SpatialFrames
+    """The arms' frames at q."""
+    work: SpatialWork
+    """The arms' dynamics scratch."""
+    R_WO: np.ndarray
+    """(3, 3) object rotation [-]."""
+    M: np.ndarray
+    """(nv, nv) mass matrix, then (lower triangle) its Cholesky factor [kg, kg m, kg m^2]."""
+    h: np.ndarray
+    """(nv,) bias [N m, N]."""
+    J: np.ndarray
+    """(nc, nq) the arms' grasp Jacobian."""
+    jdqd: np.ndarray
+    """(nc,) the arms' Jdot qd [rad/s^2, m/s^2]."""
+    g: np.ndarray
+    """(nc,) constraint residual [-, m]."""
+    A: np.ndarray
+    """(nc, nv) constraint Jacobian."""
+    adnu: np.ndarray
+    """(nc,) Adot nu [rad/s^2, m/s^2]."""
+    vel: np.ndarray
+    """(nc,) A nu, the relative twists [rad/s, m/s]."""
+    Y: np.ndarray
+    """(nc, nv) A L^-T, row by row."""
+    S: np.ndarray
+    """(nc, nc) A M^-1 A^T, then its Cholesky factor."""
+    f: np.ndarray
+    """(nv,) S tau - h, then M^-1 of it."""
+    c: np.ndarray
+    """(nc,) right-hand side of the acceleration constraint."""
+    t: np.ndarray
+    """(nv,) scratch."""
+    xt: np.ndarray
+    """(nx,) RK4 stage configuration."""
+    nut: np.ndarray
+    """(nv,) RK4 stage velocity."""
+    xdot: np.ndarray
+    """(4, nx) RK4 stage configuration rates."""
+    acc: np.ndarray
+    """(4, nv) RK4 stage accelerations."""
+    lam: np.ndarray
+    """(nc,) stage multipliers [N m, N]."""
+
+
+def chain_workspace(chain: SpatialChain) -> ChainWork:
+    """Allocate the work arrays of every chain kernel (once per run)."""
+    nv, nc, nx, nq = chain.nv, chain.nc, chain.nx, chain.nq
+    return ChainWork(frames_workspace(chain.arms), dynamics_workspace(chain.arms), np.zeros((3, 3)),
+                     np.zeros((nv, nv)), np.zeros(nv), np.zeros((nc, nq)), np.zeros(nc), np.zeros(nc),
+                     np.zeros((nc, nv)), np.zeros(nc), np.zeros(nc), np.zeros((nc, nv)), np.zeros((nc, nc)),
+                     np.zeros(nv), np.zeros(nc), np.zeros(nv), np.zeros(nx), np.zeros(nv), np.zeros((4, nx)),
+                     np.zeros((4, nv)), np.zeros(nc))
+
+
+# --- pose ---------------------------------------------------------------------------------------------------------
+
+
+@kernel
+def quaternion_matrix(x, i, R):
+    """R (3, 3) <- the rotation of the unit quaternion x[i:i+4] = (w, x, y, z)."""
+    w, a, b, c = x[i], x[i + 1], x[i + 2], x[i + 3]
+    R[0, 0] = 1.0 - 2.0 * (b * b + c * c)
+    R[0, 1] = 2.0 * (a * b - w * c)
+    R[0, 2] = 2.0 * (a * c + w * b)
+    R[1, 0] = 2.0 * (a * b + w * c)
+    R[1, 1] = 1.0 - 2.0 * (a * a + c * c)
+    R[1, 2] = 2.0 * (b * c - w * a)
+    R[2, 0] = 2.0 * (a * c - w * b)
+    R[2, 1] = 2.0 * (b * c + w * a)
+    R[2, 2] = 1.0 - 2.0 * (a * a + b * b)
+
+
+@kernel
+def configuration_rate(chain, x, nu, xdot):
+    """xdot (nx,) = dx/dt: [qd; v; 1/2 [0; omega] (x) quaternion] (world omega, Hamilton product)."""
+    nq = chain.nq
+    for i in range(nq + 3):
+        xdot[i] = nu[i]
+    wx, wy, wz = nu[nq + 3], nu[nq + 4], nu[nq + 5]
+    k = nq + 3
+    qw, qx, qy, qz = x[k], x[k + 1], x[k + 2], x[k + 3]
+    xdot[k] = 0.5 * (-wx * qx - wy * qy - wz * qz)
+    xdot[k + 1] = 0.5 * (wx * qw + wy * qz - wz * qy)
+    xdot[k + 2] = 0.5 * (wy * qw + wz * qx - wx * qz)
+    xdot[k + 3] = 0.5 * (wz * qw + wx * qy - wy * qx)
+
+
+@kernel
+def integrate_pose(chain, x, nu, dt, out):
+    """out (nx,) <- x moved for dt [s] at the constant velocity nu: q + dt qd, p + dt v, exp(dt omega) R.
+
+    The rotation step is the exact exponential (quaternion (cos t/2, sin t/2 axis) times x's), so the quaternion
+    stays unit; out may be x itself. A negative dt moves back (the projection uses it).
+    """
+    nq = chain.nq
+    for i in range(nq + 3):
+        out[i] = x[i] + dt * nu[i]
+    wx, wy, wz = dt * nu[nq + 3], dt * nu[nq + 4], dt * nu[nq + 5]
+    angle = np.sqrt(wx * wx + wy * wy + wz * wz)
+    # sin(angle/2)/angle, by its series where the division would lose digits
+    s = np.sin(0.5 * angle) / angle if angle > 1e-8 else 0.5 - angle * angle / 48.0
+    dw, dx, dy, dz = np.cos(0.5 * angle), s * wx, s * wy, s * wz
+    k = nq + 3
+    qw, qx, qy, qz = x[k], x[k + 1], x[k + 2], x[k + 3]
+    nw = dw * qw - dx * qx - dy * qy - dz * qz
+    nx = dw * qx + dx * qw + dy * qz - dz * qy
+    ny = dw * qy + dy * qw + dz * qx - dx * qz
+    nz = dw * qz + dz * qw + dx * qy - dy * qx
+    norm = np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    out[k], out[k + 1], out[k + 2], out[k + 3] = nw / norm, nx / norm, ny / norm, nz / norm
+
+
+# --- terms --------------------------------------------------------------------------------------------------------
+
+
+@kernel
+def chain_terms(chain, x, nu, ws):
+    """M, h, g, A, Adot nu and A nu at (x, nu) into ws (a :class:`ChainWork`), the arms' frames once."""
+    arms = chain.arms
+    nq = chain.nq
+    q = x[:nq]
+    qd = nu[:nq]
+    forward_kinematics(arms, q, ws.frames)
+    mass_matrix(arms, ws.frames, ws.work, ws.M)  # zeroes all of M, writes the arms' block
+    for i in range(nq, chain.nv):
+        ws.h[i] = 0.0
+    bias(arms, ws.frames, qd, ws.work, ws.h)
+    grasp_jacobian(arms, ws.frames, ws.J)
+    grasp_bias_acceleration(arms, ws.frames, qd, ws.work, ws.jdqd)
+    R = ws.R_WO
+    quaternion_matrix(x, nq + 3, R)
+    # object: M = blockdiag(m 1, R I R^T), h = [-m g; omega x I_W omega]
+    m = chain.obj_mass
+    I = chain.obj_inertia
+    for i in range(3):
+        ws.M[nq + i, nq + i] = m
+        ws.h[nq + i] = -m * arms.gravity[i]
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                for l in range(3):
+                    acc += R[i, k] * I[k, l] * R[j, l]
+            ws.M[nq + 3 + i, nq + 3 + j] = acc
+    wx, wy, wz = nu[nq + 3], nu[nq + 4], nu[nq + 5]
+    o = nq + 3
+    Iw0 = ws.M[o, o] * wx + ws.M[o, o + 1] * wy + ws.M[o, o + 2] * wz
+    Iw1 = ws.M[o + 1, o] * wx + ws.M[o + 1, o + 1] * wy + ws.M[o + 1, o + 2] * wz
+    Iw2 = ws.M[o + 2, o] * wx + ws.M[o + 2, o + 1] * wy + ws.M[o + 2, o + 2] * wz
+    ws.h[o] = wy * Iw2 - wz * Iw1
+    ws.h[o + 1] = wz * Iw0 - wx * Iw2
+    ws.h[o + 2] = wx * Iw1 - wy * Iw0
+    # welds
+    for a in range(chain.n_arms):
+        r0 = 6 * a
+        # R_W,Oa = R R_O,Oa and r = R p_O,Oa
+        r = (R[0, 0] * chain.grasp_p[a, 0] + R[0, 1] * chain.grasp_p[a, 1] + R[0, 2] * chain.grasp_p[a, 2],
+             R[1, 0] * chain.grasp_p[a, 0] + R[1, 1] * chain.grasp_p[a, 1] + R[1, 2] * chain.grasp_p[a, 2],
+             R[2, 0] * chain.grasp_p[a, 0] + R[2, 1] * chain.grasp_p[a, 1] + R[2, 2] * chain.grasp_p[a, 2])
+        # E = R_W,Oa R_WG^T; g_rot = vee of its skew part
+        E = ws.work.inertia  # (3, 3) scratch, free between the arm kernels
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    roa = R[i, 0] * chain.grasp_R[a, 0, k] + R[i, 1] * chain.grasp_R[a, 1, k] \
+                        + R[i, 2] * chain.grasp_R[a, 2, k]
+                    acc += roa * ws.frames.R_WG[a, j, k]
+                E[i, j] = acc
+        ws.g[r0] = 0.5 * (E[2, 1] - E[1, 2])
+        ws.g[r0 + 1] = 0.5 * (E[0, 2] - E[2, 0])
+        ws.g[r0 + 2] = 0.5 * (E[1, 0] - E[0, 1])
+        for i in range(3):
+            ws.g[r0 + 3 + i] = x[nq + i] + r[i] - ws.frames.p_WG[a, i]
+        for row in range(r0, r0 + 6):
+            for j in range(chain.nv):
+                ws.A[row, j] = 0.0
+            for j in range(nq):
+                ws.A[row, j] = -ws.J[row, j]
+        for i in range(3):
+            ws.A[r0 + i, nq + 3 + i] = 1.0
+            ws.A[r0 + 3 + i, nq + i] = 1.0
+        # v_Oa = v + omega x r = v - [r]x omega
+        ws.A[r0 + 3, o + 1] = r[2]
+        ws.A[r0 + 3, o + 2] = -r[1]
+        ws.A[r0 + 4, o] = -r[2]
+        ws.A[r0 + 4, o + 2] = r[0]
+        ws.A[r0 + 5, o] = r[1]
+        ws.A[r0 + 5, o + 1] = -r[0]
+        # Adot nu: the object point's omega x (omega x r), less the grasp frame's Jdot qd
+        c0 = wy * r[2] - wz * r[1]
+        c1 = wz * r[0] - wx * r[2]
+        c2 = wx * r[1] - wy * r[0]
+        for i in range(3):
+            ws.adnu[r0 + i] = -ws.jdqd[r0 + i]
+        ws.adnu[r0 + 3] = wy * c2 - wz * c1 - ws.jdqd[r0 + 3]
+        ws.adnu[r0 + 4] = wz * c0 - wx * c2 - ws.jdqd[r0 + 4]
+        ws.adnu[r0 + 5] = wx * c1 - wy * c0 - ws.jdqd[r0 + 5]
+    for row in range(chain.nc):
+        acc = 0.0
+        for j in range(chain.nv):
+            acc += ws.A[row, j] * nu[j]
+        ws.vel[row] = acc
+
+
+# --- the KKT solve ------------------------------------------------------------------------------------------------
+
+
+@kernel
+def kkt_factor(chain, ws):
+    """Factor ws.M (in place, L L^T = M) and the Schur complement ws.S = Y Y^T (Y = A L^-T, in ws.Y).
+
+    Returns the smallest pivot of the two factorisations; a pivot <= 0 (a singular arm, or welds that are not
+    independent) leaves NaN in the factor, so every solve with it gives NaN.
+    """
+    nv = chain.nv
+    nc = chain.nc
+    piv = cholesky_inplace(ws.M, nv)
+    for r in range(nc):
+        for i in range(nv):  # Y[r] = L^-1 A[r]
+            t = ws.A[r, i]
+            for k in range(i):
+                t -= ws.M[i, k] * ws.Y[r, k]
+            ws.Y[r, i] = t / ws.M[i, i]
+    for r in range(nc):
+        for s in range(r + 1):
+            acc = 0.0
+            for i in range(nv):
+                acc += ws.Y[r, i] * ws.Y[s, i]
+            ws.S[r, s] = acc
+    return min(piv, cholesky_inplace(ws.S, nc))
+
+
+@kernel
+def kkt_solve(chain, ws, f, c, nudot, lam):
+    """Solve [[M, -A^T], [A, 0]] [nudot; lam] = [f; c] with the factors of :func:`kkt_factor`; no allocation.
+
+    f (nv,) and c (nc,) are read; nudot (nv,) and lam (nc,) are written (they may not alias f, c or ws.t).
+    """
+    nv = chain.nv
+    nc = chain.nc
+    for i in range(nv):  # u = M^-1 f, in nudot
+        nudot[i] = f[i]
+    cholesky_solve(ws.M, nv, nudot)
+    for r in range(nc):  # S lam = c - A u
+        acc = c[r]
+        for i in range(nv):
+            acc -= ws.A[r, i] * nudot[i]
+        lam[r] = acc
+    cholesky_solve(ws.S, nc, lam)
+    for i in range(nv):  # nudot = u + M^-1 A^T lam
+        acc = 0.0
+        for r in range(nc):
+            acc += ws.A[r, i] * lam[r]
+        ws.t[i] = acc
+    cholesky_solve(ws.M, nv, ws.t)
+    for i in range(nv):
+        nudot[i] += ws.t[i]
+
+
+@kernel
+def kkt_accel(chain, x, nu, tau, ws, nudot, lam):
+    """Accelerations and weld wrenches at (x, nu) under joint torques tau; no allocation.
+
+    Args:
+        chain: the chain.
+        x: (nx,) configuration; nu: (nv,) velocity (see the module docstring).
+        tau: (nq,) joint torques [N m] or forces [N].
+        ws: a :class:`ChainWork`, left holding the terms at (x, nu) (M and S factored).
+        nudot: (nv,) output [rad/s^2, m/s^2]; lam: (nc,) output, arm a's wrench on the object in rows 6a..6a+5,
+            [moment about p_W,Oa (N m); force (N)], world axes.
+
+    Returns:
+        the smallest Cholesky pivot; if it is <= 0, nudot and lam are NaN.
+    """
+    chain_terms(chain, x, nu, ws)
+    wb = chain.baumgarte
+    for i in range(chain.nv):
+        ws.f[i] = -ws.h[i]
+    for i in range(chain.nq):
+        ws.f[i] += tau[i]
+    for r in range(chain.nc):
+        ws.c[r] = -ws.adnu[r] - 2.0 * wb * ws.vel[r] - wb * wb * ws.g[r]
+    piv = kkt_factor(chain, ws)
+    kkt_solve(chain, ws, ws.f, ws.c, nudot, lam)
+    return piv
+
+
+@kernel
+def project_state(chain, x, nu, iterations, tol, ws):
+    """Move (x, nu) onto the constraint manifold in place: Newton on g(x) = 0, then A nu = 0.
+
+    Each position iteration takes the smallest correction in the kinetic metric, d = M^-1 A^T (A M^-1 A^T)^-1 g
+    (the KKT solve with f = 0, c = g), and steps x back along it (:func:`integrate_pose` with dt = -1). The
+    velocity then loses its M-smallest component that violates A nu = 0. ws.lam and ws.acc[0] are scratch.
+    Returns max |g| [-, m] before the last position correction (<= tol when converged).
+    """
+    d = ws.acc[0]
+    for i in range(chain.nv):
+        ws.f[i] = 0.0
+    res = 0.0
+    for _ in range(iterations + 1):
+        chain_terms(chain, x, nu, ws)
+        res = 0.0
+        for r in range(chain.nc):
+            res = max(res, abs(ws.g[r]))
+        if res <= tol:
+            break
+        kkt_factor(chain, ws)
+        kkt_solve(chain, ws, ws.f, ws.g, d, ws.lam)
+        integrate_pose(chain, x, d, -1.0, x)
+    chain_terms(chain, x, nu, ws)
+    kkt_factor(chain, ws)
+    kkt_solve(chain, ws, ws.f, ws.vel, d, ws.lam)
+    for i in range(chain.nv):
+        nu[i] -= d[i]
+    return res
+
+
+@kernel
+def rk4_step(chain, x, nu, tau, h, ws):
+    """One classical RK4 step of size h [s] of (x, nu) in place under the constant torque tau.
+
+    The configuration's rate is :func:`configuration_rate` (the quaternion as four numbers, renormalised after
+    the step). Returns the smallest Cholesky pivot met (<= 0: the step is NaN).
+    """
+    nx = chain.nx
+    nv = chain.nv
+    piv = np.inf
+    for s in range(4):
+        c = 0.0 if s == 0 else (0.5 * h if s < 3 else h)
+        for i in range(nx):
+            ws.xt[i] = x[i] + (c * ws.xdot[s - 1, i] if s > 0 else 0.0)
+        for i in range(nv):
+            ws.nut[i] = nu[i] + (c * ws.acc[s - 1, i] if s > 0 else 0.0)
+        configuration_rate(chain, ws.xt, ws.nut, ws.xdot[s])
+        piv = min(piv, kkt_accel(chain, ws.xt, ws.nut, tau, ws, ws.acc[s], ws.lam))
+    for i in range(nx):
+        x[i] += h / 6.0 * (ws.xdot[0, i] + 2.0 * ws.xdot[1, i] + 2.0 * ws.xdot[2, i] + ws.xdot[3, i])
+    for i in range(nv):
+        nu[i] += h / 6.0 * (ws.acc[0, i] + 2.0 * ws.acc[1, i] + 2.0 * ws.acc[2, i] + ws.acc[3, i])
+    k = chain.nq + 3
+    norm = np.sqrt(x[k] * x[k] + x[k + 1] * x[k + 1] + x[k + 2] * x[k + 2] + x[k + 3] * x[k + 3])
+    for i in range(k, k + 4):
+        x[i] /= norm
+    return piv
+
+
+# --- allocating conveniences and the internal wrenches (Python) ---------------------------------------------------
+
+
+def _f64(v) -> np.ndarray:
+    return np.ascontiguousarray(v, dtype=np.float64)
+
+
+def chain_terms_at(chain: SpatialChain, x, nu) -> ChainWork:
+    """A fresh :class:`ChainWork` holding M, h, g, A, Adot nu and A nu at (x, nu) (allocates)."""
+    ws = chain_workspace(chain)
+    chain_terms(chain, _f64(x), _f64(nu), ws)
+    return ws
+
+
+def forward_dynamics(chain: SpatialChain, x, nu, tau) -> tuple[np.ndarray, np.ndarray]:
+    """(nudot (nv,), lam (nc,)) at (x, nu) under tau (allocates; see :func:`kkt_accel`)."""
+    nudot, lam = np.empty(chain.nv), np.empty(chain.nc)
+    kkt_accel(chain, _f64(x), _f64(nu), _f64(tau), chain_workspace(chain), nudot, lam)
+    return nudot, lam
+
+
+def projected(chain: SpatialChain, x, nu, *, iterations: int = 50, tol: float = 1e-13):
+    """(x, nu) projected onto the constraint manifold (copies; see :func:`project_state`); raises if not converged."""
+    x, nu = _f64(x).copy(), _f64(nu).copy()
+    res = project_state(chain, x, nu, iterations, tol, chain_workspace(chain))
+    if not res <= tol:
+        raise ValueError(f"project_state: the chain did not close (max |g| = {res:.3g} after {iterations} iterations)")
+    return x, nu
+
+
+def energy(chain: SpatialChain, x, nu) -> float:
+    """Kinetic plus gravitational potential energy [J] (potential zero at the world origin)."""
+    ws = chain_terms_at(chain, x, nu)
+    nu = _f64(nu)
+    arms = chain.arms
+    g = arms.gravity
+    potential = -chain.obj_mass * float(g @ _f64(x)[chain.nq : chain.nq + 3])
+    for k in range(chain.nq):
+        com = ws.frames.p_WL[k] + ws.frames.R_WL[k] @ arms.link_com[k]
+        potential -= arms.link_mass[k] * float(g @ com)
+    return 0.5 * float(nu @ ws.M @ nu) + potential
+
+
+def grasp_map(chain: SpatialChain, x) -> np.ndarray:
+    """Gmap (6, nc): the net wrench [moment about the centre of mass; force] that the weld wrenches lam put on the
+    object, Gmap lam, world axes. Arm a's block is [[1, [r_a]x], [0, 1]], r_a = p_W,Oa - p_WO."""
+    x = _f64(x)
+    R = np.empty((3, 3))
+    quaternion_matrix(x, chain.nq + 3, R)
+    G = np.zeros((6, chain.nc))
+    for a in range(chain.n_arms):
+        r = R @ chain.grasp_p[a]
+        G[:, 6 * a : 6 * a + 6] = np.block([[np.eye(3), _skew(r)], [np.zeros((3, 3)), np.eye(3)]])
+    return G
+
+
+def internal_wrench_basis(chain: SpatialChain, x) -> np.ndarray:
+    """C (nc, nc - 6): an orthonormal basis of the grasp map's null space; internal wrenches f_int = C^T lam.
+
+    C is Gram-Schmidt (QR with a positive diagonal) of N = [1; -G_n^-1 [G_1 ... G_{n-1}]]: column block a of N
+    puts a unit wrench on grasp a and the wrench that cancels it at the centre of mass on the last grasp. The
+    basis is unique given that order and varies smoothly with x. Moments and forces share the columns, so the
+    "orthonormal" mixes N m with N (1 m is the length that makes them comparable).
+    """
+    G = grasp_map(chain, x)
+    n = chain.nc - 6
+    last = G[:, n:]
+    N = np.vstack([np.eye(n), -np.linalg.solve(last, G[:, :n])])
+    Q, Rq = np.linalg.qr(N)
+    return Q * np.sign(np.diag(Rq))
+
+
+def _skew(r) -> np.ndarray:
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+
+
+def pose_of(chain: SpatialChain, x) -> tuple[np.ndarray, np.ndarray]:
+    """(p_WO (3,), R_WO (3, 3)) of configuration x."""
+    x = _f64(x)
+    R = np.empty((3, 3))
+    quaternion_matrix(x, chain.nq + 3, R)
+    return x[chain.nq : chain.nq + 3].copy(), R
+
+
+def quaternion_of(R) -> np.ndarray:
+    """The unit quaternion (w, x, y, z), w >= 0, of a rotation matrix R (3, 3) (Shepperd's method)."""
+    R = np.asarray(R, dtype=np.float64)
+    t = np.trace(R)
+    if t > max(R[0, 0], R[1, 1], R[2, 2]):
+        w = 0.5 * np.sqrt(1.0 + t)
+        q = np.array([w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)])
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = np.empty(4)
+        q[0] = (R[k, j] - R[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (R[j, i] + R[i, j]) / s
+        q[1 + k] = (R[k, i] + R[i, k]) / s
+    return q if q[0] >= 0 else -q
