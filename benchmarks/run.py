@@ -25,6 +25,7 @@ import numba
 import numpy as np
 
 from closedchain import compile_scenario, load_scenario
+from closedchain.scenario import ScenarioError
 from closedchain.batch import default_threads, run_batch
 from closedchain.integrator import rk4_hold, rk4_steps, rk4_workspace
 from closedchain.loop import interval_records
@@ -378,7 +379,10 @@ def controller_steps(n: int = 20000) -> dict:
         for hold in ("sample", "midpoint"):
             system = compile_scenario(load_scenario("paper-half-model", [f"controller.type={kind!r}",
                                                                          f"controller.hold={hold!r}"]))
-            ctrl = build_controller(system)
+            try:
+                ctrl = build_controller(system)
+            except ScenarioError:  # a form the controller does not have (adaptive: the sample form only)
+                continue
             z, zd = system.z0.copy(), system.zd0.copy()
             lam = forward_dynamics(system.model, z, zd, np.zeros(system.model.nq))[1]
             tau = np.zeros(system.model.nq)
