@@ -24,8 +24,9 @@ $(TEST_STAMP): pyproject.toml $(LOCK) | $(BIN)/python
 run: $(STAMP)
 	$(BIN)/closedchain reproduce paper --out results/paper --overwrite
 
+# loadgroup: tests marked with one xdist_group run on one worker, so the loops they share compile once
 test: $(TEST_STAMP)
-	$(BIN)/python -m pytest -q -n auto
+	$(BIN)/python -m pytest -q -n auto --dist loadgroup
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

@@ -22,6 +22,8 @@ from closedchain.control.adaptive import (
 from closedchain.integrator import project_state
 from closedchain.kinematics import mass_and_bias, potential_energy
 
+pytestmark = pytest.mark.xdist_group("learning-controllers")  # their loops compile once, on one worker (Makefile)
+
 ADAPTIVE = "controller.type='computed_torque_adaptive'"
 EPS = 1e-6
 """Central-difference step [rad, m]: truncation ~EPS^2 and round-off ~1e-16 / EPS, both below 1e-9 here."""

@@ -176,6 +176,7 @@ def test_train_ilc_then_start_a_run_from_its_table(tmp_path):
     assert runs["warm"] < 0.1 * runs["cold"] and runs["warm"] < 3 * trained
 
 
+@pytest.mark.xdist_group("learning-controllers")  # their loops compile once, on one worker (Makefile: loadgroup)
 @pytest.mark.parametrize("learner, kind, file, field", [
     ("rc", "computed_torque_rc", "nn_weights.npz", "nn.weights"),
     ("lewis", "computed_torque_lewis", "nn_weights.npz", "nn.weights"),

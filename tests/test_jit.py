@@ -6,8 +6,10 @@ import os
 import subprocess
 import sys
 
-import numpy as np
 from types import SimpleNamespace
+
+import numpy as np
+import pytest
 
 from closedchain import _jit
 
@@ -104,19 +106,36 @@ def test_the_compiled_loop_leaks_no_array_of_the_kernels_it_calls(system_of):
 
     if _jit.JIT_DISABLED:
         pytest.skip("the JIT is disabled")
-    from closedchain.control.registry import CONTROLLERS
-
-    runs = []
     for name in builtin_names():
         system = system_of(name, "simulation.duration=0.05")
-        runs.append((name, system, build_controller(system)))
+        controllers = [build_controller(system)]
         if name == "paper":
-            runs.append((name, system, TorqueReplay.of(np.zeros((system.settings.n_ctrl, system.model.nq)))))
-    covered = {system.scenario.controller.type for _, system, _ in runs}
-    for kind in sorted(set(CONTROLLERS) - covered):  # every other controller type, on the paper's problem
-        system = system_of("paper-half-model", "simulation.duration=0.05", f"controller.type={kind!r}")
-        runs.append((kind, system, build_controller(system)))
-    for name, system, controller in runs:
-        _loop_allocations(system, controller)  # compiled or loaded first
-        alloc, free = _loop_allocations(system, controller)
-        assert alloc == free, (name, type(controller).__name__, alloc, free)
+            controllers.append(TorqueReplay.of(np.zeros((system.settings.n_ctrl, system.model.nq))))
+        for controller in controllers:
+            _assert_no_leak(name, system, controller)
+
+
+def _assert_no_leak(name, system, controller):
+    _loop_allocations(system, controller)  # compiled or loaded first
+    alloc, free = _loop_allocations(system, controller)
+    assert alloc == free, (name, type(controller).__name__, alloc, free)
+
+
+def _types_not_in_the_builtins():
+    from closedchain import builtin_names, load_scenario
+    from closedchain.control.registry import CONTROLLERS
+
+    covered = {load_scenario(name).controller.type for name in builtin_names()}
+    return sorted(set(CONTROLLERS) - covered)
+
+
+@pytest.mark.xdist_group("learning-controllers")  # their loops compile once, on one worker (Makefile: loadgroup)
+@pytest.mark.parametrize("kind", _types_not_in_the_builtins())
+def test_every_other_controllers_loop_leaks_nothing(system_of, kind):
+    """The same for each controller type no built-in scenario uses, on the paper's problem."""
+    from closedchain import build_controller
+
+    if _jit.JIT_DISABLED:
+        pytest.skip("the JIT is disabled")
+    system = system_of("paper-half-model", "simulation.duration=0.05", f"controller.type={kind!r}")
+    _assert_no_leak(kind, system, build_controller(system))

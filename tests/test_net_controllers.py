@@ -11,6 +11,8 @@ from closedchain import build_controller, compute_metrics, run_system, run_trial
 from closedchain.control.lewis import tuning_step
 from closedchain.nn import forward
 
+pytestmark = pytest.mark.xdist_group("learning-controllers")  # their loops compile once, on one worker (Makefile)
+
 MID = ("controller.hold='midpoint'",)
 RC = ("controller.type='computed_torque_rc'", *MID)
 LEWIS = ("controller.type='computed_torque_lewis'", *MID)

@@ -157,7 +157,9 @@ class SpatialArms(NamedTuple):
 # --- validation -------------------------------------------------------------------------------------------------
 
 
-def _array(value, shape: tuple[int, ...], where: str, what: str) -> np.ndarray:
+def checked_array(value, shape: tuple[int, ...], where: str, what: str) -> np.ndarray:
+    """``value`` as a float64 array of ``shape`` with finite entries; a ValueError naming ``where`` and ``what``
+    otherwise."""
     try:
         out = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -171,7 +173,7 @@ def _array(value, shape: tuple[int, ...], where: str, what: str) -> np.ndarray:
 
 def check_rotation(value, where: str, what: str) -> np.ndarray:
     """``value`` as a (3, 3) rotation matrix, or a ValueError naming ``where`` and ``what``."""
-    R = _array(value, (3, 3), where, what)
+    R = checked_array(value, (3, 3), where, what)
     if np.max(np.abs(R.T @ R - np.eye(3))) > UNIT_TOL or np.linalg.det(R) <= 0.0:
         raise ValueError(f"{where}: {what} must be a rotation matrix (R^T R = 1 within {UNIT_TOL:g}, det R = +1)")
     return R
@@ -188,8 +190,8 @@ def check_inertia(mass, com, inertia, where: str, *, allow_zero: bool = False) -
         m = float(mass)
     except (TypeError, ValueError):
         raise ValueError(f"{where}: mass must be a number [kg], got {mass!r}") from None
-    c = _array(com, (3,), where, "com")
-    I = _array(inertia, (3, 3), where, "inertia")
+    c = checked_array(com, (3,), where, "com")
+    I = checked_array(inertia, (3, 3), where, "inertia")
     if not math.isfinite(m) or m < 0.0 or (m == 0.0 and not allow_zero):
         raise ValueError(f"{where}: mass must be positive and finite [kg], got {m!r}")
     scale = max(float(np.trace(np.abs(I))), 1e-300)
@@ -211,7 +213,8 @@ def check_inertia(mass, com, inertia, where: str, *, allow_zero: bool = False) -
     return m, c, I
 
 
-def _from_mapping(cls, data, where: str):
+def spec_from_mapping(cls, data, where: str):
+    """``data`` as the dataclass ``cls``: an instance as it is, a mapping by its fields (unknown keys refused)."""
     if isinstance(data, cls):
         return data
     if not isinstance(data, Mapping):
@@ -231,10 +234,10 @@ def arm_from_dict(data, index: int = 0) -> ArmSpec:
     where = f"arm {index}"
     if isinstance(data, Mapping) and "name" in data:
         where = f"arm {data['name']!r}"
-    arm = _from_mapping(ArmSpec, data, where)
+    arm = spec_from_mapping(ArmSpec, data, where)
     where = f"arm {arm.name!r}"
-    joints = tuple(_from_mapping(JointSpec, j, f"{where}, joint {i}") for i, j in enumerate(arm.joints))
-    links = tuple(_from_mapping(LinkSpec, ln, f"{where}, link {i}") for i, ln in enumerate(arm.links))
+    joints = tuple(spec_from_mapping(JointSpec, j, f"{where}, joint {i}") for i, j in enumerate(arm.joints))
+    links = tuple(spec_from_mapping(LinkSpec, ln, f"{where}, link {i}") for i, ln in enumerate(arm.links))
     return ArmSpec(arm.name, joints, links, arm.base_rotation, arm.base_position, arm.grasp_rotation,
                    arm.grasp_position)
 
@@ -242,12 +245,12 @@ def arm_from_dict(data, index: int = 0) -> ArmSpec:
 def _check_joint(joint: JointSpec, where: str) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, float, float, float]:
     if joint.type not in JOINT_TYPES:
         raise ValueError(f"{where}: type must be one of {sorted(JOINT_TYPES)}, got {joint.type!r}")
-    axis = _array(joint.axis, (3,), where, "axis")
+    axis = checked_array(joint.axis, (3,), where, "axis")
     if abs(np.linalg.norm(axis) - 1.0) > UNIT_TOL:
         raise ValueError(f"{where}: axis must be a unit vector (norm 1 within {UNIT_TOL:g}), got norm "
                          f"{np.linalg.norm(axis):.12g}")
     R = check_rotation(joint.rotation, where, "rotation")
-    p = _array(joint.position, (3,), where, "position")
+    p = checked_array(joint.position, (3,), where, "position")
     try:
         lower, upper, damping = float(joint.lower), float(joint.upper), float(joint.damping)
     except (TypeError, ValueError):
@@ -278,7 +281,7 @@ def build_arms(arms: Sequence[ArmSpec | Mapping], gravity: Sequence[float] = DEF
     names = [arm.name for arm in specs]
     if len(set(names)) != len(names):
         raise ValueError(f"build_arms: arm names must be unique, got {names}")
-    g = _array(gravity, (3,), "build_arms", "gravity")
+    g = checked_array(gravity, (3,), "build_arms", "gravity")
 
     cols: dict[str, list] = {k: [] for k in (
         "arm_nl", "arm_base_R", "arm_base_p", "arm_grasp_R", "arm_grasp_p", "joint_type", "joint_axis", "joint_R",
@@ -290,9 +293,9 @@ def build_arms(arms: Sequence[ArmSpec | Mapping], gravity: Sequence[float] = DEF
                              f"{len(arm.joints)} joints and {len(arm.links)} links")
         cols["arm_nl"].append(len(arm.joints))
         cols["arm_base_R"].append(check_rotation(arm.base_rotation, where, "base_rotation"))
-        cols["arm_base_p"].append(_array(arm.base_position, (3,), where, "base_position"))
+        cols["arm_base_p"].append(checked_array(arm.base_position, (3,), where, "base_position"))
         cols["arm_grasp_R"].append(check_rotation(arm.grasp_rotation, where, "grasp_rotation"))
-        cols["arm_grasp_p"].append(_array(arm.grasp_position, (3,), where, "grasp_position"))
+        cols["arm_grasp_p"].append(checked_array(arm.grasp_position, (3,), where, "grasp_position"))
         for joint, link in zip(arm.joints, arm.links, strict=True):
             kind, axis, R, p, lower, upper, damping = _check_joint(joint, f"{where}, joint {joint.name!r}")
             m, c, I = check_inertia(link.mass, link.com, link.inertia, f"{where}, link {link.name!r}")

@@ -45,7 +45,7 @@ import numpy as np
 
 from .._jit import kernel
 from ..kinematics import cholesky_inplace, cholesky_solve
-from .arm import DEFAULT_GRAVITY, SpatialArms, _array, _from_mapping, build_arms, check_inertia, check_rotation
+from .arm import DEFAULT_GRAVITY, SpatialArms, checked_array, spec_from_mapping, build_arms, check_inertia, check_rotation
 from .dynamics import (
     SpatialFrames,
     SpatialWork,
@@ -139,9 +139,9 @@ def build_chain(arms, obj, grasps, gravity: Sequence[float] = DEFAULT_GRAVITY, *
             positive definite or breaks the triangle inequalities, a grasp rotation that is not a rotation, a
             value that is not finite, a wrong number of grasps, unknown dict keys, or a negative Baumgarte rate.
     """
-    g = _array(gravity, (3,), "build_chain", "gravity")
+    g = checked_array(gravity, (3,), "build_chain", "gravity")
     arms = arms._replace(gravity=g) if isinstance(arms, SpatialArms) else build_arms(arms, g)
-    spec = _from_mapping(ObjectSpec, obj, "object")
+    spec = spec_from_mapping(ObjectSpec, obj, "object")
     m, _, inertia = check_inertia(spec.mass, np.zeros(3), spec.inertia, f"object {spec.name!r}")
     grasps = list(grasps)
     if len(grasps) != arms.n_arms:
@@ -149,9 +149,9 @@ def build_chain(arms, obj, grasps, gravity: Sequence[float] = DEFAULT_GRAVITY, *
     R, p = [], []
     for a, grasp in enumerate(grasps):
         where = f"grasp {a}"
-        grasp = _from_mapping(GraspSpec, grasp, where)
+        grasp = spec_from_mapping(GraspSpec, grasp, where)
         R.append(check_rotation(grasp.rotation, where, "rotation"))
-        p.append(_array(grasp.position, (3,), where, "position"))
+        p.append(checked_array(grasp.position, (3,), where, "position"))
     try:
         wb = float(baumgarte)
     except (TypeError, ValueError):
