@@ -13,6 +13,8 @@ int64 C-contiguous arrays), so all models share one set of numba specialisations
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from closedchain.model import (
@@ -283,3 +285,35 @@ def assert_close(actual, expected, rtol: float, scale: float | None = None) -> N
         scale = max(1.0, float(np.max(np.abs(expected))))
     err = float(np.max(np.abs(actual - expected)))
     assert err <= rtol * scale, f"max error {err:.3e} > {rtol:.1e} * {scale:.3e}"
+
+
+def consistent_random_state(system, rng):
+    """A state near the start pose of a compiled scenario that satisfies g = 0 and A zd = 0 (projected), with
+    general velocities."""
+    from closedchain.integrator import project_state
+
+    m = system.model
+    z = system.z0 + rng.normal(scale=0.02, size=m.nz)
+    zd = rng.normal(scale=0.5, size=m.nz)
+    project_state(m, z, zd, 30, 1e-15)
+    return z, zd
+
+
+def relative_error(actual, expected) -> float:
+    """|actual - expected| / |expected| (2-norms; expected = 0 counts as 1e-300)."""
+    return float(np.linalg.norm(np.asarray(actual) - expected) / max(np.linalg.norm(expected), 1e-300))
+
+
+def first_derivative(fn, eps):
+    """d fn / ds at s = 0 by the fourth-order central stencil of step eps."""
+    return (-fn(2 * eps) + 8 * fn(eps) - 8 * fn(-eps) + fn(-2 * eps)) / (12 * eps)
+
+
+def second_derivative(fn, eps):
+    """d^2 fn / ds^2 at s = 0 by the fourth-order central stencil of step eps."""
+    return (-fn(2 * eps) + 16 * fn(eps) - 30 * fn(0.0) + 16 * fn(-eps) - fn(-2 * eps)) / (12 * eps**2)
+
+
+def rotation_z(t):
+    """The rotation by t [rad] about z (3, 3)."""
+    return np.array([[math.cos(t), -math.sin(t), 0.0], [math.sin(t), math.cos(t), 0.0], [0.0, 0.0, 1.0]])

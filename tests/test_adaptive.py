@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from physics_models import consistent_random_state
 
 from closedchain import ScenarioError, build_controller, compute_metrics, load_scenario, run_system, run_trials
 from closedchain.contact import constraints
@@ -19,7 +20,6 @@ from closedchain.control.adaptive import (
     regressor,
     unit_model,
 )
-from closedchain.integrator import project_state
 from closedchain.kinematics import mass_and_bias, potential_energy
 
 pytestmark = pytest.mark.xdist_group("learning-controllers")  # their loops compile once, on one worker (Makefile)
@@ -27,15 +27,6 @@ pytestmark = pytest.mark.xdist_group("learning-controllers")  # their loops comp
 ADAPTIVE = "controller.type='computed_torque_adaptive'"
 EPS = 1e-6
 """Central-difference step [rad, m]: truncation ~EPS^2 and round-off ~1e-16 / EPS, both below 1e-9 here."""
-
-
-def _random_consistent_state(system, rng):
-    """A state near the start pose that satisfies g = 0 and A zd = 0 (projected), with general velocities."""
-    m = system.model
-    z = system.z0 + rng.normal(scale=0.02, size=m.nz)
-    zd = rng.normal(scale=0.5, size=m.nz)
-    project_state(m, z, zd, 30, 1e-15)
-    return z, zd
 
 
 def _mass_and_bias(model, z, zd):
@@ -72,7 +63,7 @@ def test_the_regressor_is_exact_and_its_polarised_terms_are_the_christoffel_and_
     est = system.est_model
     m = system.model
     rng = np.random.default_rng(7)
-    z, zd = _random_consistent_state(system, rng)
+    z, zd = consistent_random_state(system, rng)
     n_p = len(parameter_names(est))
     assert n_p == 2 * est.nq + 2 and np.allclose(inertial_parameters(est), 0.5 * inertial_parameters(m))
     # linear in the parameters: the unit models add up to the estimated model (joint friction apart)

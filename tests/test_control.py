@@ -4,21 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from physics_models import consistent_random_state
 
 from closedchain import compute_metrics, run_system
 from closedchain.contact import constraints, internal_force_map
 from closedchain.control import computed_torque, ct_work
 from closedchain.dynamics import forward_dynamics
-from closedchain.integrator import project_state
-
-
-def _random_consistent_state(system, rng):
-    """A state near the start pose that satisfies g = 0 and A zd = 0 (projected), with general velocities."""
-    m = system.model
-    z = system.z0 + rng.normal(scale=0.02, size=m.nz)
-    zd = rng.normal(scale=0.5, size=m.nz)
-    project_state(m, z, zd, 30, 1e-15)
-    return z, zd
 
 
 @pytest.mark.parametrize("name", ["paper", "rolling-three-arm", "weld-two-arm"])
@@ -28,7 +19,7 @@ def test_perfect_model_torques_realise_the_command(system_of, name):
     plant = m._replace(baumgarte=0.0)  # the controller assumes the ideal constraint
     rng = np.random.default_rng(11)
     for _ in range(5):
-        z, zd = _random_consistent_state(system, rng)
+        z, zd = consistent_random_state(system, rng)
         u = rng.normal(scale=3.0, size=m.n_task)
         f_d = rng.uniform(10.0, 40.0, size=m.n_int)
         tau, lam_model, zdd_model = np.empty(m.nq), np.empty(m.nc), np.empty(m.nz)
@@ -76,7 +67,7 @@ def test_perfect_model_torques_in_the_papers_task_space_formulation(system_of):
     m = system.model
     rng = np.random.default_rng(5)
     for _ in range(5):
-        z, zd = _random_consistent_state(system, rng)
+        z, zd = consistent_random_state(system, rng)
         u = rng.normal(scale=3.0, size=m.n_task)
         tau, lam, zdd = np.empty(m.nq), np.empty(m.nc), np.empty(m.nz)
         computed_torque(m, z, zd, u, np.array([40.0]), tau, lam, zdd, ct_work(m))

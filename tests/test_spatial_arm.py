@@ -28,7 +28,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
-from physics_models import random_general_model, random_state
+from physics_models import (
+    first_derivative,
+    random_general_model,
+    random_state,
+    relative_error,
+    rotation_z,
+    second_derivative,
+)
 
 from closedchain import kinematics, spatial
 from closedchain.spatial import (
@@ -54,24 +61,21 @@ EPS1 = 1e-4
 EPS2 = 1e-3
 """Step of the second-derivative stencil [s along a velocity]."""
 
+
+def _d1(fn):
+    return first_derivative(fn, EPS1)
+
+
+def _d2(fn):
+    return second_derivative(fn, EPS2)
+
+
 CC6 = robots.path("cc6")
 GRAVITY = np.array([0.9, -1.3, -9.6])
 """A tilted gravity vector for the random arms [m/s^2] (no symmetry)."""
 
 
 # --- helpers ------------------------------------------------------------------------------------------------------
-
-
-def _rel(actual, expected) -> float:
-    return float(np.linalg.norm(np.asarray(actual) - expected) / max(np.linalg.norm(expected), 1e-300))
-
-
-def _d1(fn):
-    return (-fn(2 * EPS1) + 8 * fn(EPS1) - 8 * fn(-EPS1) + fn(-2 * EPS1)) / (12 * EPS1)
-
-
-def _d2(fn):
-    return (-fn(2 * EPS2) + 16 * fn(EPS2) - 30 * fn(0.0) + 16 * fn(-EPS2) - fn(-2 * EPS2)) / (12 * EPS2**2)
 
 
 def _vee_skew(A):
@@ -260,21 +264,21 @@ def test_mass_matrix_bias_and_grasp_terms_equal_pinocchio(tmp_path):
             M, h = mass_and_bias(arms, q, qd)
             M_pin = pin.crba(model, data, qp)
             M_pin = np.triu(M_pin) + np.triu(M_pin, 1).T  # Pinocchio fills the upper triangle
-            assert _rel(M, M_pin) < ENGINE_RTOL, name
+            assert relative_error(M, M_pin) < ENGINE_RTOL, name
             # Pinocchio's rnea has no joint friction: ours adds D qd
-            assert _rel(h - damping * qd, pin.rnea(model, data, qp, qd, np.zeros(arms.nq))) < ENGINE_RTOL, name
+            assert relative_error(h - damping * qd, pin.rnea(model, data, qp, qd, np.zeros(arms.nq))) < ENGINE_RTOL, name
             tau_pin = pin.rnea(model, data, qp, qd, qdd)
-            assert _rel(inverse_dynamics(arms, q, qd, qdd) - damping * qd, tau_pin) < ENGINE_RTOL, name
+            assert relative_error(inverse_dynamics(arms, q, qd, qdd) - damping * qd, tau_pin) < ENGINE_RTOL, name
             # grasp frame, its Jacobian and its classical acceleration at qdd = 0 (Pinocchio: linear rows first)
             pin.forwardKinematics(model, data, qp, qd, np.zeros(arms.nq))
             pin.updateFramePlacements(model, data)
             frames, J, jdqd = grasp_terms(arms, q, qd)
-            assert _rel(frames.p_WG[0], data.oMf[frame].translation) < ENGINE_RTOL, name
-            assert _rel(frames.R_WG[0], data.oMf[frame].rotation) < ENGINE_RTOL, name
+            assert relative_error(frames.p_WG[0], data.oMf[frame].translation) < ENGINE_RTOL, name
+            assert relative_error(frames.R_WG[0], data.oMf[frame].rotation) < ENGINE_RTOL, name
             J_pin = pin.computeFrameJacobian(model, data, qp, frame, pin.LOCAL_WORLD_ALIGNED)
-            assert _rel(J, np.vstack([J_pin[3:], J_pin[:3]])) < ENGINE_RTOL, name
+            assert relative_error(J, np.vstack([J_pin[3:], J_pin[:3]])) < ENGINE_RTOL, name
             acc = pin.getFrameClassicalAcceleration(model, data, frame, pin.LOCAL_WORLD_ALIGNED)
-            assert _rel(jdqd, np.concatenate([acc.angular, acc.linear])) < ENGINE_RTOL, name
+            assert relative_error(jdqd, np.concatenate([acc.angular, acc.linear])) < ENGINE_RTOL, name
 
 
 # --- MuJoCo -------------------------------------------------------------------------------------------------------
@@ -297,13 +301,13 @@ def test_mass_matrix_bias_and_grasp_frame_equal_mujoco(tmp_path):
             M_mj = np.zeros((arms.nq, arms.nq))
             mujoco.mj_fullM(model, data, M_mj)
             M, h = mass_and_bias(arms, q, qd)
-            assert _rel(M, M_mj) < ENGINE_RTOL, name
+            assert relative_error(M, M_mj) < ENGINE_RTOL, name
             # MuJoCo keeps joint damping out of qfrc_bias: it is the passive force -D qd
-            assert _rel(h, data.qfrc_bias - data.qfrc_passive) < ENGINE_RTOL, name
-            assert _rel(data.qfrc_passive, -arms.joint_damping * qd) < ENGINE_RTOL, name
+            assert relative_error(h, data.qfrc_bias - data.qfrc_passive) < ENGINE_RTOL, name
+            assert relative_error(data.qfrc_passive, -arms.joint_damping * qd) < ENGINE_RTOL, name
             frames, _, _ = grasp_terms(arms, q, qd)
-            assert _rel(frames.p_WG[0], data.xpos[tip]) < ENGINE_RTOL, name
-            assert _rel(frames.R_WG[0], data.xmat[tip].reshape(3, 3)) < ENGINE_RTOL, name
+            assert relative_error(frames.p_WG[0], data.xpos[tip]) < ENGINE_RTOL, name
+            assert relative_error(frames.R_WG[0], data.xmat[tip].reshape(3, 3)) < ENGINE_RTOL, name
 
 
 # --- the data built directly equals the data read from URDF -------------------------------------------------------
@@ -322,12 +326,12 @@ def test_an_arm_built_in_python_equals_its_urdf(tmp_path):
         M, h = mass_and_bias(direct, q, qd)
         M_u, h_u = mass_and_bias(loaded, q, qd)
         # rpy written with 17 digits and read back: round-off of a few 1e-16
-        assert _rel(M_u, M) < 1e-13 and _rel(h_u, h) < 1e-13
+        assert relative_error(M_u, M) < 1e-13 and relative_error(h_u, h) < 1e-13
         M_d, h_d = mass_and_bias(as_dicts, q, qd)
         assert np.array_equal(M_d, M) and np.array_equal(h_d, h)
         f, J, jd = grasp_terms(direct, q, qd)
         f_u, J_u, jd_u = grasp_terms(loaded, q, qd)
-        assert _rel(f_u.p_WG, f.p_WG) < 1e-13 and _rel(J_u, J) < 1e-13 and _rel(jd_u, jd) < 1e-13
+        assert relative_error(f_u.p_WG, f.p_WG) < 1e-13 and relative_error(J_u, J) < 1e-13 and relative_error(jd_u, jd) < 1e-13
 
 
 def test_rpy_is_fixed_axis_roll_pitch_yaw():
@@ -424,7 +428,7 @@ def test_mass_matrix_is_spd_and_newton_euler_equals_composite_bodies(name, arms)
         assert np.array_equal(M, M.T)  # written symmetric
         assert np.linalg.eigvalsh(M)[0] > 0.0
         # two algorithms, one equation of motion: round-off of O(10) sums
-        assert _rel(M @ qdd + h, inverse_dynamics(arms, q, qd, qdd)) < 1e-13
+        assert relative_error(M @ qdd + h, inverse_dynamics(arms, q, qd, qdd)) < 1e-13
 
 
 def test_several_arms_are_independent_blocks():
@@ -451,10 +455,6 @@ def test_several_arms_are_independent_blocks():
 # --- the planar model -----------------------------------------------------------------------------------------------
 
 
-def _rz(t):
-    return np.array([[math.cos(t), -math.sin(t), 0.0], [math.sin(t), math.cos(t), 0.0], [0.0, 0.0, 1.0]])
-
-
 def _spatial_from_planar(model, rng) -> list[ArmSpec]:
     """Each planar arm as a spatial one: z axes, link k's frame at P_k with x along the link.
 
@@ -473,7 +473,7 @@ def _spatial_from_planar(model, rng) -> list[ArmSpec]:
             inertia *= model.link_inertia[q0 + k] / inertia[2, 2]
             links.append(LinkSpec(name=f"l{k}", mass=model.link_mass[q0 + k], inertia=inertia,
                                   com=[*model.link_com[q0 + k], rng.uniform(-0.1, 0.1)]))
-        arms.append(ArmSpec(name=f"arm{a}", joints=joints, links=links, base_rotation=_rz(model.arm_base_angle[a]),
+        arms.append(ArmSpec(name=f"arm{a}", joints=joints, links=links, base_rotation=rotation_z(model.arm_base_angle[a]),
                             base_position=[*model.arm_base[a], rng.uniform(-0.5, 0.5)]))
     return arms
 
@@ -490,7 +490,7 @@ def test_an_arm_moving_in_a_plane_has_the_planar_models_dynamics(seed):
         nq = planar.nq
         M, h = mass_and_bias(arms, z[:nq], zd[:nq])
         # the planar model's own M and h agree with Newton-Euler to 1e-12 (tests/test_kinematics.py): the same here
-        assert _rel(M, M_p[:nq, :nq]) < 1e-12 and _rel(h, h_p[:nq]) < 1e-12
+        assert relative_error(M, M_p[:nq, :nq]) < 1e-12 and relative_error(h, h_p[:nq]) < 1e-12
 
 
 # --- the URDF loader: merging fixed links ---------------------------------------------------------------------------
@@ -553,8 +553,8 @@ def test_a_fixed_joint_mid_chain_merges_like_the_whole_body(tmp_path):
         M_s, h_s = mass_and_bias(a_split, q, qd)
         M_w, h_w = mass_and_bias(a_whole, q, qd)
         # pi/2 turns and back: cos(pi/2) ~ 6e-17 left in the composed placements
-        assert _rel(M_s, M_w) < 1e-13 and _rel(h_s, h_w) < 1e-13
-        assert _rel(grasp_terms(a_split, q, qd)[0].p_WG, grasp_terms(a_whole, q, qd)[0].p_WG) < 1e-13
+        assert relative_error(M_s, M_w) < 1e-13 and relative_error(h_s, h_w) < 1e-13
+        assert relative_error(grasp_terms(a_split, q, qd)[0].p_WG, grasp_terms(a_whole, q, qd)[0].p_WG) < 1e-13
 
 
 def test_what_hangs_off_the_base_is_left_out(tmp_path):

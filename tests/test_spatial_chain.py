@@ -14,6 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from physics_models import first_derivative, relative_error, rotation_z, second_derivative
 
 import closedchain
 from closedchain import integrator
@@ -30,20 +31,12 @@ FD_RTOL = 1e-7
 """Finite differences against analytic rates: the stencils' truncation (~eps^4) and rounding (~1e-16/eps^2)."""
 
 
-def _rel(actual, expected) -> float:
-    return float(np.linalg.norm(np.asarray(actual) - expected) / max(np.linalg.norm(expected), 1e-300))
-
-
 def _d1(fn):
-    return (-fn(2 * EPS1) + 8 * fn(EPS1) - 8 * fn(-EPS1) + fn(-2 * EPS1)) / (12 * EPS1)
+    return first_derivative(fn, EPS1)
 
 
 def _d2(fn):
-    return (-fn(2 * EPS2) + 16 * fn(EPS2) - 30 * fn(0.0) + 16 * fn(-EPS2) - fn(-2 * EPS2)) / (12 * EPS2**2)
-
-
-def _rz(t):
-    return np.array([[math.cos(t), -math.sin(t), 0.0], [math.sin(t), math.cos(t), 0.0], [0.0, 0.0, 1.0]])
+    return second_derivative(fn, EPS2)
 
 
 # --- two cc6 arms facing each other across 0.8 m, holding a box ---------------------------------------------------
@@ -58,7 +51,7 @@ OBJECT_INERTIA = np.array([[0.012, 0.001, -0.002], [0.001, 0.031, 0.0015], [-0.0
 def _cc6_pair(damping: bool = True) -> list[ArmSpec]:
     left = replace(load_urdf(CC6, "base_link", "tool0"), name="left", base_position=[-0.4, 0.0, 0.0])
     right = replace(load_urdf(CC6, "base_link", "tool0"), name="right", base_position=[0.4, 0.0, 0.0],
-                    base_rotation=_rz(math.pi))
+                    base_rotation=rotation_z(math.pi))
     if not damping:
         left, right = ([replace(arm, joints=[replace(j, damping=0.0) for j in arm.joints]) for arm in (left, right)])
     return [left, right]
@@ -69,7 +62,7 @@ def _cc6_chain(damping: bool = True, gravity=(0.0, 0.0, -9.81)):
     arms = build_arms(_cc6_pair(damping), gravity)
     f = frames_at(arms, np.r_[_QA, _QB])
     p_WO = 0.5 * (f.p_WG[0] + f.p_WG[1]) + np.array([0.01, -0.02, 0.03])
-    R_WO = _rz(0.3) @ f.R_WG[0]
+    R_WO = rotation_z(0.3) @ f.R_WG[0]
     grasps = [ch.GraspSpec(rotation=R_WO.T @ f.R_WG[a], position=R_WO.T @ (f.p_WG[a] - p_WO)) for a in range(2)]
     chain = ch.build_chain(arms, ch.ObjectSpec(mass=1.5, inertia=OBJECT_INERTIA), grasps, gravity)
     return chain, np.r_[_QA, _QB, p_WO, ch.quaternion_of(R_WO)]
@@ -132,7 +125,7 @@ def test_closed_chain_accelerations_and_wrenches_equal_pinocchio():
         # body-frame derivative of the body-frame velocity: a_l = R^T a_W - w_l x v_l, wdot_l = R^T wdot_W
         expected = np.r_[nudot[:nq], R.T @ nudot[nq : nq + 3] - np.cross(w_l, v_l), R.T @ nudot[nq + 3 :]]
         # 1e-8: Pinocchio's proximal solve at mu = 1e-12 (observed <= 5e-14)
-        assert _rel(ddq, expected) < 1e-8
+        assert relative_error(ddq, expected) < 1e-8
         frames = frames_at(chain.arms, x[:nq])
         for a in range(2):
             # Pinocchio's force: on the arm's frame (joint 1), in that frame's axes, linear first; ours is the
@@ -140,7 +133,7 @@ def test_closed_chain_accelerations_and_wrenches_equal_pinocchio():
             F = cdatas[a].contact_force if hasattr(cdatas[a], "contact_force") else data.contact_forces[a]
             Rg = frames.R_WG[a]
             ours = -np.r_[Rg.T @ lam[6 * a + 3 : 6 * a + 6], Rg.T @ lam[6 * a : 6 * a + 3]]
-            assert _rel(np.r_[F.linear, F.angular], ours) < 1e-8
+            assert relative_error(np.r_[F.linear, F.angular], ours) < 1e-8
 
 
 # --- finite differences -------------------------------------------------------------------------------------------
@@ -160,23 +153,23 @@ def test_constraint_jacobian_and_bias_match_finite_differences():
         ws = ch.chain_terms_at(chain, x, nu)
         assert np.max(np.abs(ws.g)) < 1e-12
         rate = _d1(lambda t: ch.chain_terms_at(chain, _moved(chain, x, nu, t), nu).g)
-        assert _rel(rate, ws.A @ nu) < FD_RTOL
+        assert relative_error(rate, ws.A @ nu) < FD_RTOL
         # along a consistent motion (g = 0, A nu = 0, nudot = 0): d2g/dt2 = Adot nu, every row
         ws = ch.chain_terms_at(chain, x, nu_c)
         assert np.max(np.abs(ws.vel)) < 1e-12
         second = _d2(lambda t: ch.chain_terms_at(chain, _moved(chain, x, nu_c, t), nu_c).g)
-        assert _rel(second, ws.adnu) < FD_RTOL
+        assert relative_error(second, ws.adnu) < FD_RTOL
         # Adot nu is the rate of the relative twist A nu at nudot = 0, at any velocity
         twist_rate = _d1(lambda t: ch.chain_terms_at(chain, _moved(chain, x, nu, t), nu).vel)
-        assert _rel(twist_rate, ch.chain_terms_at(chain, x, nu).adnu) < FD_RTOL
+        assert relative_error(twist_rate, ch.chain_terms_at(chain, x, nu).adnu) < FD_RTOL
     # the position rows are exact away from the manifold too
     x = x0.copy()
     x[: chain.nq] += rng.uniform(-0.3, 0.3, chain.nq)
     nu = rng.uniform(-1.0, 1.0, chain.nv)
     ws = ch.chain_terms_at(chain, x, nu)
     pos = np.r_[3:6, 9:12]
-    assert _rel(_d1(lambda t: ch.chain_terms_at(chain, _moved(chain, x, nu, t), nu).g)[pos], (ws.A @ nu)[pos]) < FD_RTOL
-    assert _rel(_d2(lambda t: ch.chain_terms_at(chain, _moved(chain, x, nu, t), nu).g)[pos], ws.adnu[pos]) < FD_RTOL
+    assert relative_error(_d1(lambda t: ch.chain_terms_at(chain, _moved(chain, x, nu, t), nu).g)[pos], (ws.A @ nu)[pos]) < FD_RTOL
+    assert relative_error(_d2(lambda t: ch.chain_terms_at(chain, _moved(chain, x, nu, t), nu).g)[pos], ws.adnu[pos]) < FD_RTOL
 
 
 def test_quaternion_rate_is_the_derivative_of_integrate_pose():
@@ -185,14 +178,14 @@ def test_quaternion_rate_is_the_derivative_of_integrate_pose():
     nu = rng.uniform(-2.0, 2.0, chain.nv)
     xdot = np.empty(chain.nx)
     ch.configuration_rate(chain, x0, nu, xdot)
-    assert _rel(_d1(lambda t: _moved(chain, x0, nu, t)), xdot) < FD_RTOL
+    assert relative_error(_d1(lambda t: _moved(chain, x0, nu, t)), xdot) < FD_RTOL
     _, R0 = ch.pose_of(chain, x0)
     _, R1 = ch.pose_of(chain, _moved(chain, x0, nu, 0.7))
     w = 0.7 * nu[chain.nq + 3 :]
     K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
     th = np.linalg.norm(w)
     expm = np.eye(3) + math.sin(th) / th * K + (1 - math.cos(th)) / th**2 * K @ K
-    assert _rel(R1, expm @ R0) < 1e-14  # world omega turns on the left
+    assert relative_error(R1, expm @ R0) < 1e-14  # world omega turns on the left
 
 
 # --- a passive run ------------------------------------------------------------------------------------------------
@@ -264,12 +257,12 @@ def _spatial_of_planar(model):
                                      ("sz", "prismatic", [0, 0, 1])):
                 joints.append(JointSpec(name=name, type=kind, axis=axis))
                 links.append(replace(links[-1], name="l" + name))
-        arms.append(ArmSpec(name=f"arm{a}", joints=joints, links=links, base_rotation=_rz(model.arm_base_angle[a]),
+        arms.append(ArmSpec(name=f"arm{a}", joints=joints, links=links, base_rotation=rotation_z(model.arm_base_angle[a]),
                             base_position=[*model.arm_base[a], 0.0],
                             grasp_position=[*model.weld_tip[a], 0.0]))
     m = model.obj_mass
     izz = model.obj_inertia
-    grasps = [ch.GraspSpec(rotation=_rz(model.weld_beta[a]), position=[*model.weld_r[a], 0.0])
+    grasps = [ch.GraspSpec(rotation=rotation_z(model.weld_beta[a]), position=[*model.weld_r[a], 0.0])
               for a in range(model.n_arms)]
     # a thin plate in the xy plane: I_zz = I_xx + I_yy (the triangle inequality's limit), split 1 : 4 as 0.4 x 0.2
     return ch.build_chain(arms, ch.ObjectSpec(mass=m, inertia=np.diag([0.2 * izz, 0.8 * izz, izz])), grasps,
@@ -278,7 +271,7 @@ def _spatial_of_planar(model):
 
 def _spatial_state(model, z, zd):
     nq = model.nq
-    x = np.r_[z[:nq], 0.0, 0.0, 0.0, z[nq], z[nq + 1], 0.0, ch.quaternion_of(_rz(z[nq + 2]))]
+    x = np.r_[z[:nq], 0.0, 0.0, 0.0, z[nq], z[nq + 1], 0.0, ch.quaternion_of(rotation_z(z[nq + 2]))]
     nu = np.r_[zd[:nq], 0.0, 0.0, 0.0, zd[nq], zd[nq + 1], 0.0, 0.0, 0.0, zd[nq + 2]]
     return x, nu
 
@@ -302,10 +295,10 @@ def test_the_planar_weld_scenario_in_3d_has_the_planar_dynamics():
         assert np.max(np.abs(ch.chain_terms_at(chain, x, nu).g)) < 1e-12
         nudot, lam = ch.forward_dynamics(chain, x, nu, np.r_[tau, 0.0, 0.0, 0.0])
         expected = np.r_[zdd[:nq], 0.0, 0.0, 0.0, zdd[nq], zdd[nq + 1], 0.0, 0.0, 0.0, zdd[nq + 2]]
-        assert _rel(nudot, expected) < 1e-9  # the planar and spatial solves round differently (observed ~1e-14)
+        assert relative_error(nudot, expected) < 1e-9  # the planar and spatial solves round differently (observed ~1e-14)
         # planar weld rows (f_x, f_y, n_z) on the object at the grasp point; in 3-D [n; f] at the same point
         lam_3d = np.concatenate([[0, 0, lam_p[3 * a + 2], lam_p[3 * a], lam_p[3 * a + 1], 0] for a in range(2)])
-        assert _rel(lam, lam_3d) < 1e-9
+        assert relative_error(lam, lam_3d) < 1e-9
 
 
 # --- internal wrenches --------------------------------------------------------------------------------------------
@@ -323,13 +316,13 @@ def test_internal_wrenches_are_the_null_space_of_the_grasp_map():
     ws = ch.chain_terms_at(chain, x, nu)
     lam = rng.normal(size=12)
     net = ws.A[:, chain.nq :].T @ lam  # [force; moment] in the object's velocity order (v, omega)
-    assert _rel(G @ lam, np.r_[net[3:], net[:3]]) < 1e-14
+    assert relative_error(G @ lam, np.r_[net[3:], net[:3]]) < 1e-14
     # a squeeze between the grasps is internal: equal and opposite forces along the line joining them
     p, R = ch.pose_of(chain, x)
     e = R @ (chain.grasp_p[1] - chain.grasp_p[0])
     squeeze = np.r_[0, 0, 0, e, 0, 0, 0, -e]
     assert np.max(np.abs(G @ squeeze)) < 1e-14
-    assert _rel(C @ (C.T @ squeeze), squeeze) < 1e-13
+    assert relative_error(C @ (C.T @ squeeze), squeeze) < 1e-13
 
 
 # --- validation ---------------------------------------------------------------------------------------------------

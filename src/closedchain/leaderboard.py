@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from .control.registry import build_controller
+from .control.registry import LEARNERS, build_controller
 from .learning import run_trials
 from .metrics import compute_metrics
 from .output import csv_cell, staged_folder, write_run
@@ -29,38 +29,49 @@ from .sweep import flatten_metrics
 
 @dataclass(frozen=True)
 class Entry:
-    """A controller of the leaderboard: the scenario settings that make it, and whether it learns over trials."""
+    """A controller of the leaderboard: its ``controller.type``, the form of the computed-torque law
+    (``controller.hold``), any further settings, and what it is."""
 
-    overrides: tuple[str, ...]
-    learns: bool
+    kind: str
+    hold: str
     description: str
+    extra: tuple[str, ...] = ()
+
+    @property
+    def overrides(self) -> tuple[str, ...]:
+        """The scenario settings that make it."""
+        return (f"controller.type={self.kind!r}", f"controller.hold={self.hold!r}", *self.extra)
+
+    @property
+    def learns(self) -> bool:
+        """Whether it learns over trials (a learner of ``closedchain train``)."""
+        return self.kind in LEARNERS.values()
 
 
 CONTROLLERS: dict[str, Entry] = {
-    "computed_torque": Entry(("controller.type='computed_torque'", "controller.hold='sample'"), False,
-                             "the paper's computed torque, evaluated at each sample"),
-    "hold_aware": Entry(("controller.type='computed_torque'", "controller.hold='midpoint'"), False,
+    "computed_torque": Entry("computed_torque", "sample", "the paper's computed torque, evaluated at each sample"),
+    "hold_aware": Entry("computed_torque", "midpoint",
                         "computed torque evaluated for the middle of each hold (docs/controllers.md)"),
-    "nn": Entry(("controller.type='computed_torque_nn'", "controller.hold='sample'"), True,
+    "nn": Entry("computed_torque_nn", "sample",
                 "the paper's computed torque plus its back-propagation compensator, over trials"),
-    "hold_aware_nn": Entry(("controller.type='computed_torque_nn'", "controller.hold='midpoint'"), True,
+    "hold_aware_nn": Entry("computed_torque_nn", "midpoint",
                            "hold-aware computed torque plus the paper's compensator, over trials"),
-    "hold_aware_force_pi": Entry(("controller.type='computed_torque'", "controller.hold='midpoint'",
-                                  "controller.force_kp=0.5", "controller.force_ki=50.0"), False,
-                                 "hold-aware computed torque with a PI loop on the measured internal force"),
-    "rc": Entry(("controller.type='computed_torque_rc'", "controller.hold='sample'"), True,
+    "hold_aware_force_pi": Entry("computed_torque", "midpoint",
+                                 "hold-aware computed torque with a PI loop on the measured internal force",
+                                 ("controller.force_kp=0.5", "controller.force_ki=50.0")),
+    "rc": Entry("computed_torque_rc", "sample",
                 "the paper's computed torque with a net moving its references (reference compensation), over trials"),
-    "hold_aware_rc": Entry(("controller.type='computed_torque_rc'", "controller.hold='midpoint'"), True,
+    "hold_aware_rc": Entry("computed_torque_rc", "midpoint",
                            "hold-aware computed torque with reference compensation, over trials"),
-    "lewis": Entry(("controller.type='computed_torque_lewis'", "controller.hold='sample'"), True,
+    "lewis": Entry("computed_torque_lewis", "sample",
                    "the paper's computed torque with a net under Lewis's stable tuning laws, over trials"),
-    "hold_aware_lewis": Entry(("controller.type='computed_torque_lewis'", "controller.hold='midpoint'"), True,
+    "hold_aware_lewis": Entry("computed_torque_lewis", "midpoint",
                               "hold-aware computed torque with a net under Lewis's stable tuning laws, over trials"),
-    "adaptive": Entry(("controller.type='computed_torque_adaptive'", "controller.hold='sample'"), True,
+    "adaptive": Entry("computed_torque_adaptive", "sample",
                       "Slotine-Li adaptive computed torque: the inertial parameters estimated on line, over trials"),
-    "ilc": Entry(("controller.type='computed_torque_ilc'", "controller.hold='sample'"), True,
+    "ilc": Entry("computed_torque_ilc", "sample",
                  "the paper's computed torque plus iterative learning control over trials"),
-    "hold_aware_ilc": Entry(("controller.type='computed_torque_ilc'", "controller.hold='midpoint'"), True,
+    "hold_aware_ilc": Entry("computed_torque_ilc", "midpoint",
                             "hold-aware computed torque plus iterative learning control over trials"),
 }
 """The controllers ``compare-controllers`` knows, by name."""

@@ -22,7 +22,8 @@ class TrialsResult:
     Attributes:
         results: one SimResult per trial (trial k is results[k - 1]).
         controllers: the controller of each trial (its ``initial`` weights are those the trial started from).
-        start_weights: the weights each trial started from; end_weights: those it ended with.
+        start_weights: what each trial started from; end_weights: what it ended with (a net's weights, an ILC
+            table, adaptive estimates: each controller's ``learned``).
         metrics: compute_metrics of each trial.
     """
 
@@ -36,7 +37,7 @@ class TrialsResult:
 
     @property
     def end_weights(self) -> list[Weights]:
-        return [r.ctrl_state.weights for r in self.results]
+        return [c.learned(r.ctrl_state) for c, r in zip(self.controllers, self.results)]
 
     def learning_curve(self) -> dict[str, np.ndarray]:
         """Per trial (rows) the max and RMS error of every task coordinate: keys ``max_<name>``, ``rms_<name>``."""

@@ -83,15 +83,6 @@ class LewisState(NamedTuple):
     u_nom: np.ndarray
     counts: np.ndarray
 
-    @property
-    def weights(self) -> Weights:
-        """The current weights (copies)."""
-        return Weights(self.W1.copy(), self.W2.copy())
-
-    @property
-    def n_updates(self) -> int:
-        return int(self.counts[1])
-
 
 @inner_kernel
 def filtered_error(model, lam, z, zd, desired, r):
@@ -136,11 +127,8 @@ def tuning_step(W1, W2, X, a, S, r, F_dt, G_dt, kappa, back):
 def step(settings, state, k, t, z, zd, lam_sensor, tau):
     """The net's move at the sample's inputs, the computed-torque law for the moved command, then the tuning."""
     ct = settings.ct
-    inp = settings.inputs
-    tr = ct.traj
     w = state.ct.work
-    net_features(tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, t, inp.idx, inp.offset, inp.scale, ct.f_d,
-                 inp.force_scale, inp.gain, inp.force_input, state.X, w.desired)
+    net_features(ct, settings.inputs, t, state.X, w.desired)
     forward(state.W1, state.W2, state.X, state.a, state.S, state.y)
     for i in range(state.du.shape[0]):
         state.du[i] = settings.acc_scale * state.y[i]

@@ -61,21 +61,23 @@ class NetInputs(NamedTuple):
 
 
 @inner_kernel
-def net_features(offset, sines, minjerk, is_minjerk, t, idx, in_offset, in_scale, f_d, force_scale, gain,
-                 force_input, X, desired):
-    """The net's inputs X at time t (see :class:`NetInputs`); X: (n_in,) output; desired: (3, n_task) work."""
+def net_features(ct, inp, t, X, desired):
+    """The net's inputs X at time t (see :class:`NetInputs`) for the computed-torque settings ``ct`` (desired
+    motion and force) and the inputs ``inp``; X: (n_in,) output; desired: (3, n_task) work."""
+    tr = ct.traj
     p_d = desired[0]
     pd_d = desired[1]
     pdd_d = desired[2]
-    desired_at(offset, sines, minjerk, is_minjerk, t, p_d, pd_d, pdd_d)
+    desired_at(tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, t, p_d, pd_d, pdd_d)
+    idx = inp.idx
     n_sel = idx.shape[0]
     for i in range(n_sel):
-        X[i] = gain * ((p_d[idx[i]] - in_offset[i]) / in_scale[0])
-        X[n_sel + i] = gain * (pd_d[idx[i]] / in_scale[1])
-        X[2 * n_sel + i] = gain * (pdd_d[idx[i]] / in_scale[2])
-    if force_input:
-        for m in range(f_d.shape[0]):
-            X[3 * n_sel + m] = gain * (f_d[m] / force_scale)
+        X[i] = inp.gain * ((p_d[idx[i]] - inp.offset[i]) / inp.scale[0])
+        X[n_sel + i] = inp.gain * (pd_d[idx[i]] / inp.scale[1])
+        X[2 * n_sel + i] = inp.gain * (pdd_d[idx[i]] / inp.scale[2])
+    if inp.force_input:
+        for m in range(ct.f_d.shape[0]):
+            X[3 * n_sel + m] = inp.gain * (ct.f_d[m] / inp.force_scale)
 
 
 @inner_kernel
@@ -192,10 +194,7 @@ def step(settings, state, k, t, z, zd, lam_sensor, tau):
     """Computed torque plus tau_NN; trains first on the interval that just ended (feedback-error learning)."""
     ct_step(settings.ct, state.ct, k, t, z, zd, lam_sensor, tau)
     ct = settings.ct
-    tr = ct.traj
-    inp = settings.inputs
-    net_features(tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, t, inp.idx, inp.offset, inp.scale, ct.f_d,
-                 inp.force_scale, inp.gain, inp.force_input, state.X, state.ct.work.desired)
+    net_features(ct, settings.inputs, t, state.X, state.ct.work.desired)
     if settings.train and state.counts[0] == 1:
         training_signal(ct.est, ct.f_d, settings.error_mode, settings.dt, state.pend_u, state.pend_pd, state.pend_z,
                         z, zd, lam_sensor, state.delta, state.ct.work)
@@ -248,14 +247,14 @@ class NNComputedTorque(CompiledController):
                        np.zeros(est.nq), np.zeros(2, dtype=np.int64))
 
     @staticmethod
-    def learned(state: NNState) -> Weights:
-        """What a run learned: the weights it ended with."""
-        return state.weights
+    def learned(state) -> Weights:
+        """What a run learned: the weights it ended with (copies; any state with W1 and W2)."""
+        return Weights(state.W1.copy(), state.W2.copy())
 
     def save_learned(self, folder, state: NNState, scenario):
         """Write the start and end weights into a run folder; returns the scenario that starts from the first."""
         save_weights(folder / WEIGHTS_INITIAL, self.initial, self.meta)
-        save_weights(folder / WEIGHTS_FINAL, state.weights, self.meta)
+        save_weights(folder / WEIGHTS_FINAL, self.learned(state), self.meta)
         ctrl = scenario.controller
         nn = ctrl.nn.model_copy(update={"weights": WEIGHTS_INITIAL})
         return scenario.model_copy(update={"controller": ctrl.model_copy(update={"nn": nn})})

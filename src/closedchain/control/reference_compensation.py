@@ -32,7 +32,7 @@ import numpy as np
 from .._jit import inner_kernel
 from ..contact import internal_forces
 from ..loop import register_step
-from ..nn import Weights, backprop_at, forward
+from ..nn import backprop_at, forward
 from ..scenario.compile import System
 from .computed_torque import CTSettings, CTState, ct_law, ct_settings, ct_state
 from .neural import NNComputedTorque, NetInputs, initial_net, net_features, net_inputs, nn_meta, task_rates
@@ -85,28 +85,16 @@ class RCState(NamedTuple):
     pend_pd: np.ndarray
     counts: np.ndarray
 
-    @property
-    def weights(self) -> Weights:
-        """The current weights (copies)."""
-        return Weights(self.W1.copy(), self.W2.copy())
-
-    @property
-    def n_updates(self) -> int:
-        return int(self.counts[1])
-
 
 @inner_kernel
-def reference_error(model, f_d, dt, pend_u, pend_pd, z, zd, lam_sensor, acc_scale, force_scale, with_force, pd,
-                    f_meas, eps):
-    """eps = [e_u / acc_scale; e_F / force_scale] (module docstring) for the interval that just ended; e_F is
-    zero without ``with_force``. pd (n_task,) and f_meas (n_int,) are work arrays."""
+def reference_error(model, f_d, dt, pend_u, pend_pd, z, zd, lam_sensor, acc_scale, force_scale, pd, f_meas, eps):
+    """eps = [e_u / acc_scale; e_F / force_scale] (module docstring) for the interval that just ended.
+    pd (n_task,) and f_meas (n_int,) are work arrays."""
     n = model.n_task
     task_rates(model, zd, pd)
     for r in range(n):
         eps[r] = (pend_u[r] - (pd[r] - pend_pd[r]) / dt) / acc_scale
-    for m in range(model.n_int):
-        eps[n + m] = 0.0
-    if with_force and model.n_int > 0:
+    if model.n_int > 0:
         internal_forces(model, z, lam_sensor, f_meas)
         for m in range(model.n_int):
             eps[n + m] = (f_d[m] - f_meas[m]) / force_scale
@@ -118,14 +106,11 @@ def step(settings, state, k, t, z, zd, lam_sensor, tau):
     ct = settings.ct
     est = ct.est
     n = est.n_task
-    inp = settings.inputs
-    tr = ct.traj
     w = state.ct.work
-    net_features(tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, t, inp.idx, inp.offset, inp.scale, ct.f_d,
-                 inp.force_scale, inp.gain, inp.force_input, state.X, w.desired)
+    net_features(ct, settings.inputs, t, state.X, w.desired)
     if settings.train and state.counts[0] == 1:
         reference_error(est, ct.f_d, settings.dt, state.pend_u, state.pend_pd, z, zd, lam_sensor, settings.acc_scale,
-                        settings.force_scale, True, w.pd, w.f_meas, state.eps)
+                        settings.force_scale, w.pd, w.f_meas, state.eps)
         # a, S: the hidden layer at pend_X, left by the last forward (the weights have not changed since)
         backprop_at(state.W1, state.W2, state.pend_X, state.a, state.S, state.eps, settings.eta, state.back)
         state.counts[1] += 1
