@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import functools
+import os
 
 import pytest
+
+# the suite tests the compiled kernels; tests/test_tiers.py checks that the Python tier gives the same answers
+os.environ.setdefault("CLOSEDCHAIN_EXECUTION", "compiled")
 
 from closedchain import compile_scenario, load_scenario
 

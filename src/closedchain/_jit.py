@@ -6,20 +6,33 @@ module, so the cache directory is keyed on a hash of the sources that compiled c
 the figures or the reports keeps it. ``NUMBA_CACHE_DIR`` set by the user still wins.
 
 ``NUMBA_DISABLE_JIT=1`` runs every kernel as plain Python with identical results (used by the tests).
+
+**Two tiers.** Compiling a loop costs tens of seconds once per installed version; running its Python source
+costs about a millisecond per plant step. So a kernel whose compiled code is neither in memory nor in the cache
+runs as plain Python where that is cheaper (see :func:`run_interpreted`): a kernel called from Python until
+its interpreted calls have taken :data:`RENT_S` in this process, a loop when the work planned for it
+(:func:`planned_steps`) is at most :data:`INTERPRET_MAX_STEPS` plant steps. Results are the same either way;
+where Python's arithmetic raises (``math.sqrt(-1)``, a division by a zero float) while numba's gives NaN or
+inf, the call is undone and run compiled. ``CLOSEDCHAIN_EXECUTION`` = ``auto`` (the default), ``compiled``
+or ``interpreted`` sets the policy.
 """
 
 from __future__ import annotations
 
 import ast
+import contextlib
+import contextvars
 import functools
 import hashlib
 import os
 import re
 import sys
+import time
 import types
 from pathlib import Path
 
 import numba
+import numpy as np
 from numba.core import event
 from numba.core.registry import CPUDispatcher
 
@@ -112,16 +125,160 @@ def announce_compilation(stream=None) -> None:
 _OPTIONS = dict(cache=True, fastmath=False, error_model="numpy", _nrt=True)  # _nrt: see loop_kernel
 
 
-class _InnerDispatcher(CPUDispatcher):
+EXECUTION_MODES = ("auto", "compiled", "interpreted")
+RENT_S = 1.0
+"""Wall time a kernel called from Python may spend interpreted in one process before it is compiled [s]."""
+INTERPRET_MAX_STEPS = 5000
+"""Most plant steps of planned work that a loop not yet compiled runs interpreted (about 1-2 ms each) [-]."""
+
+_INTERPRETED = contextvars.ContextVar("closedchain_interpreted", default=False)
+_PLANNED = contextvars.ContextVar("closedchain_planned_steps", default=None)
+
+
+def execution_mode() -> str:
+    """The tier policy from ``CLOSEDCHAIN_EXECUTION`` (default ``auto``).
+
+    Raises:
+        ValueError: naming the variable and the allowed values.
+    """
+    mode = os.environ.get("CLOSEDCHAIN_EXECUTION", "auto").strip().lower() or "auto"
+    if mode not in EXECUTION_MODES:
+        raise ValueError(f"CLOSEDCHAIN_EXECUTION: allowed are {', '.join(EXECUTION_MODES)} "
+                         f"(got {os.environ['CLOSEDCHAIN_EXECUTION']!r})")
+    return mode
+
+
+@contextlib.contextmanager
+def planned_steps(n: int):
+    """Say that the enclosed code will run about ``n`` plant steps in loops (runs, trials, a batch): a loop
+    that is not compiled yet runs interpreted only if that plan is small. The outermost plan counts."""
+    token = _PLANNED.set(int(n)) if _PLANNED.get() is None else None
+    try:
+        yield
+    finally:
+        if token is not None:
+            _PLANNED.reset(token)
+
+
+def is_compiled(dispatcher) -> bool:
+    """Whether ``dispatcher``'s compiled code is at hand: compiled in this process or in the on-disk cache."""
+    if dispatcher.overloads:
+        return True
+    cache = getattr(dispatcher, "_cache", None)
+    index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+    return bool(index) and os.path.exists(index)
+
+
+def loop_runs_interpreted(loop, steps: int) -> bool:
+    """Whether a loop kernel about to run ``steps`` plant steps should run interpreted (see the module's
+    note on the two tiers); the work planned around it (:func:`planned_steps`) counts if larger."""
+    if JIT_DISABLED or _INTERPRETED.get():
+        return False
+    mode = execution_mode()
+    if mode != "auto":
+        return mode == "interpreted"
+    planned = max(steps, _PLANNED.get() or 0)
+    return planned <= INTERPRET_MAX_STEPS and not is_compiled(loop)
+
+
+_told_interpreted = False
+
+
+def announce_interpreted(fn) -> None:
+    global _told_interpreted
+    if _told_interpreted or _announcer is None:
+        return
+    _told_interpreted = True
+    print("closedchain: running the simulation loop as plain Python: it is not compiled yet, and a run this short "
+          "ends sooner without compiling (longer work compiles it once; CLOSEDCHAIN_EXECUTION=compiled always does)",
+          file=_announcer.stream or sys.stderr, flush=True)
+
+
+def _arrays(value, found: dict) -> None:
+    if isinstance(value, np.ndarray):
+        if value.flags.writeable:
+            found.setdefault(id(value), value)
+    elif isinstance(value, tuple):
+        for v in value:
+            _arrays(v, found)
+
+
+_twins: dict[int, types.FunctionType] = {}
+_shadows: dict[int, dict] = {}
+
+
+def python_twin(dispatcher) -> types.FunctionType:
+    """The Python source of a kernel as a plain function whose globals (and closure) name the plain twins of
+    the kernels it calls, so that an interpreted call never passes through a dispatcher."""
+    twin = _twins.get(id(dispatcher))
+    if twin is None:
+        fn = dispatcher.py_func
+        shadow = _shadow_globals(fn.__globals__)
+        twin = _twins.get(id(dispatcher))  # made while the shadow was filled, if the kernel calls itself
+        if twin is None:
+            closure = fn.__closure__ and tuple(types.CellType(_plain(c.cell_contents)) for c in fn.__closure__)
+            twin = types.FunctionType(fn.__code__, shadow, fn.__name__, fn.__defaults__, closure)
+            _twins[id(dispatcher)] = twin
+    return twin
+
+
+def _plain(value):
+    return python_twin(value) if isinstance(value, CPUDispatcher) else value
+
+
+def _shadow_globals(globals_: dict) -> dict:
+    shadow = _shadows.get(id(globals_))
+    if shadow is None:
+        shadow = _shadows[id(globals_)] = dict(globals_)
+        for name, value in globals_.items():
+            if isinstance(value, CPUDispatcher) and hasattr(value, "py_func"):
+                shadow[name] = python_twin(value)
+    return shadow
+
+
+def run_interpreted(dispatcher, *args):
+    """Call ``dispatcher``'s Python source with ``args`` (every kernel it calls runs as Python too, and numpy's
+    floating-point warnings are off, as in compiled code). If Python's arithmetic raises where compiled code
+    would go on with NaN or inf, the arrays among the arguments (inside NamedTuples too) are put back as they
+    were and the compiled kernel runs instead."""
+    found: dict = {}
+    _arrays(args, found)
+    saved = [(a, a.copy()) for a in found.values()]
+    token = _INTERPRETED.set(True)
+    try:
+        with np.errstate(all="ignore"):
+            return python_twin(dispatcher)(*args)
+    except (ArithmeticError, ValueError):
+        pass
+    finally:
+        _INTERPRETED.reset(token)
+    for a, copy in saved:
+        np.copyto(a, copy)
+    return dispatcher(*args)
+
+
+class _TieredDispatcher(CPUDispatcher):
+    """A compiled kernel that runs its Python source while a caller runs interpreted (:func:`run_interpreted`)."""
+
+    def __call__(self, *args, **kwargs):
+        if _INTERPRETED.get():
+            return self.py_func(*args, **kwargs)
+        return super().__call__(*args, **kwargs)
+
+
+class _InnerDispatcher(_TieredDispatcher):
     """A kernel compiled without a Python wrapper, for calls from other kernels.
 
     numba gives every compiled function a wrapper that converts each argument from Python objects, field by
     field for a NamedTuple (a Model has some 30 arrays). Generating it costs more compile time than many of the
     kernels themselves, and a kernel called only from other kernels never uses it. A call from Python goes to a
-    second, wrapped copy of the same function, compiled (and cached) on the first such call.
+    second, wrapped copy of the same function, compiled (and cached) on the first such call; until then, while
+    its calls cost less than :data:`RENT_S` in all, they run interpreted (see the module's note on the tiers).
     """
 
     def __call__(self, *args, **kwargs):
+        if _INTERPRETED.get():
+            return self.py_func(*args, **kwargs)
         entry = self.__dict__.get("_python_entry")
         if entry is None:
             fn = self.py_func
@@ -129,7 +286,23 @@ class _InnerDispatcher(CPUDispatcher):
             copy.__qualname__ = fn.__qualname__ + "__from_python"  # its own cache file
             copy.__doc__, copy.__module__ = fn.__doc__, fn.__module__
             entry = self._python_entry = numba.njit(**_OPTIONS)(copy)
+            self._rent_left = RENT_S
+        if self._rent_left > 0.0 and not kwargs and self._interpret_entry(entry):
+            start = time.perf_counter()
+            try:
+                return run_interpreted(self, *args)
+            finally:
+                self._rent_left -= time.perf_counter() - start
         return entry(*args, **kwargs)
+
+    def _interpret_entry(self, entry) -> bool:
+        mode = execution_mode()
+        if mode != "auto":
+            return mode == "interpreted"
+        if is_compiled(entry):
+            self._rent_left = 0.0
+            return False
+        return True
 
 
 def kernel(fn=None, *, allocates: bool = False):
@@ -171,7 +344,12 @@ def loop_kernel(fn):
     refuses to compile an allocation, so that cannot slip in), and the kernels it calls must not return new
     arrays to it (tests/test_jit.py checks every loop's calls).
     """
-    return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=True, _nrt=False)(fn)
+    if JIT_DISABLED:
+        return fn
+    dispatcher = _TieredDispatcher(py_func=fn, locals={}, targetoptions=dict(
+        fastmath=False, error_model="numpy", nogil=True, _nrt=False, nopython=True))
+    dispatcher.enable_caching()
+    return dispatcher
 
 
 def inner_kernel(fn):

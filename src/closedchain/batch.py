@@ -18,6 +18,7 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 
+from ._jit import planned_steps
 from .control.base import CompiledController
 from .control.registry import CONTROLLERS, build_controller
 from .loop import new_run, run_intervals
@@ -73,13 +74,14 @@ def run_batch_full(systems: list[System], *, threads: int | None = None) -> list
         run_intervals(problems[i], controllers[i].settings, states[i], runs[i], 0, problems[i].settings.n_ctrl)
 
     n_threads = min(len(systems), threads or default_threads())
-    if n_threads == 1:
-        for i in range(len(systems)):
-            one(i)
-    else:
-        one(0)  # compiles (or loads) the loop once, before the threads start
-        with ThreadPoolExecutor(max_workers=n_threads) as pool:
-            list(pool.map(one, range(1, len(systems))))
+    with planned_steps(sum(p.settings.n_steps for p in problems)):
+        if n_threads == 1:
+            for i in range(len(systems)):
+                one(i)
+        else:
+            one(0)  # compiles (or loads) the loop once, before the threads start
+            with ThreadPoolExecutor(max_workers=n_threads) as pool:
+                list(pool.map(one, range(1, len(systems))))
     return [
         BatchRun(summary_metrics(p.model, p.settings, p.f_d, r.summary), r.z, r.zd, st)
         for p, r, st in zip(problems, runs, states, strict=True)

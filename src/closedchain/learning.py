@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._jit import planned_steps
 from .control.neural import NNComputedTorque
 from .metrics import compute_metrics
 from .nn import Weights
@@ -72,10 +73,11 @@ def run_trials(
     results: list[SimResult] = []
     controllers: list[NNComputedTorque] = []
     ctrl = controller
-    for k in range(1, n_trials + 1):
-        report = (lambda f, k=k: progress(k, f)) if progress else None
-        result = run_system(system, controller=ctrl, plant=plant, progress=report)
-        controllers.append(ctrl)
-        results.append(result)
-        ctrl = ctrl.starting_from(ctrl.learned(result.ctrl_state))
+    with planned_steps(n_trials * system.settings.n_steps):
+        for k in range(1, n_trials + 1):
+            report = (lambda f, k=k: progress(k, f)) if progress else None
+            result = run_system(system, controller=ctrl, plant=plant, progress=report)
+            controllers.append(ctrl)
+            results.append(result)
+            ctrl = ctrl.starting_from(ctrl.learned(result.ctrl_state))
     return TrialsResult(results, controllers, [compute_metrics(r) for r in results])

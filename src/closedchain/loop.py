@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import inner_kernel, loop_kernel
+from ._jit import announce_interpreted, inner_kernel, loop_kernel, loop_runs_interpreted, run_interpreted
 from .dynamics import contact_forces
 from .integrator import RK4Workspace, project_state, rk4_hold, rk4_workspace
 from .model import ROLLING, Model
@@ -295,9 +295,14 @@ def register_step(settings_class: type, step: Callable) -> None:
 
 
 def run_intervals(problem: Problem, ctrl_settings, ctrl_state, run: RunState, k0: int, k1: int) -> int:
-    """Run control intervals k0 ... k1-1 in the controller's compiled loop (see :func:`_closed_loop`)."""
+    """Run control intervals k0 ... k1-1 in the controller's compiled loop (see :func:`_closed_loop`), or its
+    Python source where the loop is not compiled yet and the work is small (:mod:`closedchain._jit`'s tiers)."""
     try:
         loop = LOOPS[type(ctrl_settings)]
     except KeyError:
         raise TypeError(f"no controller step is registered for settings of type {type(ctrl_settings).__name__}") from None
-    return int(loop(problem, ctrl_settings, ctrl_state, run, k0, k1))
+    args = (problem, ctrl_settings, ctrl_state, run, k0, k1)
+    if loop_runs_interpreted(loop, problem.settings.n_steps):
+        announce_interpreted(loop)
+        return int(run_interpreted(loop, *args))
+    return int(loop(*args))
