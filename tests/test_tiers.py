@@ -4,6 +4,7 @@ is not compiled yet."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -59,6 +60,9 @@ def test_the_policy_runs_python_only_for_small_work_not_yet_compiled(monkeypatch
     assert not _jit.loop_runs_interpreted(loop, _jit.INTERPRET_MAX_STEPS + 1)
     with _jit.planned_steps(10 * _jit.INTERPRET_MAX_STEPS):  # trials or a batch: the plan counts
         assert not _jit.loop_runs_interpreted(loop, 2000)
+    monkeypatch.setattr(_jit, "interpreted_seconds", lambda d: _jit.LOOP_RENT_S)  # the rent has reached the price
+    assert not _jit.loop_runs_interpreted(loop, 2000)
+    monkeypatch.setattr(_jit, "interpreted_seconds", lambda d: 0.0)
     monkeypatch.setattr(_jit, "is_compiled", lambda d: True)
     assert not _jit.loop_runs_interpreted(loop, 2000)
     monkeypatch.setenv("CLOSEDCHAIN_EXECUTION", "interpreted")
@@ -83,3 +87,16 @@ def test_a_first_short_run_on_a_fresh_install_compiles_nothing_and_says_so(tmp_p
     assert (tmp_path / "run" / "metrics.json").is_file()
     cached = list((tmp_path / "cache").rglob("*.nbi"))
     assert not cached, cached
+    rent = list((tmp_path / "cache").rglob("interpreted-seconds.json"))
+    assert len(rent) == 1 and 0.0 < next(iter(json.loads(rent[0].read_text()).values())) < _jit.LOOP_RENT_S
+
+
+def test_the_rent_of_interpreted_runs_adds_up_over_processes(tmp_path, monkeypatch):
+    monkeypatch.setattr(_jit.numba.config, "CACHE_DIR", str(tmp_path))
+    loop = next(iter(LOOPS.values()))
+    assert _jit.interpreted_seconds(loop) == 0.0
+    _jit._charge(loop, 2.5)
+    _jit._charge(loop, 1.0)
+    assert _jit.interpreted_seconds(loop) == 3.5
+    (tmp_path / "interpreted-seconds.json").write_text("not json")  # a damaged file counts as nothing spent
+    assert _jit.interpreted_seconds(loop) == 0.0

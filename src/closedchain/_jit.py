@@ -11,7 +11,9 @@ the figures or the reports keeps it. ``NUMBA_CACHE_DIR`` set by the user still w
 costs about a millisecond per plant step. So a kernel whose compiled code is neither in memory nor in the cache
 runs as plain Python where that is cheaper (see :func:`run_interpreted`): a kernel called from Python until
 its interpreted calls have taken :data:`RENT_S` in this process, a loop when the work planned for it
-(:func:`planned_steps`) is at most :data:`INTERPRET_MAX_STEPS` plant steps. Results are the same either way;
+(:func:`planned_steps`) is at most :data:`INTERPRET_MAX_STEPS` plant steps and its interpreted runs have taken
+less than :data:`LOOP_RENT_S` in all, over every process of this installed version (then it is compiled once,
+as renting stops paying once the rent reaches the price). Results are the same either way;
 where Python's arithmetic raises (``math.sqrt(-1)``, a division by a zero float) while numba's gives NaN or
 inf, the call is undone and run compiled. ``CLOSEDCHAIN_EXECUTION`` = ``auto`` (the default), ``compiled``
 or ``interpreted`` sets the policy.
@@ -24,6 +26,7 @@ import contextlib
 import contextvars
 import functools
 import hashlib
+import json
 import os
 import re
 import sys
@@ -131,6 +134,10 @@ RENT_S = 1.0
 INTERPRET_MAX_STEPS = 5000
 """Most plant steps of planned work that a loop not yet compiled runs interpreted (about 1-2 ms each) [-]."""
 
+LOOP_RENT_S = 30.0
+"""Wall time a loop may spend interpreted, summed over the processes of one installed version, before it is
+compiled (about what compiling one loop takes on 2 cores) [s]."""
+
 _INTERPRETED = contextvars.ContextVar("closedchain_interpreted", default=False)
 _PLANNED = contextvars.ContextVar("closedchain_planned_steps", default=None)
 
@@ -178,7 +185,53 @@ def loop_runs_interpreted(loop, steps: int) -> bool:
     if mode != "auto":
         return mode == "interpreted"
     planned = max(steps, _PLANNED.get() or 0)
-    return planned <= INTERPRET_MAX_STEPS and not is_compiled(loop)
+    return (planned <= INTERPRET_MAX_STEPS and not is_compiled(loop)
+            and interpreted_seconds(loop) < LOOP_RENT_S)
+
+
+def _rent_file() -> Path:
+    return Path(numba.config.CACHE_DIR) / "interpreted-seconds.json"
+
+
+def _rent_table() -> dict:
+    try:
+        table = json.loads(_rent_file().read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return table if isinstance(table, dict) else {}
+
+
+def interpreted_seconds(loop) -> float:
+    """Wall time ``loop`` has run interpreted so far, over every process of this installed version [s]."""
+    value = _rent_table().get(loop.py_func.__qualname__, 0.0)
+    return float(value) if isinstance(value, (int, float)) else 0.0
+
+
+def _charge(loop, seconds: float) -> None:
+    table = _rent_table()
+    name = loop.py_func.__qualname__
+    table[name] = float(table.get(name, 0.0) if isinstance(table.get(name), (int, float)) else 0.0) + seconds
+    path = _rent_file()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(table), encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:
+        pass  # a cache folder we cannot write only means the loop is compiled later
+
+
+def call_loop(loop, steps: int, *args):
+    """Call a loop kernel that will run about ``steps`` plant steps: compiled, or as Python where
+    :func:`loop_runs_interpreted` says so (its time charged to the loop's rent)."""
+    if not loop_runs_interpreted(loop, steps):
+        return loop(*args)
+    announce_interpreted(loop)
+    start = time.perf_counter()
+    try:
+        return run_interpreted(loop, *args)
+    finally:
+        _charge(loop, time.perf_counter() - start)
 
 
 _told_interpreted = False

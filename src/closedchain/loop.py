@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import announce_interpreted, inner_kernel, loop_kernel, loop_runs_interpreted, run_interpreted
+from ._jit import call_loop, inner_kernel, loop_kernel
 from .dynamics import contact_forces
 from .integrator import RK4Workspace, project_state, rk4_hold, rk4_workspace
 from .model import ROLLING, Model
@@ -301,8 +301,4 @@ def run_intervals(problem: Problem, ctrl_settings, ctrl_state, run: RunState, k0
         loop = LOOPS[type(ctrl_settings)]
     except KeyError:
         raise TypeError(f"no controller step is registered for settings of type {type(ctrl_settings).__name__}") from None
-    args = (problem, ctrl_settings, ctrl_state, run, k0, k1)
-    if loop_runs_interpreted(loop, problem.settings.n_steps):
-        announce_interpreted(loop)
-        return int(run_interpreted(loop, *args))
-    return int(loop(*args))
+    return int(call_loop(loop, problem.settings.n_steps, problem, ctrl_settings, ctrl_state, run, k0, k1))
