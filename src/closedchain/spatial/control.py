@@ -1,0 +1,554 @@
+"""Object-space computed torque for the spatial closed chain, with internal wrenches and a posture task (compiled).
+
+The law (docs/spatial.md, "Object-space computed torque in space"; the planar docs/model.md §5 in 3-D), on the
+controller's model of the chain (its inertial parameters may be wrong), at the measured (x, nu):
+
+1. the command u (6,) = [dv; domega], the object's acceleration in the chain's velocity order (v, omega), world
+   axes:  u = acc_d + Kd (vel_d - vel) + Kp [p_d - p; e_R],  e_R = log(R_d R^T) as a rotation vector;
+2. the object's Newton-Euler equations give the net wrench [moment about the centre of mass; force] it needs:
+   w_o = [I_W domega + omega x I_W omega;  m (dv - g)],  I_W = R I_O R^T;
+3. the weld wrenches lam (6 n_arms,) = Gmap^+ w_o + C y_d: the least-squares part along the grasp map
+   (Gmap^+ = Gmap^T (Gmap Gmap^T)^-1) plus the internal part along the basis C of
+   :func:`closedchain.spatial.chain.internal_wrench_basis`, so that Gmap lam = w_o and C^T lam = y_d exactly
+   (C is orthonormal and spans the null space of Gmap, whose row space holds Gmap^+ w_o);
+4. each arm's grasp-frame acceleration is that of the object frame O_a it is welded to (the ideal weld,
+   A nudot = -Adot nu, without the Baumgarte term):  a_G = [domega; dv + domega x r_a + omega x (omega x r_a)],
+   and its joint accelerations solve J_a qdd_a = a_G - Jdot_a qd_a: for 6 joints J_a is square; for more, the
+   solution nearest the posture acceleration qdd0 = Kp_n (q_rest - q) - Kd_n qd in the plain Euclidean norm,
+   qdd_a = qdd0 + J_a^+ (a_G - Jdot_a qd_a - J_a qdd0) = J_a^+ (a_G - Jdot_a qd_a) + (1 - J_a^+ J_a) qdd0;
+5. tau = M qdd + h + J^T lam (by recursive Newton-Euler), since the arm's rows of the chain's equations of motion
+   read M qdd + h = tau - J^T lam (lam is the wrench each arm applies to the object, the arm receives -lam).
+
+On a plant equal to the model, at a state on the constraint manifold, (nudot, lam) = ((qdd, u), lam) solves the
+plant's KKT system (:func:`closedchain.spatial.chain.kkt_accel`), whose solution is unique: the object moves with
+u and the internal wrenches C^T lam are y_d. The posture term lies in the null space of every J_a, so it changes
+neither. Arms need at least 6 joints (fewer cannot follow an arbitrary object motion).
+
+Legend of frame letters: W world, O object (its centre of mass), G an arm's grasp frame (see
+:mod:`closedchain.spatial.chain`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .._jit import kernel
+from ..dynamics import solve_inplace
+from ..kinematics import cholesky_inplace, cholesky_solve
+from .arm import checked_array
+from .chain import SpatialChain, quaternion_matrix
+from .dynamics import (
+    SpatialFrames,
+    SpatialWork,
+    dynamics_workspace,
+    forward_kinematics,
+    frames_workspace,
+    grasp_bias_acceleration,
+    grasp_jacobian,
+    rnea,
+)
+from .trajectory import SpatialTrajectory, desired_pose
+
+SQUARE_ARM_JOINTS = 6
+"""Joints of an arm whose grasp Jacobian is square; an arm with more is redundant and follows the posture task."""
+
+
+# --- settings, work arrays, state ---------------------------------------------------------------------------------
+
+
+class SpatialCTSettings(NamedTuple):
+    """Settings of the spatial computed-torque law (build them with :func:`spatial_ct_settings`)."""
+
+    model: SpatialChain
+    """The controller's model of the chain (its inertial parameters may differ from the plant's)."""
+    traj: SpatialTrajectory
+    """The desired object motion."""
+    kp: np.ndarray
+    """(6,) stiffness gains on [position error (x, y, z); orientation error e_R (x, y, z)], world axes [1/s^2]."""
+    kd: np.ndarray
+    """(6,) damping gains on [velocity error; angular velocity error], world axes [1/s]."""
+    kp_null: np.ndarray
+    """(nq,) posture stiffness per joint [1/s^2] (used by redundant arms only)."""
+    kd_null: np.ndarray
+    """(nq,) posture damping per joint [1/s] (used by redundant arms only)."""
+    q_rest: np.ndarray
+    """(nq,) posture the redundant arms are pulled towards in their null space [rad or m]."""
+    y_d: np.ndarray
+    """(6 n_arms - 6,) desired internal wrenches, coordinates along internal_wrench_basis [N, N m]."""
+
+
+class SpatialCTWork(NamedTuple):
+    """Work arrays of the law for one model, allocated once (:func:`ct_workspace`); contents are scratch, except
+    that after a call they hold the terms at the last (x, nu)."""
+
+    frames: SpatialFrames
+    """The model arms' frames at q."""
+    dyn: SpatialWork
+    """The model arms' dynamics scratch."""
+    R_WO: np.ndarray
+    """(3, 3) the measured object rotation [-]."""
+    R_d: np.ndarray
+    """(3, 3) the desired object rotation [-]."""
+    desired: np.ndarray
+    """(5, 3) rows p_d [m], v_d [m/s], omega_d [rad/s], a_d [m/s^2], alpha_d [rad/s^2]."""
+    error: np.ndarray
+    """(6,) pose error [p_d - p (m); e_R (rad)]."""
+    J: np.ndarray
+    """(nc, nq) the model arms' grasp Jacobian."""
+    jdqd: np.ndarray
+    """(nc,) Jdot qd [rad/s^2, m/s^2]."""
+    b: np.ndarray
+    """(nc,) grasp-frame accelerations less Jdot qd, a_G - Jdot qd [rad/s^2, m/s^2]."""
+    K: np.ndarray
+    """(6, 6) an arm's J (square arm) or J J^T (redundant arm), factored in place."""
+    mu: np.ndarray
+    """(6,) the arm's solve's right-hand side and solution."""
+    qdd0: np.ndarray
+    """(nq,) posture accelerations [rad/s^2]."""
+    Gm: np.ndarray
+    """(6, nc) the grasp map at the measured pose."""
+    GG: np.ndarray
+    """(6, 6) Gmap Gmap^T, factored in place."""
+    I_W: np.ndarray
+    """(3, 3) the model object's inertia in world axes [kg m^2]."""
+    w_o: np.ndarray
+    """(6,) net wrench the object needs, [moment about the centre of mass (N m); force (N)], world axes."""
+    C: np.ndarray
+    """(nc, nc - 6) orthonormal internal-wrench basis at the measured pose."""
+
+
+def ct_workspace(model: SpatialChain) -> SpatialCTWork:
+    """Allocate the work arrays of the law for ``model`` (once per run)."""
+    nc, nq = model.nc, model.nq
+    return SpatialCTWork(frames_workspace(model.arms), dynamics_workspace(model.arms), np.zeros((3, 3)),
+                         np.zeros((3, 3)), np.zeros((5, 3)), np.zeros(6), np.zeros((nc, nq)), np.zeros(nc),
+                         np.zeros(nc), np.zeros((6, 6)), np.zeros(6), np.zeros(nq), np.zeros((6, nc)),
+                         np.zeros((6, 6)), np.zeros((3, 3)), np.zeros(6), np.zeros((nc, nc - 6)))
+
+
+class SpatialCTState(NamedTuple):
+    """What the law last commanded (on its model), and its work arrays."""
+
+    u: np.ndarray
+    """(6,) commanded object acceleration [dv (m/s^2); domega (rad/s^2)], world axes."""
+    lam: np.ndarray
+    """(nc,) the weld wrenches the law asked for, arm a's on the object in rows 6a..6a+5, [N m; N]."""
+    qdd: np.ndarray
+    """(nq,) the model's joint accelerations [rad/s^2]."""
+    work: SpatialCTWork
+    """Work arrays."""
+
+
+def ct_state(settings: SpatialCTSettings) -> SpatialCTState:
+    """A fresh state for ``settings`` (allocates)."""
+    m = settings.model
+    return SpatialCTState(np.zeros(6), np.zeros(m.nc), np.zeros(m.nq), ct_workspace(m))
+
+
+# --- stages (compiled) --------------------------------------------------------------------------------------------
+
+
+@kernel
+def rotation_error(R_d, R):
+    """e (3-tuple) = log(R_d R^T) as a rotation vector [rad], world axes: R_d = exp([e]x) R, |e| <= pi.
+
+    The angle comes from atan2(|vee skew E|, (tr E - 1)/2) (no acos); near pi (cos < -0.9) the axis is read from
+    the symmetric part E + E^T = 2 cos 1 + 2 (1 - cos) k k^T, whose sign is set by the skew part. At exactly pi
+    the sign is arbitrary (the error's direction is: a half turn either way).
+    """
+    E00 = R_d[0, 0] * R[0, 0] + R_d[0, 1] * R[0, 1] + R_d[0, 2] * R[0, 2]
+    E01 = R_d[0, 0] * R[1, 0] + R_d[0, 1] * R[1, 1] + R_d[0, 2] * R[1, 2]
+    E02 = R_d[0, 0] * R[2, 0] + R_d[0, 1] * R[2, 1] + R_d[0, 2] * R[2, 2]
+    E10 = R_d[1, 0] * R[0, 0] + R_d[1, 1] * R[0, 1] + R_d[1, 2] * R[0, 2]
+    E11 = R_d[1, 0] * R[1, 0] + R_d[1, 1] * R[1, 1] + R_d[1, 2] * R[1, 2]
+    E12 = R_d[1, 0] * R[2, 0] + R_d[1, 1] * R[2, 1] + R_d[1, 2] * R[2, 2]
+    E20 = R_d[2, 0] * R[0, 0] + R_d[2, 1] * R[0, 1] + R_d[2, 2] * R[0, 2]
+    E21 = R_d[2, 0] * R[1, 0] + R_d[2, 1] * R[1, 1] + R_d[2, 2] * R[1, 2]
+    E22 = R_d[2, 0] * R[2, 0] + R_d[2, 1] * R[2, 1] + R_d[2, 2] * R[2, 2]
+    wx = 0.5 * (E21 - E12)  # sin(angle) k
+    wy = 0.5 * (E02 - E20)
+    wz = 0.5 * (E10 - E01)
+    s = np.sqrt(wx * wx + wy * wy + wz * wz)
+    c = 0.5 * (E00 + E11 + E22 - 1.0)
+    angle = np.arctan2(s, c)
+    if c > -0.9:
+        # angle / sin(angle), by its series where the division would lose digits
+        f = angle / s if s > 1e-6 else 1.0 + s * s / 6.0
+        return f * wx, f * wy, f * wz
+    d = 1.0 - c  # in (1.9, 2]
+    b0 = E00 - c
+    b1 = E11 - c
+    b2 = E22 - c
+    if b0 >= b1 and b0 >= b2:
+        n = np.sqrt(b0 * d)
+        kx, ky, kz = b0 / n, 0.5 * (E01 + E10) / n, 0.5 * (E02 + E20) / n
+    elif b1 >= b2:
+        n = np.sqrt(b1 * d)
+        kx, ky, kz = 0.5 * (E01 + E10) / n, b1 / n, 0.5 * (E12 + E21) / n
+    else:
+        n = np.sqrt(b2 * d)
+        kx, ky, kz = 0.5 * (E02 + E20) / n, 0.5 * (E12 + E21) / n, b2 / n
+    if kx * wx + ky * wy + kz * wz < 0.0:
+        angle = -angle
+    return angle * kx, angle * ky, angle * kz
+
+
+@kernel
+def object_command(traj, kp, kd, t, p, R, v, omega, w, u):
+    """u (6,) = [a_d; alpha_d] + Kd [v_d - v; omega_d - omega] + Kp [p_d - p; log(R_d R^T)] at time t [s].
+
+    Args:
+        traj: the desired motion; kp, kd: (6,) gains [1/s^2], [1/s].
+        p: (3,) [m], R: (3, 3), v: (3,) [m/s], omega: (3,) [rad/s]: the measured pose and twist, world axes.
+        w: the :class:`SpatialCTWork` (desired, R_d and error are written).
+        u: (6,) output [m/s^2; rad/s^2].
+    """
+    d = w.desired
+    desired_pose(traj, t, d[0], w.R_d, d[1], d[2], d[3], d[4])
+    ex, ey, ez = rotation_error(w.R_d, R)
+    e = w.error
+    for i in range(3):
+        e[i] = d[0, i] - p[i]
+    e[3], e[4], e[5] = ex, ey, ez
+    for i in range(3):
+        u[i] = d[3, i] + kd[i] * (d[1, i] - v[i]) + kp[i] * e[i]
+        u[3 + i] = d[4, i] + kd[3 + i] * (d[2, i] - omega[i]) + kp[3 + i] * e[3 + i]
+
+
+@kernel
+def grasp_map_of(chain, R_WO, Gm):
+    """Gm (6, nc) <- the grasp map at R_WO: arm a's block [[1, [r_a]x], [0, 1]], r_a = R_WO p_O,Oa [m]."""
+    for i in range(6):
+        for j in range(chain.nc):
+            Gm[i, j] = 0.0
+    for a in range(chain.n_arms):
+        o = 6 * a
+        r0, r1, r2 = _object_arm(chain, R_WO, a)
+        for i in range(6):
+            Gm[i, o + i] = 1.0
+        Gm[0, o + 4] = -r2
+        Gm[0, o + 5] = r1
+        Gm[1, o + 3] = r2
+        Gm[1, o + 5] = -r0
+        Gm[2, o + 3] = -r1
+        Gm[2, o + 4] = r0
+
+
+@kernel
+def _object_arm(chain, R_WO, a):
+    """r_a = R_WO p_O,Oa (3-tuple): from the object's centre of mass to weld a's frame, world axes [m]."""
+    gp = chain.grasp_p
+    return (R_WO[0, 0] * gp[a, 0] + R_WO[0, 1] * gp[a, 1] + R_WO[0, 2] * gp[a, 2],
+            R_WO[1, 0] * gp[a, 0] + R_WO[1, 1] * gp[a, 1] + R_WO[1, 2] * gp[a, 2],
+            R_WO[2, 0] * gp[a, 0] + R_WO[2, 1] * gp[a, 1] + R_WO[2, 2] * gp[a, 2])
+
+
+@kernel
+def internal_basis_of(chain, R_WO, C):
+    """C (nc, nc - 6) <- the orthonormal internal-wrench basis at R_WO; no allocation.
+
+    The same basis as :func:`closedchain.spatial.chain.internal_wrench_basis`: Gram-Schmidt (modified, column by
+    column, which is the QR with positive diagonal) of N = [1; -G_n^-1 [G_1 ... G_{n-1}]], where
+    G_n^-1 G_a = [[1, [r_a - r_n]x], [0, 1]].
+    """
+    n_int = chain.nc - 6
+    last = chain.n_arms - 1
+    rn0, rn1, rn2 = _object_arm(chain, R_WO, last)
+    for j in range(n_int):
+        for i in range(chain.nc):
+            C[i, j] = 0.0
+        C[j, j] = 1.0
+        a = j // 6
+        col = j % 6
+        r0, r1, r2 = _object_arm(chain, R_WO, a)
+        d0, d1, d2 = r0 - rn0, r1 - rn1, r2 - rn2
+        o = n_int  # the last arm's rows
+        C[o + col, j] = -1.0
+        if col == 3:  # column of [d]x: (0, d2, -d1)
+            C[o + 1, j] = -d2
+            C[o + 2, j] = d1
+        elif col == 4:  # (-d2, 0, d0)
+            C[o + 0, j] = d2
+            C[o + 2, j] = -d0
+        elif col == 5:  # (d1, -d0, 0)
+            C[o + 0, j] = -d1
+            C[o + 1, j] = d0
+        for k in range(j):
+            dot = 0.0
+            for i in range(chain.nc):
+                dot += C[i, k] * C[i, j]
+            for i in range(chain.nc):
+                C[i, j] -= dot * C[i, k]
+        norm = 0.0
+        for i in range(chain.nc):
+            norm += C[i, j] * C[i, j]
+        norm = np.sqrt(norm)
+        for i in range(chain.nc):
+            C[i, j] /= norm
+
+
+@kernel
+def object_wrench(chain, R_WO, omega, u, w):
+    """w.w_o (6,) <- [I_W domega + omega x I_W omega; m (dv - g)], the net wrench on the object (moment about its
+    centre of mass [N m], force [N]) that gives it the acceleration u = [dv; domega] at angular velocity omega;
+    I_W = R_WO I_O R_WO^T goes to w.I_W."""
+    I = chain.obj_inertia
+    I_W = w.I_W
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                for l in range(3):
+                    acc += R_WO[i, k] * I[k, l] * R_WO[j, l]
+            I_W[i, j] = acc
+    Iw0 = I_W[0, 0] * omega[0] + I_W[0, 1] * omega[1] + I_W[0, 2] * omega[2]
+    Iw1 = I_W[1, 0] * omega[0] + I_W[1, 1] * omega[1] + I_W[1, 2] * omega[2]
+    Iw2 = I_W[2, 0] * omega[0] + I_W[2, 1] * omega[1] + I_W[2, 2] * omega[2]
+    w_o = w.w_o
+    for i in range(3):
+        w_o[i] = I_W[i, 0] * u[3] + I_W[i, 1] * u[4] + I_W[i, 2] * u[5]
+    w_o[0] += omega[1] * Iw2 - omega[2] * Iw1
+    w_o[1] += omega[2] * Iw0 - omega[0] * Iw2
+    w_o[2] += omega[0] * Iw1 - omega[1] * Iw0
+    g = chain.arms.gravity
+    for i in range(3):
+        w_o[3 + i] = chain.obj_mass * (u[i] - g[i])
+
+
+@kernel
+def weld_wrenches(chain, y_d, w, lam):
+    """lam (nc,) <- Gmap^T (Gmap Gmap^T)^-1 w_o + C y_d, from w.Gm, w.C and w.w_o; returns the Cholesky pivot.
+
+    The first part is the smallest lam (in the norm that weighs N m and N alike, like C) with Gmap lam = w_o.
+    """
+    Gm = w.Gm
+    GG = w.GG
+    nc = chain.nc
+    for i in range(6):
+        for j in range(i + 1):
+            acc = 0.0
+            for r in range(nc):
+                acc += Gm[i, r] * Gm[j, r]
+            GG[i, j] = acc
+    piv = cholesky_inplace(GG, 6)
+    mu = w.mu
+    for i in range(6):
+        mu[i] = w.w_o[i]
+    cholesky_solve(GG, 6, mu)
+    for r in range(nc):
+        acc = 0.0
+        for i in range(6):
+            acc += Gm[i, r] * mu[i]
+        for m in range(nc - 6):
+            acc += w.C[r, m] * y_d[m]
+        lam[r] = acc
+    return piv
+
+
+@kernel
+def grasp_accelerations(chain, R_WO, omega, u, w):
+    """w.b (nc,) <- a_G - Jdot qd per arm, a_G = [domega; dv + domega x r_a + omega x (omega x r_a)]: the
+    acceleration of the object frame O_a that grasp a is welded to (w.jdqd must hold Jdot qd)."""
+    for a in range(chain.n_arms):
+        o = 6 * a
+        r0, r1, r2 = _object_arm(chain, R_WO, a)
+        al0, al1, al2 = u[3], u[4], u[5]
+        w0, w1, w2 = omega[0], omega[1], omega[2]
+        c0, c1, c2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0  # omega x r
+        w.b[o] = al0 - w.jdqd[o]
+        w.b[o + 1] = al1 - w.jdqd[o + 1]
+        w.b[o + 2] = al2 - w.jdqd[o + 2]
+        w.b[o + 3] = u[0] + al1 * r2 - al2 * r1 + w1 * c2 - w2 * c1 - w.jdqd[o + 3]
+        w.b[o + 4] = u[1] + al2 * r0 - al0 * r2 + w2 * c0 - w0 * c2 - w.jdqd[o + 4]
+        w.b[o + 5] = u[2] + al0 * r1 - al1 * r0 + w0 * c1 - w1 * c0 - w.jdqd[o + 5]
+
+
+@kernel
+def joint_accelerations(chain, q, qd, kp_null, kd_null, q_rest, w, qdd):
+    """qdd (nq,) <- per arm, the solution of J_a qdd_a = b_a (w.b): J_a^-1 b_a for a square arm; for a redundant
+    arm the one nearest qdd0 = Kp_n (q_rest - q) - Kd_n qd, qdd0 + J^T (J J^T)^-1 (b_a - J qdd0).
+
+    Returns the smallest pivot (the LU's absolute pivot, or the Cholesky pivot of J J^T); an arm whose J is
+    singular (a kinematic singularity) gets NaN accelerations.
+    """
+    J = w.J
+    K = w.K
+    mu = w.mu
+    piv = np.inf
+    for a in range(chain.n_arms):
+        q0 = chain.arms.arm_q0[a]
+        n = chain.arms.arm_nl[a]
+        o = 6 * a
+        if n == SQUARE_ARM_JOINTS:
+            for r in range(6):
+                mu[r] = w.b[o + r]
+                for j in range(6):
+                    K[r, j] = J[o + r, q0 + j]
+            p = solve_inplace(K, mu)
+            for j in range(6):
+                qdd[q0 + j] = mu[j] if p > 0.0 else np.nan
+        else:
+            for j in range(q0, q0 + n):
+                w.qdd0[j] = kp_null[j] * (q_rest[j] - q[j]) - kd_null[j] * qd[j]
+            for r in range(6):
+                acc = w.b[o + r]
+                for j in range(q0, q0 + n):
+                    acc -= J[o + r, j] * w.qdd0[j]
+                mu[r] = acc
+                for s in range(r + 1):
+                    acc = 0.0
+                    for j in range(q0, q0 + n):
+                        acc += J[o + r, j] * J[o + s, j]
+                    K[r, s] = acc
+            p = cholesky_inplace(K, 6)
+            cholesky_solve(K, 6, mu)
+            for j in range(q0, q0 + n):
+                acc = w.qdd0[j]
+                for r in range(6):
+                    acc += J[o + r, j] * mu[r]
+                qdd[j] = acc
+        piv = min(piv, p)
+    return piv
+
+
+@kernel
+def spatial_computed_torque(model, x, nu, u, y_d, kp_null, kd_null, q_rest, tau, lam, qdd, w):
+    """The law at (x, nu) for the object acceleration u and the internal wrenches y_d; no allocation.
+
+    Args:
+        model: the controller's model chain.
+        x: (nx,) measured configuration; nu: (nv,) measured velocity (see :mod:`closedchain.spatial.chain`).
+        u: (6,) commanded object acceleration [dv (m/s^2); domega (rad/s^2)], world axes.
+        y_d: (nc - 6,) internal wrenches along the basis C [N, N m].
+        kp_null, kd_null, q_rest: (nq,) the posture task (redundant arms only) [1/s^2, 1/s, rad].
+        tau: (nq,) output joint torques [N m or N].
+        lam: (nc,) output, the weld wrenches the model gets (on the object, [N m; N] per arm).
+        qdd: (nq,) output, the model's joint accelerations [rad/s^2].
+        w: a :class:`SpatialCTWork` of ``model``.
+
+    Returns:
+        the smallest pivot of the solves; <= 0 means a singular arm (tau is then NaN).
+    """
+    arms = model.arms
+    nq = model.nq
+    q = x[:nq]
+    qd = nu[:nq]
+    omega = nu[nq + 3 : nq + 6]
+    R = w.R_WO
+    quaternion_matrix(x, nq + 3, R)
+    forward_kinematics(arms, q, w.frames)
+    grasp_jacobian(arms, w.frames, w.J)
+    grasp_bias_acceleration(arms, w.frames, qd, w.dyn, w.jdqd)
+    grasp_accelerations(model, R, omega, u, w)
+    piv = joint_accelerations(model, q, qd, kp_null, kd_null, q_rest, w, qdd)
+    rnea(arms, w.frames, qd, qdd, w.dyn, tau)  # M qdd + h
+    object_wrench(model, R, omega, u, w)
+    grasp_map_of(model, R, w.Gm)
+    internal_basis_of(model, R, w.C)
+    piv = min(piv, weld_wrenches(model, y_d, w, lam))
+    for j in range(nq):  # + J^T lam: the arms hold the object with lam and feel -lam
+        acc = 0.0
+        for r in range(model.nc):
+            acc += w.J[r, j] * lam[r]
+        tau[j] += acc
+    return piv
+
+
+@kernel
+def step(settings, state, k, t, x, nu, lam_sensor, tau):
+    """One control sample: tau (nq,) [N m] for the measured (x, nu) at time t [s] (the planar controllers' step
+    signature; k, the sample index, and lam_sensor, the force reading, are not read)."""
+    model = settings.model
+    nq = model.nq
+    w = state.work
+    quaternion_matrix(x, nq + 3, w.R_WO)
+    object_command(settings.traj, settings.kp, settings.kd, t, x[nq : nq + 3], w.R_WO, nu[nq : nq + 3],
+                   nu[nq + 3 : nq + 6], w, state.u)
+    spatial_computed_torque(model, x, nu, state.u, settings.y_d, settings.kp_null, settings.kd_null,
+                            settings.q_rest, tau, state.lam, state.qdd, w)
+
+
+# --- Python entry points ------------------------------------------------------------------------------------------
+
+
+def _gains(value, n: int, what: str) -> np.ndarray:
+    """A gain as (n,) float64: a scalar repeated or n numbers, each finite and >= 0."""
+    arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)) if np.ndim(value) == 0 else value
+    out = checked_array(arr, (n,), "spatial_ct_settings", what)
+    if np.any(out < 0.0):
+        raise ValueError(f"spatial_ct_settings: {what} must be >= 0, got {out.tolist()}")
+    return np.ascontiguousarray(out)
+
+
+def spatial_ct_settings(model: SpatialChain, traj: SpatialTrajectory, *, kp_pos, kd_pos, kp_rot, kd_rot,
+                        y_d=None, kp_null=0.0, kd_null=0.0, q_rest=None) -> SpatialCTSettings:
+    """Validate and pack the law's settings.
+
+    Args:
+        model: the controller's model chain; each arm needs at least 6 joints.
+        traj: the desired object motion (:func:`closedchain.spatial.trajectory.spatial_trajectory`).
+        kp_pos, kd_pos: position gains, a number or 3 (world x, y, z) [1/s^2], [1/s].
+        kp_rot, kd_rot: orientation gains on e_R and omega, a number or 3 [1/s^2], [1/s].
+        y_d: (6 n_arms - 6,) internal wrenches along internal_wrench_basis [N, N m] (default zero).
+        kp_null, kd_null: posture gains, a number or nq [1/s^2], [1/s] (read for redundant arms only).
+        q_rest: (nq,) rest posture [rad or m] (default zeros).
+
+    Raises:
+        ValueError: naming the argument, for an arm with fewer than 6 joints, wrong shapes, negative gains or
+            values that are not finite.
+    """
+    if not isinstance(model, SpatialChain):
+        raise ValueError(f"spatial_ct_settings: model must be a SpatialChain, got {type(model).__name__}")
+    if not isinstance(traj, SpatialTrajectory):
+        raise ValueError(f"spatial_ct_settings: traj must be a SpatialTrajectory, got {type(traj).__name__}")
+    for a in range(model.n_arms):
+        if model.arms.arm_nl[a] < SQUARE_ARM_JOINTS:
+            raise ValueError(f"spatial_ct_settings: arm {a} has {int(model.arms.arm_nl[a])} joints; the law needs at "
+                             f"least {SQUARE_ARM_JOINTS} per arm to give the object any acceleration")
+    nq, n_int = model.nq, model.nc - 6
+    kp = np.r_[_gains(kp_pos, 3, "kp_pos"), _gains(kp_rot, 3, "kp_rot")]
+    kd = np.r_[_gains(kd_pos, 3, "kd_pos"), _gains(kd_rot, 3, "kd_rot")]
+    y = np.zeros(n_int) if y_d is None else checked_array(y_d, (n_int,), "spatial_ct_settings", "y_d")
+    rest = np.zeros(nq) if q_rest is None else checked_array(q_rest, (nq,), "spatial_ct_settings", "q_rest")
+    return SpatialCTSettings(model, traj, kp, kd, _gains(kp_null, nq, "kp_null"), _gains(kd_null, nq, "kd_null"),
+                             np.ascontiguousarray(rest), np.ascontiguousarray(y))
+
+
+def _f64(v) -> np.ndarray:
+    return np.ascontiguousarray(v, dtype=np.float64)
+
+
+def _checked_torque(tau: np.ndarray, piv: float = 1.0) -> np.ndarray:
+    if not piv > 0.0 or not np.all(np.isfinite(tau)):
+        raise ValueError(f"spatial computed torque: a singular solve (smallest pivot {piv:.3g}): an arm at a "
+                         f"kinematic singularity, or a degenerate model")
+    return tau
+
+
+def torque_for_command(model: SpatialChain, x, nu, u, y_d=None, *, kp_null=0.0, kd_null=0.0, q_rest=None):
+    """(tau (nq,), lam (nc,), qdd (nq,)) of the law for a given object acceleration u (6,) = [dv; domega] and
+    internal wrenches y_d (allocates; see :func:`spatial_computed_torque`). Raises ValueError if singular."""
+    nq, n_int = model.nq, model.nc - 6
+    y = np.zeros(n_int) if y_d is None else checked_array(y_d, (n_int,), "torque_for_command", "y_d")
+    rest = np.zeros(nq) if q_rest is None else checked_array(q_rest, (nq,), "torque_for_command", "q_rest")
+    tau, lam, qdd = np.empty(nq), np.empty(model.nc), np.empty(nq)
+    piv = spatial_computed_torque(model, _f64(x), _f64(nu), checked_array(u, (6,), "torque_for_command", "u"), y,
+                                  _gains(kp_null, nq, "kp_null"), _gains(kd_null, nq, "kd_null"), rest, tau, lam,
+                                  qdd, ct_workspace(model))
+    return _checked_torque(tau, piv), lam, qdd
+
+
+def spatial_ct(model: SpatialChain, traj: SpatialTrajectory, x, nu, t: float, **gains) -> np.ndarray:
+    """tau (nq,) [N m] of the law at the measured (x, nu) and time t [s]; ``gains`` are the keyword arguments of
+    :func:`spatial_ct_settings` (kp_pos, kd_pos, kp_rot, kd_rot, and optionally y_d, kp_null, kd_null, q_rest).
+
+    Allocates its settings and state on every call: for tests and scripts. A loop builds them once and calls
+    :func:`step`. Raises ValueError if a solve is singular.
+    """
+    settings = spatial_ct_settings(model, traj, **gains)
+    state = ct_state(settings)
+    tau = np.empty(model.nq)
+    step(settings, state, 0, float(t), _f64(x), _f64(nu), np.zeros(model.nc), tau)
+    return _checked_torque(tau)
