@@ -198,7 +198,7 @@ def test_the_command_is_the_pd_law_on_the_trajectory_and_the_plant_follows_it():
     y_d = rng.uniform(-8.0, 8.0, 6)
     settings = sc.spatial_ct_settings(chain, traj, kp_pos=kp[:3], kd_pos=kd[:3], kp_rot=kp[3:], kd_rot=kd[3:],
                                       y_d=y_d)
-    state = sc.ct_state(settings)
+    state = sc.spatial_ct_state(settings)
     tau = np.empty(nq)
     for x, nu in _consistent_states(rng, chain, x0, 4):
         t = float(rng.uniform(0.0, 2.0))
@@ -337,7 +337,7 @@ def _closed_loop(settings, x, nu, hold: int, sample_fn=None):
     plant steps [N, N m]; sample_fn(x, nu) is called at every sample."""
     chain = settings.model
     ws, terms = ch.chain_workspace(chain), ch.chain_workspace(chain)
-    state = sc.ct_state(settings)
+    state = sc.spatial_ct_state(settings)
     tau, nudot, lam = np.zeros(chain.nq), np.zeros(chain.nv), np.zeros(chain.nc)
     pos = rot = residual = internal = 0.0
     for k in range(int(round(DURATION / (hold * H)))):
@@ -424,8 +424,8 @@ def test_the_step_compiles_without_reference_counting():
                                       kp_rot=KP, kd_rot=KD, y_d=np.arange(1.0, 7.0))
     expected, got = np.empty(chain.nq), np.empty(chain.nq)
     nu = np.random.default_rng(3).uniform(-0.5, 0.5, chain.nv)
-    sc.step(settings, sc.ct_state(settings), 2, 0.37, x0, nu, np.zeros(chain.nc), expected)
-    _steps_in_a_loop(settings, sc.ct_state(settings), x0, nu, np.zeros(chain.nc), got)
+    sc.step(settings, sc.spatial_ct_state(settings), 2, 0.37, x0, nu, np.zeros(chain.nc), expected)
+    _steps_in_a_loop(settings, sc.spatial_ct_state(settings), x0, nu, np.zeros(chain.nc), got)
     assert np.array_equal(got, expected)
 
 

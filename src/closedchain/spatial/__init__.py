@@ -7,6 +7,10 @@
   by recursive Newton-Euler, the mass matrix by the composite-rigid-body algorithm.
 * :mod:`.chain`: arms welded to one free object (:func:`build_chain`, :class:`SpatialChain`), its constraints,
   KKT forward dynamics (:func:`kkt_accel`), projection, RK4 step and internal wrenches.
+* :mod:`.trajectory`: a desired object motion in space (:func:`spatial_trajectory`, evaluated by
+  :func:`desired_pose`).
+* :mod:`.control`: object-space computed torque with internal wrenches and a posture task for redundant arms
+  (:func:`spatial_ct_settings`, the compiled ``control.step``, :func:`spatial_ct` from Python).
 * :mod:`.robots`: the arm descriptions shipped with the package (``robots.path("cc6")``).
 
 docs/spatial.md gives the layout and the conventions (frames, roll-pitch-yaw, [angular; linear] 6-vectors).
@@ -52,6 +56,16 @@ from .chain import (
     project_state,
     rk4_step,
 )
+from .control import (
+    SpatialCTSettings,
+    SpatialCTState,
+    rotation_error,
+    spatial_ct,
+    spatial_ct_settings,
+    spatial_ct_state,
+    torque_for_command,
+)
+from .trajectory import SpatialTrajectory, desired_pose, spatial_trajectory
 from .urdf import UrdfError, load_urdf, rpy_matrix
 
 __all__ = [
@@ -72,12 +86,16 @@ __all__ = [
     "JointSpec",
     "LinkSpec",
     "SpatialArms",
+    "SpatialCTSettings",
+    "SpatialCTState",
     "SpatialFrames",
+    "SpatialTrajectory",
     "SpatialWork",
     "UrdfError",
     "arm_from_dict",
     "bias",
     "build_arms",
+    "desired_pose",
     "dynamics_workspace",
     "forward_kinematics",
     "frames_at",
@@ -91,5 +109,11 @@ __all__ = [
     "mass_matrix",
     "robots",
     "rnea",
+    "rotation_error",
     "rpy_matrix",
+    "spatial_ct",
+    "spatial_ct_settings",
+    "spatial_ct_state",
+    "spatial_trajectory",
+    "torque_for_command",
 ]

@@ -80,7 +80,7 @@ class SpatialCTSettings(NamedTuple):
 
 
 class SpatialCTWork(NamedTuple):
-    """Work arrays of the law for one model, allocated once (:func:`ct_workspace`); contents are scratch, except
+    """Work arrays of the law for one model, allocated once (:func:`spatial_ct_workspace`); contents are scratch, except
     that after a call they hold the terms at the last (x, nu)."""
 
     frames: SpatialFrames
@@ -119,7 +119,7 @@ class SpatialCTWork(NamedTuple):
     """(nc, nc - 6) orthonormal internal-wrench basis at the measured pose."""
 
 
-def ct_workspace(model: SpatialChain) -> SpatialCTWork:
+def spatial_ct_workspace(model: SpatialChain) -> SpatialCTWork:
     """Allocate the work arrays of the law for ``model`` (once per run)."""
     nc, nq = model.nc, model.nq
     return SpatialCTWork(frames_workspace(model.arms), dynamics_workspace(model.arms), np.zeros((3, 3)),
@@ -141,10 +141,10 @@ class SpatialCTState(NamedTuple):
     """Work arrays."""
 
 
-def ct_state(settings: SpatialCTSettings) -> SpatialCTState:
+def spatial_ct_state(settings: SpatialCTSettings) -> SpatialCTState:
     """A fresh state for ``settings`` (allocates)."""
     m = settings.model
-    return SpatialCTState(np.zeros(6), np.zeros(m.nc), np.zeros(m.nq), ct_workspace(m))
+    return SpatialCTState(np.zeros(6), np.zeros(m.nc), np.zeros(m.nq), spatial_ct_workspace(m))
 
 
 # --- stages (compiled) --------------------------------------------------------------------------------------------
@@ -536,7 +536,7 @@ def torque_for_command(model: SpatialChain, x, nu, u, y_d=None, *, kp_null=0.0, 
     tau, lam, qdd = np.empty(nq), np.empty(model.nc), np.empty(nq)
     piv = spatial_computed_torque(model, _f64(x), _f64(nu), checked_array(u, (6,), "torque_for_command", "u"), y,
                                   _gains(kp_null, nq, "kp_null"), _gains(kd_null, nq, "kd_null"), rest, tau, lam,
-                                  qdd, ct_workspace(model))
+                                  qdd, spatial_ct_workspace(model))
     return _checked_torque(tau, piv), lam, qdd
 
 
@@ -548,7 +548,7 @@ def spatial_ct(model: SpatialChain, traj: SpatialTrajectory, x, nu, t: float, **
     :func:`step`. Raises ValueError if a solve is singular.
     """
     settings = spatial_ct_settings(model, traj, **gains)
-    state = ct_state(settings)
+    state = spatial_ct_state(settings)
     tau = np.empty(model.nq)
     step(settings, state, 0, float(t), _f64(x), _f64(nu), np.zeros(model.nc), tau)
     return _checked_torque(tau)

@@ -132,7 +132,8 @@ def minimum_jerk(t, t0, t1):
     tau = min(max((t - t0) / T, 0.0), 1.0)
     s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
     if 0.0 < tau < 1.0:
-        return s, 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / T, 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (T * T)
+        sd = 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / T
+        return s, sd, 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (T * T)
     return s, 0.0, 0.0
 
 
