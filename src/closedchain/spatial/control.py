@@ -7,7 +7,7 @@ controller's model of the chain (its inertial parameters may be wrong), at the m
    axes:  u = acc_d + Kd (vel_d - vel) + Kp [p_d - p; e_R],  e_R = log(R_d R^T) as a rotation vector;
 2. the object's Newton-Euler equations give the net wrench [moment about the centre of mass; force] it needs:
    w_o = [I_W domega + omega x I_W omega;  m (dv - g)],  I_W = R I_O R^T;
-3. the weld wrenches lam (6 n_arms,) = Gmap^+ w_o + C y_d: the least-squares part along the grasp map
+3. the weld wrenches lam (6 n_arms,) = Gmap^+ w_o + C y_d: the minimum-norm part along the grasp map
    (Gmap^+ = Gmap^T (Gmap Gmap^T)^-1) plus the internal part along the basis C of
    :func:`closedchain.spatial.chain.internal_wrench_basis`, so that Gmap lam = w_o and C^T lam = y_d exactly
    (C is orthonormal and spans the null space of Gmap, whose row space holds Gmap^+ w_o);
@@ -371,7 +371,8 @@ def joint_accelerations(chain, q, qd, kp_null, kd_null, q_rest, w, qdd):
     arm the one nearest qdd0 = Kp_n (q_rest - q) - Kd_n qd, qdd0 + J^T (J J^T)^-1 (b_a - J qdd0).
 
     Returns the smallest pivot (the LU's absolute pivot, or the Cholesky pivot of J J^T); an arm whose J is
-    singular (a kinematic singularity) gets NaN accelerations.
+    exactly singular gets NaN accelerations. Near a kinematic singularity they grow without bound, as for any
+    computed-torque law; the pivot tells how near.
     """
     J = w.J
     K = w.K
@@ -473,12 +474,12 @@ def step(settings, state, k, t, x, nu, lam_sensor, tau):
 # --- Python entry points ------------------------------------------------------------------------------------------
 
 
-def _gains(value, n: int, what: str) -> np.ndarray:
+def _gains(value, n: int, what: str, where: str = "spatial_ct_settings") -> np.ndarray:
     """A gain as (n,) float64: a scalar repeated or n numbers, each finite and >= 0."""
     arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)) if np.ndim(value) == 0 else value
-    out = checked_array(arr, (n,), "spatial_ct_settings", what)
+    out = checked_array(arr, (n,), where, what)
     if np.any(out < 0.0):
-        raise ValueError(f"spatial_ct_settings: {what} must be >= 0, got {out.tolist()}")
+        raise ValueError(f"{where}: {what} must be >= 0, got {out.tolist()}")
     return np.ascontiguousarray(out)
 
 
@@ -535,8 +536,9 @@ def torque_for_command(model: SpatialChain, x, nu, u, y_d=None, *, kp_null=0.0, 
     rest = np.zeros(nq) if q_rest is None else checked_array(q_rest, (nq,), "torque_for_command", "q_rest")
     tau, lam, qdd = np.empty(nq), np.empty(model.nc), np.empty(nq)
     piv = spatial_computed_torque(model, _f64(x), _f64(nu), checked_array(u, (6,), "torque_for_command", "u"), y,
-                                  _gains(kp_null, nq, "kp_null"), _gains(kd_null, nq, "kd_null"), rest, tau, lam,
-                                  qdd, spatial_ct_workspace(model))
+                                  _gains(kp_null, nq, "kp_null", "torque_for_command"),
+                                  _gains(kd_null, nq, "kd_null", "torque_for_command"), rest, tau, lam, qdd,
+                                  spatial_ct_workspace(model))
     return _checked_torque(tau, piv), lam, qdd
 
 
