@@ -8,6 +8,8 @@
 * :mod:`.chain`: arms welded to one free object (:func:`build_chain`, :class:`SpatialChain`), its constraints,
   KKT forward dynamics (:func:`kkt_accel`), projection, RK4 step and internal wrenches.
 * :mod:`.robots`: the arm descriptions shipped with the package (``robots.path("cc6")``).
+* :mod:`.figures`: 3-D drawings, snapshots, error and internal-wrench plots and an animation of spatial runs
+  (imported on its own, ``closedchain.spatial.figures``, so that matplotlib loads only when it is used).
 
 docs/spatial.md gives the layout and the conventions (frames, roll-pitch-yaw, [angular; linear] 6-vectors).
 """
