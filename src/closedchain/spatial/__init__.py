@@ -12,6 +12,8 @@
 * :mod:`.control`: object-space computed torque with internal wrenches and a posture task for redundant arms
   (:func:`spatial_ct_settings`, the compiled ``control.step``, :func:`spatial_ct` from Python).
 * :mod:`.robots`: the arm descriptions shipped with the package (``robots.path("cc6")``).
+* :mod:`.figures`: 3-D drawings, snapshots, error and internal-wrench plots and an animation of spatial runs
+  (imported on its own, ``closedchain.spatial.figures``, so that matplotlib loads only when it is used).
 
 docs/spatial.md gives the layout and the conventions (frames, roll-pitch-yaw, [angular; linear] 6-vectors).
 """
