@@ -381,6 +381,31 @@ def kernel(fn=None, *, allocates: bool = False):
     return dispatcher
 
 
+def specialise(functions: dict, overrides: dict, suffix: str) -> dict:
+    """Copies of ``functions`` (name -> kernel, all from one module) whose globals are that module's with
+    ``overrides`` and the copies themselves in place of the originals, each compiled like its original and
+    cached under its own name (qualname + ``__`` + suffix). So one piece of code serves another plant family
+    with that family's stages."""
+    if not functions:
+        return {}
+    first = next(iter(functions.values()))
+    glb = {**as_python(first).__globals__, **overrides}
+    copies = {}
+    for name, fn in functions.items():
+        py = as_python(fn)
+        copy = types.FunctionType(py.__code__, glb, py.__name__, py.__defaults__, py.__closure__)
+        copy.__qualname__ = f"{py.__qualname__}__{suffix}"
+        copy.__doc__, copy.__module__ = py.__doc__, py.__module__
+        if JIT_DISABLED:
+            copies[name] = copy
+        else:
+            dispatcher = type(fn)(py_func=copy, locals={}, targetoptions=dict(fn.targetoptions))
+            dispatcher.enable_caching()
+            copies[name] = dispatcher
+    glb.update(copies)
+    return copies
+
+
 def as_python(fn):
     """The plain Python function behind a kernel (itself when the JIT is disabled)."""
     return getattr(fn, "py_func", fn)

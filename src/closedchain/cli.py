@@ -166,11 +166,70 @@ def _nn_overrides(weights: Path | None, kind: str = "computed_torque_nn") -> lis
     return [f"controller.type={kind!r}", f"controller.nn.weights={json.dumps(str(weights))}"]
 
 
-def _system(scenario: str, overrides: list[str] | None):
+SPATIAL_COMMANDS = ("run", "show", "list", "fields")
+"""The commands that take spatial scenarios (kind = "spatial") so far."""
+
+
+def _refuse_spatial(name: str) -> None:
+    _fail(f"scenario {name!r} is spatial (kind = \"spatial\"): so far only {', '.join(SPATIAL_COMMANDS)} take "
+          "spatial scenarios; this command takes planar ones")
+
+
+def _system(scenario: str, overrides: list[str] | None, *, spatial: bool = False):
+    if not spatial:  # before the overrides, which may only make sense for a planar scenario
+        try:
+            raw = raw_scenario(scenario)
+        except ScenarioError as exc:
+            _fail(str(exc))
+        if raw.get("kind") == "spatial":
+            _refuse_spatial(str(raw.get("name", scenario)))
     try:
-        return compile_scenario(load_scenario(scenario, overrides or []))
+        system = compile_scenario(load_scenario(scenario, overrides or []))
     except ScenarioError as exc:
         _fail(str(exc))
+    if _is_spatial(system) and not spatial:
+        _refuse_spatial(system.scenario.name)
+    return system
+
+
+def _is_spatial(system) -> bool:
+    return getattr(system.scenario, "kind", "planar") == "spatial"
+
+
+def _run_spatial(system, out: Path, quiet: bool, overwrite: bool) -> None:
+    """`closedchain run` of a spatial scenario (a :class:`closedchain.spatial.scenario.SpatialSystem`): the
+    compiled loop, then the run folder."""
+    from .spatial.output import write_spatial_run
+    from .spatial.run import simulate_spatial
+
+    _check_out(out, overwrite)
+    if not quiet:
+        err_console.print(f"{system.scenario.name}: simulating {system.settings.duration:g} s", highlight=False)
+    result = simulate_spatial(system.chain, system.controller, system.x0, system.nu0, system.settings,
+                              stride=system.scenario.simulation.record_every)
+    try:
+        metrics = write_spatial_run(result, system, out, overwrite=overwrite)
+    except OutputError as exc:
+        _fail(str(exc))
+    _report_events(metrics)
+    name = system.scenario.name
+    nan = _nan_event(metrics)
+    if nan is not None:
+        console.print(f"{name}: the state became non-finite at t = {nan['t']:.3f} s and the run ended there; likely "
+                      f"causes: {NAN_CAUSES}; contact held: no -> {out}", highlight=False)
+    else:
+        parts = [f"{name}: max |e_p| {metrics['max_position_error'] * 1e3:.3f} mm",
+                 f"max |e_R| {metrics['max_orientation_error'] * 1e3:.3f} mrad"]
+        if metrics["max_abs_internal_force_error"] is not None:
+            parts.append(f"max |y - y_d| {metrics['max_abs_internal_force_error']:.4f} N, N m")
+        parts += [f"contact held: {'yes' if metrics['contact_held'] else 'no'}", f"-> {out}"]
+        console.print(", ".join(parts), highlight=False)
+    if not result.completed:
+        if nan is not None:
+            _fail(f"the run ended in NaN at t = {metrics['t_end']:.3f} s; see metrics.json", 1)
+        first = metrics["events"][0]
+        _fail(f"the run stopped at t = {metrics['t_end']:.3f} s at its first event ({first['kind']}), as "
+              "simulation.on_event = 'stop' asks; see metrics.json", 1)
 
 
 def _controller(system):
@@ -264,17 +323,19 @@ def _metrics_table(title: str, first_column: str, rows: list[tuple[str, dict]]) 
 @app.command("list")
 def list_scenarios() -> None:
     """List the built-in scenarios."""
-    for name in builtin_names():
+    for name in builtin_names("all"):
         data = raw_scenario(name)
-        console.print(f"[bold]{name}[/]  {data.get('description', '')}", highlight=False)
+        kind = " [dim](spatial)[/]" if data.get("kind") == "spatial" else ""
+        console.print(f"[bold]{name}[/]{kind}  {escape(data.get('description', ''))}", highlight=False)
 
 
 @app.command()
-def fields(prefix: Annotated[str, typer.Argument(help="only keys that start with this, e.g. controller.nn")] = "") -> None:
+def fields(prefix: Annotated[str, typer.Argument(help="only keys that start with this, e.g. controller.nn")] = "",
+           spatial: Annotated[bool, typer.Option("--spatial", help="the fields of spatial scenarios")] = False) -> None:
     """List every scenario field: key, type, default, allowed values and meaning (with its unit)."""
     from .scenario.fields import field_rows
 
-    rows = field_rows(prefix)
+    rows = field_rows(prefix, "spatial" if spatial else "planar")
     if not rows:
         _fail(f"no scenario field starts with {prefix!r}; `closedchain fields` lists them all")
     tab = Table(box=box.SIMPLE_HEAD)
@@ -306,8 +367,11 @@ def run(
     quiet: QuietOption = False,
 ) -> None:
     """Simulate a scenario and write trajectory.csv, metrics.json, scenario.toml and figures."""
-    system = _system(scenario, _nn_overrides(nn_weights) + _plant_overrides(plant) + (set_ or []))
+    system = _system(scenario, _nn_overrides(nn_weights) + _plant_overrides(plant) + (set_ or []), spatial=True)
     out = out or Path("results") / "runs" / system.scenario.name
+    if _is_spatial(system):
+        _run_spatial(system, out, quiet, overwrite)
+        return
     result, metrics = _run_and_write(system, out, quiet, system.scenario.name, overwrite)
     _report_events(metrics)
     console.print(_summary(system.scenario.name, metrics, out), highlight=False)
@@ -630,7 +694,10 @@ def sweep(
         varies = [parse_vary(v) for v in vary or []]
         if not varies:
             _fail("sweep: give at least one --vary KEY=SPEC")
-        name = load_scenario(scenario, set_ or []).name
+        loaded = load_scenario(scenario, set_ or [])
+        name = loaded.name
+        if getattr(loaded, "kind", "planar") == "spatial":
+            _refuse_spatial(name)
         keep = [int(x) for x in keep_trajectories.split(",")] if keep_trajectories else []
     except ScenarioError as exc:
         _fail(str(exc))

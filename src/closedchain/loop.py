@@ -35,7 +35,8 @@ PROJECTION_ITERATIONS = 10
 """Gauss-Newton iterations of the projection after each control interval [-]."""
 PROJECTION_TOL = 1e-14
 """Constraint residual at which the projection stops [m]."""
-_PROJECTION = np.array([PROJECTION_ITERATIONS])  # read as a plain int64: a literal constant would compile apart
+PROJECTION_RUNTIME = np.array([PROJECTION_ITERATIONS])
+"""PROJECTION_ITERATIONS as kernels read it: a plain int64 (a literal constant would compile apart per value)."""
 
 
 class RunSettings(NamedTuple):
@@ -166,6 +167,7 @@ def sense(sn, k, z, zd, lam, z_meas, zd_meas, lam_meas):
         v = z[i] + sn.z_noise[k, i] if noisy else z[i]
         q = sn.z_step[i]
         z_meas[i] = q * np.floor(v / q + 0.5) if q > 0.0 else v
+    for i in range(zd.shape[0]):
         zd_meas[i] = zd[i] + sn.zd_noise[k, i] if noisy else zd[i]
     force_noisy = k < sn.lam_noise.shape[0]
     for r in range(lam.shape[0]):
@@ -267,7 +269,7 @@ def _closed_loop(problem, ctrl_settings, ctrl_state, run, k0, k1):
         actuate(problem.sensing, k, w.tau_cmd, w.tau_prev, tau)
         done = rk4_hold(model, z, zd, tau, h, n_sub, ws, sc.z, sc.zd, sc.lam, sc.res, sc.f_int, sc.contact, sc.cond)
         if st.project and done == n_sub:
-            project_state(model, z, zd, _PROJECTION[0], PROJECTION_TOL)
+            project(model, z, zd, ws)
         for i in range(model.nq):
             run.tau[i] = tau[i]
         end = observe_interval(problem, run.summary, run.records, k, done, tau, sc, z, zd, desired)
@@ -278,17 +280,31 @@ def _closed_loop(problem, ctrl_settings, ctrl_state, run, k0, k1):
     return -1
 
 
+@inner_kernel
+def project(model, z, zd, ws):
+    """Project the state onto the constraint manifold after an interval (the loop's ``project`` stage)."""
+    project_state(model, z, zd, PROJECTION_RUNTIME[0], PROJECTION_TOL)
+
+
+PLANT_STAGES = ("contact_forces", "rk4_hold", "project", "observe_interval", "end_run")
+"""The stages of the closed loop that belong to the plant: another plant family (spatial chains) registers its
+controllers' loops with its own (``register_step(..., stages=...)``)."""
+
 LOOPS: dict[type, Callable] = {}
 """The compiled closed loop of each controller, keyed by the class of its settings (see :func:`register_step`)."""
 
 
-def register_step(settings_class: type, step: Callable) -> None:
+def register_step(settings_class: type, step: Callable, stages: dict | None = None) -> None:
     """Make ``step`` the controller step for settings of ``settings_class`` (a NamedTuple class).
 
-    Builds that controller's copy of the closed loop: the same code, with ``step`` among its globals.
+    Builds that controller's copy of the closed loop: the same code, with ``step`` among its globals, and for a
+    plant other than the planar rigid one its ``stages`` (names of :data:`PLANT_STAGES` -> kernels).
     """
+    unknown = set(stages or {}) - set(PLANT_STAGES)
+    if unknown:
+        raise TypeError(f"register_step: unknown stages {sorted(unknown)}; allowed are {', '.join(PLANT_STAGES)}")
     name = f"closed_loop_{settings_class.__name__}"
-    fn = types.FunctionType(_closed_loop.__code__, {**globals(), "step": step}, name)
+    fn = types.FunctionType(_closed_loop.__code__, {**globals(), "step": step, **(stages or {})}, name)
     fn.__qualname__ = name  # its own cache file
     fn.__doc__ = _closed_loop.__doc__
     LOOPS[settings_class] = loop_kernel(fn)

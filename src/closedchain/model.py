@@ -107,6 +107,11 @@ class Model(NamedTuple):
     int_probe: np.ndarray
     """(n_int, 2) virtual-linkage members: (i, j) squeeze between grasps i and j, or (k, -1) a moment at weld grasp k."""
 
+    @property
+    def nv(self) -> int:
+        """Size of the velocity zd (= nz: planar coordinates have their rates as velocities)."""
+        return self.nz
+
 
 def task_names(model: Model) -> list[str]:
     """Names of the task coordinates, in order (arms count from 1)."""

@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._jit import inner_kernel, kernel
+from ._jit import inner_kernel, kernel, specialise
 from .contact import constraints
 from .model import INT_F12, ROLLING, Model
 from .trajectory import desired_at
@@ -52,7 +52,7 @@ N_STATE_ROWS, END, ENDED_BY_NAN = range(3)
 
 # numba types a constant passed to a kernel as a literal and compiles one specialisation per value; values read
 # from these arrays are plain int64 / bool, so each kernel compiles once
-_K = np.arange(len(EVENT_KINDS), dtype=np.int64)
+EVENT_CODE = np.arange(len(EVENT_KINDS), dtype=np.int64)
 
 
 _STATE_FIELDS = ("z", "zd", "res")
@@ -93,7 +93,7 @@ class Records(NamedTuple):
         S = F + 1 if state_rows is None else state_rows
         return cls(
             z=np.full((S, model.nz), np.nan),
-            zd=np.full((S, model.nz), np.nan),
+            zd=np.full((S, model.nv), np.nan),
             lam=np.full((F, model.nc), np.nan),
             res=np.full((S, 2), np.nan),
             f_int=np.full((F, model.n_int), np.nan),
@@ -197,7 +197,7 @@ def grasp_held(is_completed: bool, events: list[Event] | list[dict]) -> bool:
 
 
 @inner_kernel
-def _event(ev_step, ev_value, kind, arm, step, value):
+def note_event(ev_step, ev_value, kind, arm, step, value):
     """Keep the first occurrence of (kind, arm); True if this is it."""
     if ev_step[kind, arm] >= 0:
         return False
@@ -263,40 +263,57 @@ def _residual_sample(scalars, res_pos, res_vel):
         scalars[MAX_RES_VEL] = res_vel
 
 
+@inner_kernel
+def sample_state(problem, summ, t, z, desired):
+    """Add the state row z at time t to the task-error metrics (``desired``: (3, n_task) work space)."""
+    model = problem.model
+    tr = problem.traj
+    _state_sample(model.task_P, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, summ.max_e, summ.sq_e, summ.counts,
+                  t, z, desired[0], desired[1], desired[2])
+
+
+@kernel(allocates=True)
+def final_residual(problem, z, zd):
+    """(max |g|, max |A zd|) at the finite state (z, zd) [m, m/s]."""
+    model = problem.model
+    nc = model.nc
+    g = np.empty(nc)
+    A = np.empty((nc, model.nz))
+    adzd = np.empty(nc)
+    constraints(model, z, zd, g, A, adzd)
+    res_pos = 0.0
+    res_vel = 0.0
+    for r in range(nc):
+        vel = 0.0
+        for c in range(model.nz):
+            vel += A[r, c] * zd[c]
+        res_pos = max(res_pos, abs(g[r]))
+        res_vel = max(res_vel, abs(vel))
+    return res_pos, res_vel
+
+
 @kernel(allocates=True)
 def end_run(problem, summ, records, end, z, zd):
     """End the run after ``end`` plant steps with final state (z, zd): sample it, keep it, and mark the end."""
-    model = problem.model
-    tr = problem.traj
-    n = model.n_task
-    _state_sample(model.task_P, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, summ.max_e, summ.sq_e, summ.counts,
-                  end * problem.settings.h, z, np.empty(n), np.empty(n), np.empty(n))
+    sample_state(problem, summ, end * problem.settings.h, z, np.empty((3, summ.max_e.shape[0])))
     res_pos = np.nan
     res_vel = np.nan
     finite = True
-    for c in range(model.nz):
-        if not (np.isfinite(z[c]) and np.isfinite(zd[c])):
+    for c in range(z.shape[0]):
+        if not np.isfinite(z[c]):
+            finite = False
+    for c in range(zd.shape[0]):
+        if not np.isfinite(zd[c]):
             finite = False
     if finite:
-        nc = model.nc
-        g = np.empty(nc)
-        A = np.empty((nc, model.nz))
-        adzd = np.empty(nc)
-        constraints(model, z, zd, g, A, adzd)
-        res_pos = 0.0
-        res_vel = 0.0
-        for r in range(nc):
-            vel = 0.0
-            for c in range(model.nz):
-                vel += A[r, c] * zd[c]
-            res_pos = max(res_pos, abs(g[r]))
-            res_vel = max(res_vel, abs(vel))
+        res_pos, res_vel = final_residual(problem, z, zd)
         _residual_sample(summ.scalars, res_pos, res_vel)
     stride = problem.stride
     if stride > 0 and end % stride == 0:
         r = end // stride
-        for c in range(model.nz):
+        for c in range(z.shape[0]):
             records.z[r, c] = z[c]
+        for c in range(zd.shape[0]):
             records.zd[r, c] = zd[c]
         records.res[r, 0] = res_pos
         records.res[r, 1] = res_vel
@@ -340,7 +357,72 @@ def _rewind(z, zd, sc, i):
     """Set the run's state (z, zd) back to row i of the interval, where the run ends."""
     for c in range(z.shape[0]):
         z[c] = sc.z[i, c]
+    for c in range(zd.shape[0]):
         zd[c] = sc.zd[i, c]
+
+
+@inner_kernel
+def watch_row(problem, summ, sc, i, j):
+    """The plant's own metrics and events of force row i (plant step j) of an interval: for two palms each
+    palm's squeeze error; each arm's conditioning; each rolling palm's N, T, d and slip. True if an event is new."""
+    model = problem.model
+    st = problem.settings
+    f_d = problem.f_d
+    nq = model.nq
+    mu = model.mu
+    grasp_type, link_len, arm_q0, arm_nl = model.grasp_type, model.link_len, model.arm_q0, model.arm_nl
+    base_angle, palm_sigma, radius, grasp_row0 = model.arm_base_angle, model.palm_sigma, model.obj_radius, model.grasp_row0
+    scalars, ev_step, ev_value = summ.scalars, summ.ev_step, summ.ev_value
+    d_min, d_max, slip_sum, loss_run, loss_best = summ.d_min, summ.d_max, summ.slip_sum, summ.loss_run, summ.loss_best
+    rz, rlam, rcon, rcond, rslip = sc.z, sc.lam, sc.contact, sc.cond, sc.slip
+    new = False
+    if model.int_mode == INT_F12:
+        f12, f21 = _squeeze(base_angle, arm_q0, arm_nl, palm_sigma, radius, grasp_row0, nq, rz[i], rlam[i])
+        err1 = abs(f12 - f_d[0])
+        err2 = abs(f21 - f_d[0])
+        if err1 > scalars[MAX_SQUEEZE_1]:
+            scalars[MAX_SQUEEZE_1] = err1
+        if err2 > scalars[MAX_SQUEEZE_2]:
+            scalars[MAX_SQUEEZE_2] = err2
+    for a in range(model.n_arms):
+        cond = rcond[i, a]
+        if cond < st.singular_tol:
+            new = note_event(ev_step, ev_value, EVENT_CODE[SINGULAR_ARM], a + 1, j, cond) or new
+        if grasp_type[a] != ROLLING:
+            continue
+        N = rcon[i, a, 0]
+        T = rcon[i, a, 1]
+        d = rcon[i, a, 2]
+        slip = rslip[i, a]
+        margin = mu * N - abs(T)
+        if N < scalars[MIN_NORMAL]:
+            scalars[MIN_NORMAL] = N
+        if margin < scalars[MIN_MARGIN]:
+            scalars[MIN_MARGIN] = margin
+        ratio = abs(T) / N if N != 0.0 else np.inf
+        if ratio > scalars[MAX_RATIO]:
+            scalars[MAX_RATIO] = ratio
+        if d < d_min[a]:
+            d_min[a] = d
+        if d > d_max[a]:
+            d_max[a] = d
+        if np.isfinite(slip):
+            slip_sum[a] += abs(slip)
+        if N > 0.0:
+            loss_run[a] = 0
+        else:
+            loss_run[a] += 1
+            if loss_run[a] > loss_best[a]:
+                loss_best[a] = loss_run[a]
+            new = note_event(ev_step, ev_value, EVENT_CODE[CONTACT_LOST], a + 1, j, N) or new
+        if abs(T) > mu * N:
+            new = note_event(ev_step, ev_value, EVENT_CODE[FRICTION_CONE], a + 1, j, abs(T) - mu * N) or new
+        palm = link_len[arm_q0[a] + arm_nl[a] - 1]
+        if d < 0.0 or d > palm:
+            new = note_event(ev_step, ev_value, EVENT_CODE[OFF_PALM], a + 1, j, d) or new
+        if abs(slip) > st.slip_tol:
+            new = note_event(ev_step, ev_value, EVENT_CODE[SLIP], a + 1, j, slip) or new
+    return new
 
 
 @inner_kernel
@@ -353,37 +435,23 @@ def observe_interval(problem, summ, records, k, done, tau, sc, z_after, zd_after
     a run that ends inside the interval leaves (z_after, zd_after) at its final state. ``desired`` (3, n_task)
     is work space for the desired motion of each sample.
 
-    The rows are read through local arrays: a call that passes the model's or the summary's NamedTuple costs
-    a reference count per array field, which per row would cost more than the row's own arithmetic.
+    What depends on the plant is three stages, looked up as globals: :func:`sample_state` (the task error of a
+    state row), :func:`watch_row` (the plant's own metrics and events of a force row) and :func:`final_residual`
+    (the constraint residual of the final state). Another plant family (spatial chains) gets its own copy of this
+    function, :func:`end_run` and :func:`_end_by_nan` with its own stages (:func:`monitor_for`); the rows kept,
+    the ``nan`` and drift events, the force errors and the stop rule are this code for every plant.
 
     Returns:
         the number of plant steps the run covered if it ends in this interval, else -1.
     """
-    model = problem.model
     st = problem.settings
-    tr = problem.traj
     f_d = problem.f_d
     stride = problem.stride
     n_sub = st.steps_per_ctrl
     h = st.h
-    nz = model.nz
-    nc = model.nc
-    nq = model.nq
-    n_int = model.n_int
-    n_arms = model.n_arms
-    mu = model.mu
-    two_palms = model.int_mode == INT_F12
-    task_P, grasp_type, link_len, arm_q0, arm_nl = model.task_P, model.grasp_type, model.link_len, model.arm_q0, model.arm_nl
-    base_angle, palm_sigma, radius, grasp_row0 = model.arm_base_angle, model.palm_sigma, model.obj_radius, model.grasp_row0
-    offset, sines, minjerk, is_minjerk = tr.offset, tr.sines, tr.minjerk, tr.is_minjerk
-    max_e, sq_e, scalars, counts = summ.max_e, summ.sq_e, summ.scalars, summ.counts
-    d_min, d_max, slip_sum, loss_run, loss_best = summ.d_min, summ.d_max, summ.slip_sum, summ.loss_run, summ.loss_best
-    ev_step, ev_value = summ.ev_step, summ.ev_value
-    rz, rzd, rlam, rres, rfint, rcon, rcond, rslip = sc.z, sc.zd, sc.lam, sc.res, sc.f_int, sc.contact, sc.cond, sc.slip
-    n = model.n_task
-    p_d = desired[0]
-    pd_d = desired[1]
-    pdd_d = desired[2]
+    n_int = f_d.shape[0]
+    scalars, ev_step, ev_value = summ.scalars, summ.ev_step, summ.ev_value
+    rz, rzd, rlam, rres, rfint = sc.z, sc.zd, sc.lam, sc.res, sc.f_int
     j0 = k * n_sub
     for i in range(done):
         j = j0 + i
@@ -391,79 +459,37 @@ def observe_interval(problem, summ, records, k, done, tau, sc, z_after, zd_after
             _store_force_row(records, j // stride, sc, i, tau)
         # a non-finite row ends the run there
         finite = True
-        for c in range(nz):
-            if not (np.isfinite(rz[i, c]) and np.isfinite(rzd[i, c])):
+        for c in range(rz.shape[1]):
+            if not np.isfinite(rz[i, c]):
                 finite = False
-        for c in range(nc):
+        for c in range(rzd.shape[1]):
+            if not np.isfinite(rzd[i, c]):
+                finite = False
+        for c in range(rlam.shape[1]):
             if not np.isfinite(rlam[i, c]):
                 finite = False
         if not finite:
-            _event(ev_step, ev_value, _K[NAN], _K[0], j, np.nan)
+            note_event(ev_step, ev_value, EVENT_CODE[NAN], EVENT_CODE[0], j, np.nan)
             _rewind(z_after, zd_after, sc, i)
             return _end_by_nan(problem, summ, records, j, z_after, zd_after)
-        _state_sample(task_P, offset, sines, minjerk, is_minjerk, max_e, sq_e, counts, j * h, rz[i], p_d, pd_d, pdd_d)
+        sample_state(problem, summ, j * h, rz[i], desired)
         new = False
         res_pos = rres[i, 0]
         _residual_sample(scalars, res_pos, rres[i, 1])
         if res_pos > st.residual_tol:
-            new = _event(ev_step, ev_value, _K[CONSTRAINT_DRIFT], _K[0], j, res_pos) or new
+            new = note_event(ev_step, ev_value, EVENT_CODE[CONSTRAINT_DRIFT], EVENT_CODE[0], j, res_pos) or new
         for m in range(n_int):
             err = abs(rfint[i, m] - f_d[m])
             if err > scalars[MAX_FORCE_ERROR]:
                 scalars[MAX_FORCE_ERROR] = err
-        if two_palms:
-            f12, f21 = _squeeze(base_angle, arm_q0, arm_nl, palm_sigma, radius, grasp_row0, nq, rz[i], rlam[i])
-            err1 = abs(f12 - f_d[0])
-            err2 = abs(f21 - f_d[0])
-            if err1 > scalars[MAX_SQUEEZE_1]:
-                scalars[MAX_SQUEEZE_1] = err1
-            if err2 > scalars[MAX_SQUEEZE_2]:
-                scalars[MAX_SQUEEZE_2] = err2
-        for a in range(n_arms):
-            cond = rcond[i, a]
-            if cond < st.singular_tol:
-                new = _event(ev_step, ev_value, _K[SINGULAR_ARM], a + 1, j, cond) or new
-            if grasp_type[a] != ROLLING:
-                continue
-            N = rcon[i, a, 0]
-            T = rcon[i, a, 1]
-            d = rcon[i, a, 2]
-            slip = rslip[i, a]
-            margin = mu * N - abs(T)
-            if N < scalars[MIN_NORMAL]:
-                scalars[MIN_NORMAL] = N
-            if margin < scalars[MIN_MARGIN]:
-                scalars[MIN_MARGIN] = margin
-            ratio = abs(T) / N if N != 0.0 else np.inf
-            if ratio > scalars[MAX_RATIO]:
-                scalars[MAX_RATIO] = ratio
-            if d < d_min[a]:
-                d_min[a] = d
-            if d > d_max[a]:
-                d_max[a] = d
-            if np.isfinite(slip):
-                slip_sum[a] += abs(slip)
-            if N > 0.0:
-                loss_run[a] = 0
-            else:
-                loss_run[a] += 1
-                if loss_run[a] > loss_best[a]:
-                    loss_best[a] = loss_run[a]
-                new = _event(ev_step, ev_value, _K[CONTACT_LOST], a + 1, j, N) or new
-            if abs(T) > mu * N:
-                new = _event(ev_step, ev_value, _K[FRICTION_CONE], a + 1, j, abs(T) - mu * N) or new
-            palm = link_len[arm_q0[a] + arm_nl[a] - 1]
-            if d < 0.0 or d > palm:
-                new = _event(ev_step, ev_value, _K[OFF_PALM], a + 1, j, d) or new
-            if abs(slip) > st.slip_tol:
-                new = _event(ev_step, ev_value, _K[SLIP], a + 1, j, slip) or new
+        new = watch_row(problem, summ, sc, i, j) or new
         if new and st.stop_on_event:
             if i + 1 < n_sub:
                 _rewind(z_after, zd_after, sc, i + 1)
             return end_run(problem, summ, records, j + 1, z_after, zd_after)
     if done < n_sub:
         j_bad = j0 + done
-        _event(ev_step, ev_value, _K[NAN], _K[0], j_bad, np.nan)
+        note_event(ev_step, ev_value, EVENT_CODE[NAN], EVENT_CODE[0], j_bad, np.nan)
         _rewind(z_after, zd_after, sc, done)
         return _end_by_nan(problem, summ, records, j_bad, z_after, zd_after)
     for m in range(n_int):  # the interval ran to its end: its mean internal force
@@ -478,3 +504,17 @@ def observe_interval(problem, summ, records, k, done, tau, sc, z_after, zd_after
             if err > scalars[MAX_FORCE_ERROR_INTERVAL]:
                 scalars[MAX_FORCE_ERROR_INTERVAL] = err
     return -1
+
+
+MONITOR_STAGES = ("sample_state", "watch_row", "final_residual")
+"""The plant-dependent stages of :func:`observe_interval` and :func:`end_run`."""
+
+
+def monitor_for(family: str, **stages) -> dict:
+    """Copies of :func:`observe_interval`, :func:`end_run` and :func:`_end_by_nan` that call ``stages`` (kernels
+    named as in :data:`MONITOR_STAGES`) instead of the planar ones, keyed by name (for a loop's stages)."""
+    unknown = set(stages) - set(MONITOR_STAGES)
+    if unknown:
+        raise TypeError(f"monitor_for: unknown stages {sorted(unknown)}; allowed are {', '.join(MONITOR_STAGES)}")
+    return specialise({"observe_interval": observe_interval, "end_run": end_run, "_end_by_nan": _end_by_nan},
+                      stages, family)

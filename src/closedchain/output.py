@@ -291,23 +291,33 @@ def write_run(result: SimResult, system: System, out_dir: Path, *, figures: bool
     if extra:
         metrics.update(extra)
     with staged_folder(out_dir, overwrite=overwrite, what=f"run of {system.scenario.name}") as tmp:
-        names, table = trajectory_columns(result)
-        np.savetxt(tmp / "trajectory.csv", table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         scenario = system.scenario
         if controller is not None and hasattr(controller, "save_learned") and result.ctrl_state is not None:
             scenario = controller.save_learned(tmp, result.ctrl_state, scenario)  # the folder holds what it needs
-        (tmp / "scenario.toml").write_text(resolved_scenario_toml(scenario))
-        if figures:
-            size = system.scenario.object.size
-            try:
-                save_figures(result, tmp, object_size=tuple(size) if size else None)
-            except Exception as exc:  # e.g. a run that ended at its first step: the files stay, the reason too
-                for png in tmp.glob("*.png"):
-                    png.unlink()
-                metrics["figures_error"] = f"{type(exc).__name__}: {exc}"
-                (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        size = system.scenario.object.size
+        fill_run_folder(tmp, *trajectory_columns(result), metrics, scenario,
+                        (lambda folder: save_figures(result, folder, object_size=tuple(size) if size else None))
+                        if figures else None)
     return metrics
+
+
+def fill_run_folder(folder: Path, names: list[str], table: np.ndarray, metrics: dict[str, Any], scenario,
+                    draw=None) -> None:
+    """Write a run's ``trajectory.csv`` (columns ``names``), ``metrics.json``, ``scenario.toml`` and, with ``draw``
+    (called with the folder), its figures. A figure that fails (e.g. a run that ended at its first step) leaves
+    no PNG and its reason in metrics.json (``figures_error``); the other files are complete."""
+    np.savetxt(folder / "trajectory.csv", table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    (folder / "scenario.toml").write_text(resolved_scenario_toml(scenario))
+    if draw is None:
+        return
+    try:
+        draw(folder)
+    except Exception as exc:
+        for png in folder.glob("*.png"):
+            png.unlink()
+        metrics["figures_error"] = f"{type(exc).__name__}: {exc}"
+        (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
 
 
 def write_learning_curve(trials, path: Path) -> None:

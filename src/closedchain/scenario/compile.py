@@ -382,8 +382,16 @@ def _sensing(sc: Scenario, model: Model, settings: RunSettings) -> Sensing:
                    np.ascontiguousarray(lam_noise), np.full(nc, float(cfg.force_bias)), bool(cfg.delay), limit)
 
 
-def compile_scenario(sc: Scenario) -> System:
-    """Build the :class:`System` for a validated scenario; raise :class:`ScenarioError` on a bad set-up."""
+def compile_scenario(sc: Scenario):
+    """Build the :class:`System` for a validated scenario (a spatial one: its
+    :class:`closedchain.spatial.scenario.SpatialSystem`); raise :class:`ScenarioError` on a bad set-up."""
+    if getattr(sc, "kind", "planar") == "spatial":
+        from ..spatial.scenario import compile_spatial
+
+        try:
+            return compile_spatial(sc)
+        except ValueError as exc:  # a URDF that cannot be used, q0 of the wrong length, ...
+            raise ScenarioError(f"scenario {sc.name!r}: {exc}") from None
     model = _plant_model(sc)
     names = task_names(model)
     p0 = _initial_task(sc)

@@ -74,8 +74,19 @@ def _default(info: FieldInfo) -> str:
     return "-" if info.default is None else repr(info.default)
 
 
-def field_rows(prefix: str = "") -> list[FieldRow]:
-    """Every field of the scenario schema, depth first; only those whose key starts with ``prefix``."""
+def _root(kind: str) -> type[BaseModel]:
+    if kind == "spatial":
+        from ..spatial.scenario import SpatialScenario
+
+        return SpatialScenario
+    if kind != "planar":
+        raise ValueError(f"kind must be planar or spatial (got {kind!r})")
+    return Scenario
+
+
+def field_rows(prefix: str = "", kind: str = "planar") -> list[FieldRow]:
+    """Every field of the scenario schema of ``kind`` (planar, spatial), depth first; only those whose key starts
+    with ``prefix``."""
     rows: list[FieldRow] = []
 
     def walk(model: type[BaseModel], base: str) -> None:
@@ -91,7 +102,7 @@ def field_rows(prefix: str = "") -> list[FieldRow]:
             rows.append(FieldRow(key, _type_name(annotation), _default(info), _bounds(info, annotation),
                                  (info.description or "").replace("\n", " ")))
 
-    walk(Scenario, "")
+    walk(_root(kind), "")
     merged: dict[str, FieldRow] = {}
     for row in rows:  # the members of a union (the two grasp types) share some keys: one row says both
         first = merged.get(row.key)
@@ -118,6 +129,18 @@ def fields_markdown() -> str:
         "|---|---|---|---|---|",
     ]
     for r in field_rows():
+        cells = (r.key, r.type, r.default, r.allowed, r.description)
+        lines.append("| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |")
+    lines += [
+        "",
+        "## Spatial scenarios (`kind = \"spatial\"`)",
+        "",
+        "Arms in space welded to a box (docs/spatial.md); `closedchain fields --spatial [PREFIX]` prints the same.",
+        "",
+        "| key | type | default | allowed | description |",
+        "|---|---|---|---|---|",
+    ]
+    for r in field_rows(kind="spatial"):
         cells = (r.key, r.type, r.default, r.allowed, r.description)
         lines.append("| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |")
     return "\n".join(lines) + "\n"

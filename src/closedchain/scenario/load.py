@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import functools
 import os
 import re
 import tomllib
@@ -20,10 +21,25 @@ class ScenarioError(ValueError):
     """A scenario that cannot be used: the message names the field and what is allowed."""
 
 
-def builtin_names() -> list[str]:
-    """Names of the built-in scenarios, sorted."""
+KINDS = ("planar", "spatial")
+"""The kinds of scenario: planar arms (the paper's; no ``kind`` key) and arms in space (``kind = "spatial"``)."""
+
+
+@functools.lru_cache(maxsize=None)
+def _builtin_kinds() -> dict[str, str]:
     folder = resources.files("closedchain") / "scenarios"
-    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+    out = {}
+    for p in folder.iterdir():
+        if p.name.endswith(".toml"):
+            out[p.name[: -len(".toml")]] = str(tomllib.loads(p.read_text(encoding="utf-8")).get("kind", "planar"))
+    return out
+
+
+def builtin_names(kind: str = "planar") -> list[str]:
+    """Names of the built-in scenarios of ``kind`` (planar, spatial, or all), sorted."""
+    if kind not in (*KINDS, "all"):
+        raise ValueError(f"builtin_names: kind must be one of {', '.join(KINDS)} or all (got {kind!r})")
+    return sorted(n for n, k in _builtin_kinds().items() if kind in ("all", k))
 
 
 def _builtin_text(name: str) -> str:
@@ -110,6 +126,11 @@ FILE_FIELDS = (("controller", "nn", "weights"), ("controller", "ilc", "feedforwa
 
 def _resolve_file_paths(data: dict[str, Any], folder: Path) -> None:
     """Make the relative file paths of a scenario file's own fields relative to where the file is."""
+    if data.get("kind") == "spatial":
+        from ..spatial.scenario import resolve_urdf_paths
+
+        resolve_urdf_paths(data, folder)
+        return
     for keys in FILE_FIELDS:
         node: Any = data
         for k in keys[:-1]:
@@ -138,18 +159,18 @@ def raw_scenario(name_or_path: str | Path, _seen: tuple[str, ...] = ()) -> dict[
             raise ScenarioError(f"scenario file {key!r} does not exist")
         data = _parse_toml(_read_scenario_file(path, key), key)
         _resolve_file_paths(data, path.parent)
-    elif key in builtin_names():
+    elif key in builtin_names("all"):
         data = _parse_toml(_builtin_text(key), f"built-in scenario {key!r}")
     else:
         raise ScenarioError(
-            f"unknown scenario {key!r}: give a .toml file or one of the built-ins: {', '.join(builtin_names())}"
+            f"unknown scenario {key!r}: give a .toml file or one of the built-ins: {', '.join(builtin_names('all'))}"
         )
     parent = data.pop("extends", None)
     own = {loc: key for loc in _leaf_locations(data)}
     if parent is not None:
         if not isinstance(parent, str):
             raise ScenarioError(f"{key}: extends must be a scenario name or file (a string)")
-        if looks_like_file and not Path(parent).is_absolute() and parent not in builtin_names():
+        if looks_like_file and not Path(parent).is_absolute() and parent not in builtin_names("all"):
             parent = os.path.normpath(path.parent / parent)  # a file is relative to the file that names it
         parent_data = raw_scenario(parent, (*_seen, key))
         notes = list(parent_data.pop(_REPLACED, []))
@@ -244,11 +265,11 @@ def _location(loc: tuple[Any, ...]) -> str:
     return out or "(top level)"
 
 
-def _fields_at(loc: tuple[Any, ...]) -> list[str]:
-    """The field names a scenario allows at the table that holds ``loc``'s last key."""
+def _fields_at(loc: tuple[Any, ...], root: type = Scenario) -> list[str]:
+    """The field names a scenario (of schema ``root``) allows at the table that holds ``loc``'s last key."""
     from .fields import models_in
 
-    current = [Scenario]
+    current = [root]
     for part in loc[:-1]:
         if isinstance(part, int) or _UNION_TAG.match(str(part)):
             continue
@@ -257,13 +278,13 @@ def _fields_at(loc: tuple[Any, ...]) -> list[str]:
     return sorted({name for model in current for name in model.model_fields})
 
 
-def _message(err: dict) -> str:
+def _message(err: dict, root: type = Scenario) -> str:
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "string_pattern_mismatch":  # the scenario name, which becomes a folder name
         return ("allowed are letters, digits and _ . + -, starting with a letter or digit, so that it names a folder "
                 f"inside results/ (got {err.get('input')!r})")
     if err["type"] == "extra_forbidden":
-        allowed = _fields_at(tuple(err["loc"]))
+        allowed = _fields_at(tuple(err["loc"]), root)
         close = difflib.get_close_matches(str(err["loc"][-1]), allowed, n=1)
         hint = f"did you mean {close[0]!r}? " if close else ""
         return f"unknown field; {hint}allowed here: {', '.join(allowed)}"
@@ -273,13 +294,13 @@ def _message(err: dict) -> str:
 
 
 def format_validation_error(exc: ValidationError, origin: str, origins: dict[str, str] | None = None,
-                            named: str = "") -> str:
+                            named: str = "", root: type = Scenario) -> str:
     """One line per bad field; a value that came from another file of an extends chain (or from --set) says where."""
     lines = [f"invalid scenario {origin}:"]
     seen: dict[str, list[str]] = {}
     for err in exc.errors():
         where = _location(err["loc"])
-        msg = _message(err)
+        msg = _message(err, root)
         source = _origin_of(where, origins or {})
         if source is not None and source != named and err["type"] != "missing":
             msg += f" [from {source}]" if source == COMMAND_LINE else f" [from {source}, via extends]"
@@ -304,10 +325,17 @@ def validate(data: dict[str, Any], origin: str = "") -> Scenario:
     data = dict(data)
     notes = data.pop(_REPLACED, [])
     origins = data.pop(_ORIGINS, {})
+    root: type = Scenario
+    if "kind" in data and data["kind"] not in ("planar", None):
+        from ..spatial.scenario import SpatialScenario
+
+        root = SpatialScenario
+    elif data.get("kind") == "planar":
+        data.pop("kind")
     try:
-        return Scenario.model_validate(data)
+        return root.model_validate(data)
     except ValidationError as exc:
-        text = format_validation_error(exc, origin or data.get("name", "scenario"), origins, origin)
+        text = format_validation_error(exc, origin or data.get("name", "scenario"), origins, origin, root)
         bad = {_location(err["loc"]) for err in exc.errors()}
         for path, child, parent in notes:
             if any(loc == path or loc.startswith((path + ".", path + "[")) for loc in bad):

@@ -209,6 +209,14 @@ class ChainWork(NamedTuple):
     """(4, nv) RK4 stage accelerations."""
     lam: np.ndarray
     """(nc,) stage multipliers [N m, N]."""
+    lam0: np.ndarray
+    """(nc,) after :func:`rk4_step`: the multipliers at the step's start state (its first stage) [N m, N]."""
+    res0: np.ndarray
+    """(2,) after :func:`rk4_step`: max |g| and max |A nu| at the step's start state [-, m; rad/s, m/s]."""
+    cond0: np.ndarray
+    """(n_arms,) after :func:`rk4_step`: each arm's conditioning at the step's start state (:func:`arm_conditioning`)."""
+    JJ: np.ndarray
+    """(6, 6) scratch of :func:`arm_conditioning`."""
 
 
 def chain_workspace(chain: SpatialChain) -> ChainWork:
@@ -218,7 +226,8 @@ def chain_workspace(chain: SpatialChain) -> ChainWork:
                      np.zeros((nv, nv)), np.zeros(nv), np.zeros((nc, nq)), np.zeros(nc), np.zeros(nc),
                      np.zeros((nc, nv)), np.zeros(nc), np.zeros(nc), np.zeros((nc, nv)), np.zeros((nc, nc)),
                      np.zeros(nv), np.zeros(nc), np.zeros(nv), np.zeros(nx), np.zeros(nv), np.zeros((4, nx)),
-                     np.zeros((4, nv)), np.zeros(nc))
+                     np.zeros((4, nv)), np.zeros(nc), np.zeros(nc), np.zeros(2), np.zeros(chain.n_arms),
+                     np.zeros((6, 6)))
 
 
 # --- pose ---------------------------------------------------------------------------------------------------------
@@ -486,6 +495,47 @@ def project_state(chain, x, nu, iterations, tol, ws):
 
 
 @kernel
+def arm_conditioning(chain, ws, a):
+    """Arm a's conditioning from the grasp Jacobian in ws: det(J J^T) / prod |row of J|^2 of its 6 x n block
+    (Hadamard's ratio, in [0, 1]; 0 at a singularity) [-]. Uses ws.JJ."""
+    arms = chain.arms
+    q0 = arms.arm_q0[a]
+    nl = arms.arm_nl[a]
+    r0 = 6 * a
+    JJ = ws.JJ
+    rows = 1.0
+    for r in range(6):
+        for c in range(6):
+            v = 0.0
+            for k in range(q0, q0 + nl):
+                v += ws.J[r0 + r, k] * ws.J[r0 + c, k]
+            JJ[r, c] = v
+        rows *= JJ[r, r]
+    if not (rows > 0.0 and cholesky_inplace(JJ, 6) > 0.0):
+        return 0.0
+    det = 1.0
+    for c in range(6):
+        det *= JJ[c, c] * JJ[c, c]
+    return det / rows
+
+
+@kernel
+def _keep_start(chain, ws):
+    """Keep what the first RK4 stage found at the step's start state: multipliers, residuals, conditioning."""
+    for r in range(chain.nc):
+        ws.lam0[r] = ws.lam[r]
+    res_pos = 0.0
+    res_vel = 0.0
+    for r in range(chain.nc):
+        res_pos = max(res_pos, abs(ws.g[r]))
+        res_vel = max(res_vel, abs(ws.vel[r]))
+    ws.res0[0] = res_pos
+    ws.res0[1] = res_vel
+    for a in range(chain.n_arms):
+        ws.cond0[a] = arm_conditioning(chain, ws, a)
+
+
+@kernel
 def rk4_step(chain, x, nu, tau, h, ws):
     """One classical RK4 step of size h [s] of (x, nu) in place under the constant torque tau.
 
@@ -503,6 +553,8 @@ def rk4_step(chain, x, nu, tau, h, ws):
             ws.nut[i] = nu[i] + (c * ws.acc[s - 1, i] if s > 0 else 0.0)
         configuration_rate(chain, ws.xt, ws.nut, ws.xdot[s])
         piv = min(piv, kkt_accel(chain, ws.xt, ws.nut, tau, ws, ws.acc[s], ws.lam))
+        if s == 0:
+            _keep_start(chain, ws)
     for i in range(nx):
         x[i] += h / 6.0 * (ws.xdot[0, i] + 2.0 * ws.xdot[1, i] + 2.0 * ws.xdot[2, i] + ws.xdot[3, i])
     for i in range(nv):

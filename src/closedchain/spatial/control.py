@@ -77,6 +77,8 @@ class SpatialCTSettings(NamedTuple):
     """(nq,) posture the redundant arms are pulled towards in their null space [rad or m]."""
     y_d: np.ndarray
     """(6 n_arms - 6,) desired internal wrenches, coordinates along internal_wrench_basis [N, N m]."""
+    force_sensor: bool = False
+    """Whether the loop reads the force sensor for this controller (it does not: the law is model-based)."""
 
 
 class SpatialCTWork(NamedTuple):

@@ -1,0 +1,309 @@
+"""Spatial scenarios: arms in space (URDF or shipped robots) welded to one box, in TOML.
+
+A scenario with ``kind = "spatial"`` is validated by :class:`SpatialScenario` (loaded, extended and overridden like
+a planar one: :func:`closedchain.scenario.load_scenario`) and compiled by :func:`compile_spatial`:
+
+* each arm is a serial chain from ``base_link`` to ``tip_link`` of its ``urdf`` (a shipped robot's name, e.g.
+  ``"cc6"``, or a file; relative to the scenario file), placed at ``base_position`` / ``base_rpy`` in the world and
+  started at joint angles ``q0``;
+* the object is a box of ``size`` and ``mass`` (inertia from the box unless given), its centre at the mean of the
+  arms' grasp points at q0 plus ``offset``, its axes those of the first arm's grasp frame turned by ``rpy``; each
+  arm is welded where its grasp frame is at q0;
+* the desired motion starts at that pose: per-axis sine terms or a minimum-jerk move of the centre, and a turn
+  about a fixed ``axis`` (sine terms or a minimum-jerk turn);
+* the controller is the spatial object-space computed torque on a model whose inertial parameters are
+  ``est_scale`` times the plant's (the paper's case: 0.5), with the desired internal wrenches ``y_d``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from ..loop import RunSettings
+from . import robots
+from .arm import build_arms
+from .chain import GraspSpec, ObjectSpec, SpatialChain, build_chain, pose_of, projected, quaternion_of
+from .control import SpatialCTSettings, spatial_ct_settings
+from .dynamics import frames_at, grasp_terms
+from .trajectory import SpatialTrajectory, spatial_trajectory
+from .urdf import load_urdf, rpy_matrix
+
+from ..scenario.schema import MAX_PLANT_STEPS, Angle, Count, Duration, Force, Gain, Inertia, Length, Mass, Position, _Strict, _quantity
+
+Vec3 = tuple[Position, Position, Position]
+Rpy = tuple[Angle, Angle, Angle]
+NonNegative = _quantity(ge=0.0, le=1e6)
+
+
+class SpatialArm(_Strict):
+    """One arm: a serial chain of a URDF, placed in the world."""
+
+    urdf: str = Field(description="a shipped robot (cc6) or a URDF file (relative to the scenario file)")
+    base_link: str = Field("base_link", description="the URDF link fixed to the world")
+    tip_link: str = Field("tool0", description="the URDF link whose frame holds the object")
+    base_position: Vec3 = Field((0.0, 0.0, 0.0), description="base origin in the world [m]")
+    base_rpy: Rpy = Field((0.0, 0.0, 0.0), description="base orientation, roll-pitch-yaw (fixed axes) [rad]")
+    q0: list[Angle] = Field(description="joint angles at the start, one per joint [rad or m]")
+
+
+class SpatialBox(_Strict):
+    """The object: a box."""
+
+    mass: Mass = Field(description="object mass [kg]")
+    size: tuple[Length, Length, Length] = Field(description="box edges along its axes [m]")
+    inertia: tuple[Inertia, Inertia, Inertia] | None = Field(
+        None, description="principal inertia about the centre, along the box axes [kg m^2]; default a solid box")
+    offset: Vec3 = Field((0.0, 0.0, 0.0), description="centre minus the mean of the grasp points at q0 [m]")
+    rpy: Rpy = Field((0.0, 0.0, 0.0), description="box axes relative to the grasp line frame (x from the first "
+                     "arm's grasp point to the last's, z as near the world's up as can be) [rad]")
+
+
+class Sine(_Strict):
+    amplitude: Position = Field(description="amplitude [m or rad]")
+    omega: NonNegative = Field(description="angular frequency [rad/s]")
+    phase: Angle = Field(0.0, description="phase [rad]")
+
+
+class Move(_Strict):
+    goal: Angle = Field(description="final value [m or rad], relative to the start")
+    start: NonNegative = Field(0.0, description="start time [s]")
+    duration: Duration = Field(description="duration [s]")
+
+
+class SpatialMotion(_Strict):
+    """The desired object motion, relative to its start pose."""
+
+    x: list[Sine] = Field(default_factory=list, description="sine terms of the centre's x [m]")
+    y: list[Sine] = Field(default_factory=list, description="sine terms of the centre's y [m]")
+    z: list[Sine] = Field(default_factory=list, description="sine terms of the centre's z [m]")
+    move: Vec3 | None = Field(None, description="a minimum-jerk move of the centre by this much (instead of sines) [m]")
+    move_window: tuple[NonNegative, Duration] = Field((0.0, 1.0), description="start and end of the move [s]")
+    axis: Vec3 = Field((0.0, 0.0, 1.0), description="the fixed axis of the turn, world axes")
+    angle: list[Sine] = Field(default_factory=list, description="sine terms of the turn [rad]")
+    turn: Move | None = Field(None, description="a minimum-jerk turn (instead of sines)")
+
+    @model_validator(mode="after")
+    def _one_form(self):
+        if self.move is not None and (self.x or self.y or self.z):
+            raise ValueError("give the centre's motion as sines (x, y, z) or as a move, not both")
+        if self.turn is not None and self.angle:
+            raise ValueError("give the turn as sines (angle) or as a turn, not both")
+        if not math.hypot(*self.axis) > 0.0:
+            raise ValueError("axis must not be zero")
+        return self
+
+
+class SpatialControllerSpec(_Strict):
+    """The spatial object-space computed torque."""
+
+    type: Literal["spatial_computed_torque"] = Field("spatial_computed_torque", description="the law")
+    kp_pos: Gain = Field(400.0, description="position gain [1/s^2]")
+    kd_pos: Gain = Field(40.0, description="velocity gain [1/s]")
+    kp_rot: Gain = Field(400.0, description="orientation gain [1/s^2]")
+    kd_rot: Gain = Field(40.0, description="angular velocity gain [1/s]")
+    est_scale: _quantity(gt=0.0, le=1e3) = Field(
+        1.0, description="the model's inertial parameters over the plant's (0.5: the paper's half model) [-]")
+    y_d: list[Force] | None = Field(None, description="desired internal wrenches, 6 per arm beyond the first [N, N m]")
+    kp_null: NonNegative = Field(0.0, description="posture gain of redundant arms [1/s^2]")
+    kd_null: NonNegative = Field(0.0, description="posture damping of redundant arms [1/s]")
+
+
+class SpatialSimulation(_Strict):
+    duration: Duration = Field(2.0, description="simulated time [s]; a whole number of control intervals")
+    h: _quantity(ge=1e-7, le=1.0) = Field(1e-3, description="RK4 plant step [s]")
+    dt_ctrl: _quantity(ge=1e-7, le=10.0) = Field(
+        1e-2, description="control interval, zero-order hold [s]; a whole number of plant steps")
+    baumgarte: NonNegative = Field(20.0, description="Baumgarte rate [1/s]; 0 switches stabilisation off")
+    project: bool = Field(False, description="project onto the welds after each control interval")
+    on_event: Literal["continue", "stop"] = Field("continue", description="what an event does to the run")
+    residual_tol: _quantity(gt=0.0, le=1.0) = Field(
+        1e-6, description="weld residual that counts as drift [m]")
+    singular_tol: _quantity(gt=0.0, lt=1.0) = Field(
+        1e-6, description="arm conditioning (Hadamard ratio) below which an arm counts as singular [-]")
+    record_every: Count = Field(1, ge=0, le=10**9, description="keep every n-th plant step in the records (0: metrics only)")
+
+
+class SpatialScenario(_Strict):
+    """A spatial scenario (``kind = "spatial"``)."""
+
+    kind: Literal["spatial"] = Field(description="spatial: arms in space (planar scenarios leave it out)")
+    name: str = Field("custom", min_length=1, max_length=100, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$",
+                      description="scenario name: letters, digits and _ . + -")
+    description: str = Field("", description="one line about the scenario")
+    gravity: tuple[_quantity(ge=-1e3, le=1e3), _quantity(ge=-1e3, le=1e3), _quantity(ge=-1e3, le=1e3)] = Field((0.0, 0.0, -9.81), description="gravitational acceleration in the world [m/s^2]")
+    simulation: SpatialSimulation = Field(default_factory=SpatialSimulation)
+    arms: list[SpatialArm] = Field(min_length=1, max_length=8, description="the arms (1 to 8)")
+    object: SpatialBox
+    trajectory: SpatialMotion = Field(default_factory=SpatialMotion)
+    controller: SpatialControllerSpec = Field(default_factory=SpatialControllerSpec)
+
+    @model_validator(mode="after")
+    def _sizes(self):
+        st = self.simulation
+        for what, a, b in (("dt_ctrl", st.dt_ctrl, st.h), ("duration", st.duration, st.dt_ctrl)):
+            n = a / b
+            if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
+                raise ValueError(f"simulation.{what} = {a} must be a whole number of "
+                                 f"{'plant steps h' if what == 'dt_ctrl' else 'control intervals dt_ctrl'}")
+        if st.duration / st.h > MAX_PLANT_STEPS:
+            raise ValueError(f"simulation.duration / simulation.h = {st.duration / st.h:.3g} plant steps; at most "
+                             f"{MAX_PLANT_STEPS:.0e} are allowed")
+        n_int = 6 * (len(self.arms) - 1)
+        if self.controller.y_d is not None and len(self.controller.y_d) != n_int:
+            raise ValueError(f"controller.y_d needs {n_int} values (6 per arm beyond the first), "
+                             f"got {len(self.controller.y_d)}")
+        return self
+
+
+@dataclass
+class SpatialSystem:
+    """A compiled spatial scenario: the plant, the controller's settings, the start state and the run settings."""
+
+    scenario: SpatialScenario
+    chain: SpatialChain
+    controller: SpatialCTSettings
+    x0: np.ndarray
+    nu0: np.ndarray
+    settings: RunSettings
+
+    @property
+    def object_size(self) -> tuple[float, float, float]:
+        return tuple(self.scenario.object.size)
+
+
+def grasp_line_frame(p_WG: np.ndarray, gravity: np.ndarray) -> np.ndarray:
+    """(3, 3) axes with x from the first grasp point to the last and z as near "up" (against gravity, or world z
+    without gravity) as is orthogonal to x; a single arm: the world axes turned so that z is up."""
+    up = -gravity / np.linalg.norm(gravity) if np.linalg.norm(gravity) > 0.0 else np.array([0.0, 0.0, 1.0])
+    ex = p_WG[-1] - p_WG[0] if len(p_WG) > 1 else np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+    if not np.linalg.norm(ex) > 1e-9:
+        raise ValueError("object: the first and the last arm grasp at the same point at q0; move one arm")
+    ex = ex / np.linalg.norm(ex)
+    ez = up - ex * (up @ ex)
+    if not np.linalg.norm(ez) > 1e-6:  # the grasps lie on a vertical line: any horizontal z will do
+        ez = np.cross(ex, [1.0, 0.0, 0.0] if abs(ex[0]) < 0.9 else [0.0, 1.0, 0.0])
+    ez = ez / np.linalg.norm(ez)
+    return np.column_stack([ex, np.cross(ez, ex), ez])
+
+
+def urdf_path(value: str) -> Path:
+    """The file of an arm's ``urdf``: a shipped robot's name, else the path itself."""
+    return robots.path(value) if value in robots.names() else Path(value)
+
+
+def resolve_urdf_paths(data: dict[str, Any], folder: Path) -> None:
+    """Make the arms' relative URDF files relative to the scenario file's folder (shipped names stay)."""
+    for arm in data.get("arms", []) if isinstance(data.get("arms"), list) else []:
+        value = arm.get("urdf") if isinstance(arm, dict) else None
+        if isinstance(value, str) and value not in robots.names() and not Path(value).is_absolute():
+            arm["urdf"] = str(folder / value)
+
+
+def _box_inertia(mass: float, size) -> np.ndarray:
+    a, b, c = size
+    return mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+
+
+def _scaled(chain: SpatialChain, s: float) -> SpatialChain:
+    """The chain with every mass and inertia (arms and object) times s."""
+    arms = chain.arms._replace(link_mass=chain.arms.link_mass * s, link_inertia=chain.arms.link_inertia * s)
+    return chain._replace(arms=arms, obj_mass=chain.obj_mass * s, obj_inertia=chain.obj_inertia * s)
+
+
+def _sines(terms) -> np.ndarray:
+    return np.array([[t.amplitude, t.omega, t.phase] for t in terms], dtype=float).reshape(-1, 3)
+
+
+def compile_spatial(scenario: SpatialScenario) -> SpatialSystem:
+    """Build the plant, the controller and the start state of a spatial scenario.
+
+    Raises:
+        ValueError: naming the arm and the field: a URDF that cannot be used (the loader's message names the
+            element), q0 of the wrong length, arms with fewer than 6 joints, a start pose where an arm is singular.
+    """
+    specs, q0 = [], []
+    for i, arm in enumerate(scenario.arms):
+        where = f"arms[{i}]"
+        spec = load_urdf(urdf_path(arm.urdf), arm.base_link, arm.tip_link, name=f"arm{i + 1}")
+        n = len(spec.joints)
+        if len(arm.q0) != n:
+            raise ValueError(f"{where}.q0: the arm {arm.urdf!r} from {arm.base_link} to {arm.tip_link} has {n} "
+                             f"joints, q0 gives {len(arm.q0)} angles")
+        specs.append(replace(spec, base_position=list(arm.base_position), base_rotation=rpy_matrix(arm.base_rpy)))
+        q0 += list(arm.q0)
+    g = np.array(scenario.gravity, dtype=float)
+    arms = build_arms(specs, g)
+    q0 = np.array(q0, dtype=float)
+    f = frames_at(arms, q0)
+    box = scenario.object
+    p_WO = f.p_WG.mean(axis=0) + np.array(box.offset)
+    R_WO = grasp_line_frame(f.p_WG, g) @ rpy_matrix(box.rpy)
+    grasps = [GraspSpec(rotation=R_WO.T @ f.R_WG[a], position=R_WO.T @ (f.p_WG[a] - p_WO)) for a in range(arms.n_arms)]
+    inertia = np.diag(box.inertia) if box.inertia is not None else _box_inertia(box.mass, box.size)
+    st = scenario.simulation
+    chain = build_chain(arms, ObjectSpec(mass=box.mass, inertia=inertia), grasps, g, baumgarte=st.baumgarte)
+    x0 = np.r_[q0, p_WO, quaternion_of(R_WO)]
+
+    tr = scenario.trajectory
+    traj = _trajectory(tr, p_WO, R_WO)
+    _, _, v, w, _, _ = traj.evaluate(0.0)
+    nu0 = start_velocity(chain, x0, v, w)
+
+    ct = scenario.controller
+    law = spatial_ct_settings(_scaled(chain, ct.est_scale), traj, kp_pos=ct.kp_pos, kd_pos=ct.kd_pos,
+                              kp_rot=ct.kp_rot, kd_rot=ct.kd_rot, y_d=ct.y_d, kp_null=ct.kp_null, kd_null=ct.kd_null,
+                              q_rest=q0)
+    settings = RunSettings.make(st.duration, st.h, st.dt_ctrl, project=st.project, on_event=st.on_event,
+                                residual_tol=st.residual_tol, singular_tol=st.singular_tol)
+    return SpatialSystem(scenario, chain, law, x0, nu0, settings)
+
+
+def _trajectory(tr: SpatialMotion, p_WO: np.ndarray, R_WO: np.ndarray) -> SpatialTrajectory:
+    """The desired motion of ``tr`` starting at the pose (p_WO, R_WO): each sine sum's value at t = 0 is taken off."""
+    terms = [_sines(tr.x), _sines(tr.y), _sines(tr.z)]
+    n = max(len(t) for t in terms)
+    kw: dict[str, Any] = {}
+    p0 = p_WO.copy()
+    if tr.move is not None:
+        kw.update(position_goal=p_WO + np.array(tr.move), position_window=tr.move_window)
+    elif n:
+        sines = np.zeros((3, n, 3))
+        for k, t in enumerate(terms):
+            sines[k, : len(t)] = t
+            p0[k] -= float(np.sum(t[:, 0] * np.sin(t[:, 2]))) if len(t) else 0.0
+        kw.update(position_sines=sines)
+    theta0 = 0.0
+    if tr.turn is not None:
+        kw.update(angle_goal=tr.turn.goal, angle_window=(tr.turn.start, tr.turn.start + tr.turn.duration))
+    elif tr.angle:
+        angle = _sines(tr.angle)
+        theta0 = float(np.sum(angle[:, 0] * np.sin(angle[:, 2])))
+        kw.update(angle_sines=angle)
+    k = R_WO.T @ (np.array(tr.axis) / np.linalg.norm(tr.axis))  # the world axis, in the start pose's axes
+    return spatial_trajectory(p0, R_WO @ _axis_angle(k, -theta0), axis=k, **kw)
+
+
+def start_velocity(chain: SpatialChain, x: np.ndarray, v, w) -> np.ndarray:
+    """nu with the object's twist (v, omega) (world axes) and joint rates that carry every grasp with it (least
+    squares: the smallest rates for redundant arms), then put on the welds exactly."""
+    nq = chain.nq
+    _, J, _ = grasp_terms(chain.arms, x[:nq], np.zeros(nq))
+    _, R = pose_of(chain, x)
+    qd = np.zeros(nq)
+    for a in range(chain.n_arms):
+        cols = slice(int(chain.arms.arm_q0[a]), int(chain.arms.arm_q0[a] + chain.arms.arm_nl[a]))
+        r = R @ chain.grasp_p[a]
+        qd[cols] = np.linalg.lstsq(J[6 * a : 6 * a + 6, cols], np.r_[w, v + np.cross(w, r)], rcond=None)[0]
+    return projected(chain, x, np.r_[qd, v, w])[1]
+
+
+def _axis_angle(k, theta: float) -> np.ndarray:
+    k = np.asarray(k, dtype=float)
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(theta) * K + (1.0 - math.cos(theta)) * K @ K
