@@ -7,6 +7,9 @@
   by recursive Newton-Euler, the mass matrix by the composite-rigid-body algorithm.
 * :mod:`.chain`: arms welded to one free object (:func:`build_chain`, :class:`SpatialChain`), its constraints,
   KKT forward dynamics (:func:`kkt_accel`), projection, RK4 step and internal wrenches.
+* :mod:`.mjcf`: :func:`chain_mjcf`, the chain as a MuJoCo model, and the maps between our (x, nu) and MuJoCo's
+  (qpos, qvel); :mod:`.mujoco_plant`: :class:`~.mujoco_plant.SpatialMujocoPlant`, MuJoCo stepping that model
+  (imported on demand, as it loads MuJoCo).
 * :mod:`.robots`: the arm descriptions shipped with the package (``robots.path("cc6")``).
 
 docs/spatial.md gives the layout and the conventions (frames, roll-pitch-yaw, [angular; linear] 6-vectors).
@@ -52,6 +55,7 @@ from .chain import (
     project_state,
     rk4_step,
 )
+from .mjcf import chain_mjcf, nu_to_qvel, qpos_to_x, qvel_to_nu, x_to_qpos
 from .urdf import UrdfError, load_urdf, rpy_matrix
 
 __all__ = [
@@ -63,6 +67,7 @@ __all__ = [
     "ObjectSpec",
     "SpatialChain",
     "build_chain",
+    "chain_mjcf",
     "chain_workspace",
     "grasp_map",
     "internal_wrench_basis",
@@ -89,7 +94,11 @@ __all__ = [
     "load_urdf",
     "mass_and_bias",
     "mass_matrix",
+    "nu_to_qvel",
+    "qpos_to_x",
+    "qvel_to_nu",
     "robots",
     "rnea",
     "rpy_matrix",
+    "x_to_qpos",
 ]
