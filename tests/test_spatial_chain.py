@@ -136,6 +136,59 @@ def test_closed_chain_accelerations_and_wrenches_equal_pinocchio():
             assert relative_error(np.r_[F.linear, F.angular], ours) < 1e-8
 
 
+def _three_arm_chain():
+    """Three cc6 arms around a box (every weld meets the others only in the object's columns), at a state that
+    closes the chain."""
+    arms = []
+    for k, angle in enumerate((0.0, 2.1, 4.2)):
+        base = rotation_z(angle + math.pi)
+        arms.append(replace(load_urdf(CC6, "base_link", "tool0"), name=f"arm{k}", base_rotation=base,
+                            base_position=0.45 * np.array([math.cos(angle), math.sin(angle), 0.0])))
+    arms = build_arms(arms, (0.3, -0.2, -9.8))
+    q = np.r_[_QA, _QB, _QA[::-1] * 0.7 + 0.2]
+    f = frames_at(arms, q)
+    p_WO = f.p_WG.mean(axis=0) + np.array([0.02, -0.01, 0.01])
+    R_WO = rotation_z(-0.4) @ f.R_WG[2]
+    grasps = [ch.GraspSpec(rotation=R_WO.T @ f.R_WG[a], position=R_WO.T @ (f.p_WG[a] - p_WO)) for a in range(3)]
+    chain = ch.build_chain(arms, ch.ObjectSpec(mass=2.0, inertia=OBJECT_INERTIA), grasps, (0.3, -0.2, -9.8))
+    return chain, np.r_[q, p_WO, ch.quaternion_of(R_WO)]
+
+
+@pytest.mark.parametrize("make", [_cc6_chain, _three_arm_chain], ids=["two-arms", "three-arms"])
+def test_the_block_kkt_solve_equals_a_dense_solve(make):
+    """kkt_factor and kkt_solve skip the zero blocks of M and A; numpy's LU of the whole KKT matrix does not."""
+    chain, x0 = make()
+    rng = np.random.default_rng(12)
+    for _ in range(3):
+        x = x0.copy()
+        x[: chain.nq] += rng.uniform(-0.1, 0.1, chain.nq)  # off the manifold too: g and A nu enter c
+        x[chain.nq + 3 :] /= np.linalg.norm(x[chain.nq + 3 :])
+        nu = rng.uniform(-1.0, 1.0, chain.nv)
+        tau = rng.uniform(-5.0, 5.0, chain.nq)
+        nudot, lam = ch.forward_dynamics(chain, x, nu, tau)
+        ws = ch.chain_terms_at(chain, x, nu)
+        wb = chain.baumgarte
+        K = np.block([[ws.M, -ws.A.T], [ws.A, np.zeros((chain.nc, chain.nc))]])
+        rhs = np.r_[np.r_[tau, np.zeros(6)] - ws.h, -ws.adnu - 2 * wb * ws.vel - wb * wb * ws.g]
+        dense = np.linalg.solve(K, rhs)
+        # two factorisations of a system with condition ~400: rounding apart (observed 7e-14)
+        assert relative_error(nudot, dense[: chain.nv]) < 1e-10
+        assert relative_error(lam, dense[chain.nv :]) < 1e-10
+
+
+def test_rk4_steps_is_rk4_step_repeated():
+    chain, x0 = _cc6_chain()
+    (x, nu), = _consistent_states(np.random.default_rng(13), chain, x0, 1)
+    tau = np.random.default_rng(14).uniform(-3.0, 3.0, chain.nq)
+    ws = ch.chain_workspace(chain)
+    x1, nu1 = x.copy(), nu.copy()
+    for _ in range(7):
+        ch.rk4_step(chain, x1, nu1, tau, 1e-3, ws)
+    x7, nu7 = x.copy(), nu.copy()
+    assert ch.rk4_steps(chain, x7, nu7, tau, 1e-3, 7, ws) > 0.0
+    assert np.array_equal(x7, x1) and np.array_equal(nu7, nu1)
+
+
 # --- finite differences -------------------------------------------------------------------------------------------
 
 

@@ -54,6 +54,7 @@ from .chain import (
     kkt_accel,
     project_state,
     rk4_step,
+    rk4_steps,
 )
 from .mjcf import chain_mjcf, nu_to_qvel, qpos_to_x, qvel_to_nu, x_to_qpos
 from .urdf import UrdfError, load_urdf, rpy_matrix
@@ -74,6 +75,7 @@ __all__ = [
     "kkt_accel",
     "project_state",
     "rk4_step",
+    "rk4_steps",
     "JointSpec",
     "LinkSpec",
     "SpatialArms",

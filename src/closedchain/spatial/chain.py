@@ -28,8 +28,8 @@ Equations of motion (the planar docs/model.md §4.1, in 3-D):
 
 lam_a (6,) = [n_a; f_a] is the wrench that arm a applies to the object at the point p_W,Oa, in world axes
 (moment about that point, then force); the arm receives its opposite. The KKT system [[M, -A^T], [A, 0]]
-[nudot; lam] = [S tau - h; c] is solved by Cholesky factors: L L^T = M, then the Schur complement
-A M^-1 A^T = Y Y^T with Y = A L^-T, both with :func:`closedchain.kinematics.cholesky_inplace`.
+[nudot; lam] = [S tau - h; c] is solved by Cholesky factors: L L^T = M (block by block: each arm, the object),
+then the Schur complement A M^-1 A^T = Y Y^T with Y = A L^-T (weld a's rows touch only arm a and the object).
 
 Legend of frame letters: W world, O object (its centre of mass), Oa the object's grasp frame of arm a, G an arm's
 grasp frame; see :mod:`closedchain.spatial.arm` for the arms' letters.
@@ -43,7 +43,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import kernel
+from .._jit import inner_kernel, kernel
 from ..kinematics import cholesky_inplace, cholesky_solve
 from .arm import DEFAULT_GRAVITY, SpatialArms, checked_array, spec_from_mapping, build_arms, check_inertia, check_rotation
 from .dynamics import (
@@ -190,7 +190,7 @@ class ChainWork(NamedTuple):
     vel: np.ndarray
     """(nc,) A nu, the relative twists [rad/s, m/s]."""
     Y: np.ndarray
-    """(nc, nv) A L^-T, row by row."""
+    """(nc, nv) A L^-T, row by row (zero outside each weld's arm and the object)."""
     S: np.ndarray
     """(nc, nc) A M^-1 A^T, then its Cholesky factor."""
     f: np.ndarray
@@ -374,29 +374,81 @@ def chain_terms(chain, x, nu, ws):
 # --- the KKT solve ------------------------------------------------------------------------------------------------
 
 
+@inner_kernel
+def _block(chain, k):
+    """(o, n, r0, nr): block k of M, rows and columns o ... o+n-1 (arm k's joints, or for k = n_arms the object's
+    six), and the constraint rows r0 ... r0+nr-1 whose A has entries in it (arm k's weld; every weld)."""
+    if k < chain.n_arms:
+        return chain.arms.arm_q0[k], chain.arms.arm_nl[k], 6 * k, 6
+    return chain.nq, 6, 0, chain.nc
+
+
 @kernel
 def kkt_factor(chain, ws):
     """Factor ws.M (in place, L L^T = M) and the Schur complement ws.S = Y Y^T (Y = A L^-T, in ws.Y).
 
-    Returns the smallest pivot of the two factorisations; a pivot <= 0 (a singular arm, or welds that are not
-    independent) leaves NaN in the factor, so every solve with it gives NaN.
+    M is block diagonal (each arm, then the object) and weld a's rows of A touch only arm a's joints and the
+    object, so the factor, Y and S are formed block by block, skipping the zeros (the same sums, in the same order,
+    as the dense factorisation; Y stays zero outside those blocks). Returns the smallest pivot of the two
+    factorisations; a pivot <= 0 (a singular arm, or welds that are not independent) leaves NaN in the factor, so
+    every solve with it gives NaN.
     """
     nv = chain.nv
-    nc = chain.nc
-    piv = cholesky_inplace(ws.M, nv)
-    for r in range(nc):
-        for i in range(nv):  # Y[r] = L^-1 A[r]
-            t = ws.A[r, i]
-            for k in range(i):
-                t -= ws.M[i, k] * ws.Y[r, k]
-            ws.Y[r, i] = t / ws.M[i, i]
-    for r in range(nc):
+    nq = chain.nq
+    piv = np.inf
+    for k in range(chain.n_arms + 1):
+        o, n, r0, nr = _block(chain, k)
+        # Cholesky of the block, in place (written out: a call here would cost more than the factorisation)
+        for j in range(o, o + n):
+            d2 = ws.M[j, j]
+            for i in range(o, j):
+                d2 -= ws.M[j, i] * ws.M[j, i]
+            piv = min(piv, d2)
+            d = np.sqrt(d2) if d2 > 0.0 else np.nan
+            ws.M[j, j] = d
+            for i in range(j + 1, o + n):
+                t = ws.M[i, j]
+                for m in range(o, j):
+                    t -= ws.M[i, m] * ws.M[j, m]
+                ws.M[i, j] = t / d
+        # Y[r, block] = L_k^-1 A[r, block], column by column: the rows are independent, so their divisions overlap
+        for i in range(o, o + n):
+            for r in range(r0, r0 + nr):
+                t = ws.A[r, i]
+                for m in range(o, i):
+                    t -= ws.M[i, m] * ws.Y[r, m]
+                ws.Y[r, i] = t / ws.M[i, i]
+    # S = Y Y^T: rows of one weld share their arm's columns and the object's, rows of two welds only the object's
+    for r in range(chain.nc):
+        a = r // 6
+        qa = chain.arms.arm_q0[a]
+        na = chain.arms.arm_nl[a]
         for s in range(r + 1):
             acc = 0.0
-            for i in range(nv):
+            if s // 6 == a:
+                for i in range(qa, qa + na):
+                    acc += ws.Y[r, i] * ws.Y[s, i]
+            for i in range(nq, nv):
                 acc += ws.Y[r, i] * ws.Y[s, i]
             ws.S[r, s] = acc
-    return min(piv, cholesky_inplace(ws.S, nc))
+    return min(piv, cholesky_inplace(ws.S, chain.nc))
+
+
+@inner_kernel
+def _solve_m(chain, ws, b):
+    """b <- M^-1 b with the block factor of :func:`kkt_factor` (forward, then back substitution per block)."""
+    for k in range(chain.n_arms + 1):
+        o, n, _, _ = _block(chain, k)
+        for i in range(o, o + n):
+            t = b[i]
+            for m in range(o, i):
+                t -= ws.M[i, m] * b[m]
+            b[i] = t / ws.M[i, i]
+        for i in range(o + n - 1, o - 1, -1):
+            t = b[i]
+            for m in range(i + 1, o + n):
+                t -= ws.M[m, i] * b[m]
+            b[i] = t / ws.M[i, i]
 
 
 @kernel
@@ -406,22 +458,32 @@ def kkt_solve(chain, ws, f, c, nudot, lam):
     f (nv,) and c (nc,) are read; nudot (nv,) and lam (nc,) are written (they may not alias f, c or ws.t).
     """
     nv = chain.nv
+    nq = chain.nq
     nc = chain.nc
     for i in range(nv):  # u = M^-1 f, in nudot
         nudot[i] = f[i]
-    cholesky_solve(ws.M, nv, nudot)
-    for r in range(nc):  # S lam = c - A u
+    _solve_m(chain, ws, nudot)
+    for r in range(nc):  # S lam = c - A u (A's nonzero columns: the weld's arm, then the object)
+        qa = chain.arms.arm_q0[r // 6]
         acc = c[r]
-        for i in range(nv):
+        for i in range(qa, qa + chain.arms.arm_nl[r // 6]):
+            acc -= ws.A[r, i] * nudot[i]
+        for i in range(nq, nv):
             acc -= ws.A[r, i] * nudot[i]
         lam[r] = acc
     cholesky_solve(ws.S, nc, lam)
-    for i in range(nv):  # nudot = u + M^-1 A^T lam
+    for a in range(chain.n_arms):  # nudot = u + M^-1 A^T lam
+        for i in range(chain.arms.arm_q0[a], chain.arms.arm_q0[a] + chain.arms.arm_nl[a]):
+            acc = 0.0
+            for r in range(6 * a, 6 * a + 6):
+                acc += ws.A[r, i] * lam[r]
+            ws.t[i] = acc
+    for i in range(nq, nv):
         acc = 0.0
         for r in range(nc):
             acc += ws.A[r, i] * lam[r]
         ws.t[i] = acc
-    cholesky_solve(ws.M, nv, ws.t)
+    _solve_m(chain, ws, ws.t)
     for i in range(nv):
         nudot[i] += ws.t[i]
 
@@ -511,6 +573,16 @@ def rk4_step(chain, x, nu, tau, h, ws):
     norm = np.sqrt(x[k] * x[k] + x[k + 1] * x[k + 1] + x[k + 2] * x[k + 2] + x[k + 3] * x[k + 3])
     for i in range(k, k + 4):
         x[i] /= norm
+    return piv
+
+
+@kernel
+def rk4_steps(chain, x, nu, tau, h, n_steps, ws):
+    """n_steps calls of :func:`rk4_step` of size h [s] under the constant torque tau, in place, in one compiled loop
+    (no Python call per step). Returns the smallest Cholesky pivot met."""
+    piv = np.inf
+    for _ in range(n_steps):
+        piv = min(piv, rk4_step(chain, x, nu, tau, h, ws))
     return piv
 
 
