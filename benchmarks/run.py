@@ -32,6 +32,9 @@ from closedchain.loop import interval_records
 from closedchain.monitor import MAX_RES_POS, end_run
 from closedchain.plants.mjcf import export_mjcf
 from closedchain.sim import make_problem
+from closedchain.spatial import chain as spatial_chain
+from closedchain.spatial import dynamics as spatial_dynamics
+from closedchain.spatial.mjcf import chain_mjcf, nu_to_qvel, qvel_to_nu
 
 HERE = Path(__file__).parent
 SAME_STEP = ["mujoco.substeps=1", "mujoco.weld_solref=[0.002, 1.0]"]
@@ -46,6 +49,18 @@ def _best(fn, repeats: int = 5) -> float:
         t0 = time.perf_counter()
         fn()
         best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _best_of_each(fns: dict, repeats: int) -> dict:
+    """The best time [s] of each callable over ``repeats`` rounds, the callables taking turns in every round (on a
+    shared machine, load that comes and goes then weighs on all of them alike)."""
+    best = dict.fromkeys(fns, np.inf)
+    for _ in range(repeats):
+        for key, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            best[key] = min(best[key], time.perf_counter() - t0)
     return best
 
 
@@ -396,6 +411,154 @@ def controller_steps(n: int = 20000) -> dict:
             "met": {key: us <= 10.0 for key, us in out.items()}}
 
 
+def _two_cc6_chain():
+    """Two cc6 arms 0.8 m apart, facing each other, welded to a 1.5 kg box with products of inertia, and a
+    configuration that closes the chain (the arrangement of tests/test_spatial_chain.py)."""
+    import math
+    from dataclasses import replace
+
+    from closedchain.spatial import build_arms, frames_at, load_urdf, robots
+
+    ch = spatial_chain
+    c, s = math.cos(math.pi), math.sin(math.pi)
+    urdf = robots.path("cc6")
+    left = replace(load_urdf(urdf, "base_link", "tool0"), name="left", base_position=[-0.4, 0.0, 0.0])
+    right = replace(load_urdf(urdf, "base_link", "tool0"), name="right", base_position=[0.4, 0.0, 0.0],
+                    base_rotation=[[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    arms = build_arms([left, right])
+    q = np.r_[-0.35, 0.6, 1.2, -0.3, 0.2, 0.1, -0.35, 0.55, 1.25, 0.2, -0.3, 0.4]
+    f = frames_at(arms, q)
+    p_WO = 0.5 * (f.p_WG[0] + f.p_WG[1]) + np.array([0.01, -0.02, 0.03])
+    t = 0.3
+    R_WO = np.array([[math.cos(t), -math.sin(t), 0.0], [math.sin(t), math.cos(t), 0.0], [0.0, 0.0, 1.0]]) @ f.R_WG[0]
+    inertia = [[0.012, 0.001, -0.002], [0.001, 0.031, 0.0015], [-0.002, 0.0015, 0.036]]
+    grasps = [ch.GraspSpec(rotation=R_WO.T @ f.R_WG[a], position=R_WO.T @ (f.p_WG[a] - p_WO)) for a in range(2)]
+    chain = ch.build_chain(arms, ch.ObjectSpec(mass=1.5, inertia=inertia), grasps)
+    x, nu = ch.projected(chain, np.r_[q, p_WO, ch.quaternion_of(R_WO)], np.zeros(chain.nv))
+    return chain, x, nu
+
+
+@numba.njit
+def _spatial_run(chain, x, nu, tau, h, n, project, ws, track):
+    """n RK4 steps (projected after each one if ``project``); max |g| over the steps, position and rotation rows,
+    when ``track`` (one more evaluation of the terms per step)."""
+    res_pos, res_rot = 0.0, 0.0
+    for _ in range(n):
+        spatial_chain.rk4_step(chain, x, nu, tau, h, ws)
+        if project:
+            spatial_chain.project_state(chain, x, nu, 5, 1e-12, ws)
+        if track:
+            spatial_chain.chain_terms(chain, x, nu, ws)
+            for r in range(chain.nc):
+                if r % 6 < 3:
+                    res_rot = max(res_rot, abs(ws.g[r]))
+                else:
+                    res_pos = max(res_pos, abs(ws.g[r]))
+    return res_pos, res_rot
+
+
+@numba.njit
+def _spatial_stages(chain, x, nu, tau, n, ws, nudot, lam, stage):
+    """n evaluations of one stage of kkt_accel: 0 the arms' kinematics and dynamics, 1 all the terms, 2 the terms
+    and the factorisation, 3 the whole kkt_accel."""
+    arms = chain.arms
+    for _ in range(n):
+        if stage == 0:
+            spatial_dynamics.forward_kinematics(arms, x[: chain.nq], ws.frames)
+            spatial_dynamics.mass_matrix(arms, ws.frames, ws.work, ws.M)
+            spatial_dynamics.bias(arms, ws.frames, nu[: chain.nq], ws.work, ws.h)
+            spatial_dynamics.grasp_jacobian(arms, ws.frames, ws.J)
+            spatial_dynamics.grasp_bias_acceleration(arms, ws.frames, nu[: chain.nq], ws.work, ws.jdqd)
+        elif stage == 1:
+            spatial_chain.chain_terms(chain, x, nu, ws)
+        elif stage == 2:
+            spatial_chain.chain_terms(chain, x, nu, ws)
+            spatial_chain.kkt_factor(chain, ws)
+        else:
+            spatial_chain.kkt_accel(chain, x, nu, tau, ws, nudot, lam)
+
+
+def spatial_step_against_mujoco(n: int = 20000) -> dict:
+    """Two cc6 arms and a box falling from rest for 20 s under gravity (zero torque): our RK4 step at 1 ms (a
+    compiled loop of rk4_step; Baumgarte only, and projected after every step) against MuJoCo's RK4
+    mj_step(nstep) on the exported model at the same step, in one process; each one's weld residual over the run;
+    and where our step's time goes (per kkt_accel, four of which make a step)."""
+    ch = spatial_chain
+    chain, x0, nu0 = _two_cc6_chain()
+    h = 1e-3
+    tau = np.zeros(chain.nq)
+    ws = ch.chain_workspace(chain)
+    x, nu = x0.copy(), nu0.copy()
+    _spatial_run(chain, x, nu, tau, h, 2, True, ws, True)  # compile / load
+    ch.rk4_steps(chain, x, nu, tau, h, 2, ws)
+    ch.rk4_step(chain, x, nu, tau, h, ws)
+
+    def ours(project: bool):
+        def run():
+            x[:], nu[:] = x0, nu0
+            if project:
+                _spatial_run(chain, x, nu, tau, h, n, True, ws, False)
+            else:
+                ch.rk4_steps(chain, x, nu, tau, h, n, ws)
+        return run
+
+    def python_loop():
+        x[:], nu[:] = x0, nu0
+        for _ in range(n):
+            ch.rk4_step(chain, x, nu, tau, h, ws)
+
+    solref, solimp = (2 * h, 1.0), (0.9999, 0.9999, 0.001)  # the shortest weld time constant RK4 follows at h
+    model = mujoco.MjModel.from_xml_string(chain_mjcf(chain, x0, timestep=h, solref=solref, solimp=solimp))
+    data = mujoco.MjData(model)
+
+    def theirs():
+        data.qpos[:], data.qvel[:] = x0, nu_to_qvel(chain, x0, nu0)
+        mujoco.mj_step(model, data, nstep=n)
+
+    seconds = _best_of_each({"ours": ours(False), "ours_projected": ours(True), "mujoco": theirs}, repeats=5)
+    rates = {key: n / t for key, t in seconds.items()}
+    rates["ours_python_loop"] = n / _best(python_loop, repeats=2)
+    x[:], nu[:] = x0, nu0
+    bare = _spatial_run(chain, x, nu, tau, h, n, False, ws, True)
+    x[:], nu[:] = x0, nu0
+    projected = _spatial_run(chain, x, nu, tau, h, n, True, ws, True)
+    data.qpos[:], data.qvel[:] = x0, nu_to_qvel(chain, x0, nu0)
+    mj_pos, mj_rot = 0.0, 0.0
+    for _ in range(n):
+        mujoco.mj_step(model, data)
+        xm = data.qpos.copy()
+        g = ch.chain_terms_at(chain, xm, qvel_to_nu(chain, xm, data.qvel)).g.reshape(-1, 6)
+        mj_rot, mj_pos = max(mj_rot, float(np.max(np.abs(g[:, :3])))), max(mj_pos, float(np.max(np.abs(g[:, 3:]))))
+    nudot, lam = np.zeros(chain.nv), np.zeros(chain.nc)
+    for k in range(4):
+        _spatial_stages(chain, x0, nu0, tau, 2, ws, nudot, lam, k)
+    stage = _best_of_each({k: lambda k=k: _spatial_stages(chain, x0, nu0, tau, 1000, ws, nudot, lam, k)
+                           for k in range(4)}, repeats=30)
+    stage = [stage[k] / 1000 for k in range(4)]
+    return {
+        "model": "two cc6 arms (12 joints) welded to a 1.5 kg box, passive fall from rest under gravity, RK4 at "
+                 f"h = {h * 1e3:g} ms, {n} steps",
+        "ours_steps_per_s": rates["ours"],
+        "ours_projected_steps_per_s": rates["ours_projected"],
+        "ours_python_loop_steps_per_s": rates["ours_python_loop"],
+        "mujoco_steps_per_s": rates["mujoco"],
+        "ratio_ours_over_mujoco": rates["ours"] / rates["mujoco"],
+        "ratio_ours_projected_over_mujoco": rates["ours_projected"] / rates["mujoco"],
+        "max_weld_residual_position_m": {"ours": bare[0], "ours_projected": projected[0], "mujoco": mj_pos},
+        "max_weld_residual_rotation": {"ours": bare[1], "ours_projected": projected[1], "mujoco": mj_rot},
+        "mujoco_settings": f"timestep {h} s, weld solref {solref}, solimp {solimp}, diagexact, RK4, contacts off",
+        "us_per_kkt_accel": {"arms_kinematics_and_dynamics": stage[0] * 1e6,
+                             "object_and_weld_terms": (stage[1] - stage[0]) * 1e6,
+                             "kkt_factor": (stage[2] - stage[1]) * 1e6, "kkt_solve": (stage[3] - stage[2]) * 1e6,
+                             "total": stage[3] * 1e6},
+        "targets": {"ours_ge_2x_mujoco": rates["ours"] >= 2 * rates["mujoco"],
+                    "projected_ge_2x_mujoco": rates["ours_projected"] >= 2 * rates["mujoco"],
+                    "ours_residual_le_1e-9_m": bare[0] <= 1e-9,
+                    "projected_residual_le_1e-9_m": projected[0] <= 1e-9},
+        "mujoco_version": mujoco.__version__,
+    }
+
+
 def main() -> None:
     results = {
         "machine": {"date": time.strftime("%Y-%m-%d"), "cpus": os.cpu_count(), "python": platform.python_version(),
@@ -410,6 +573,7 @@ def main() -> None:
         "plants_agree": plants_agree(),
         "controllers": controllers_against_the_paper(),
         "controller_steps": controller_steps(),
+        "spatial_step_against_mujoco": spatial_step_against_mujoco(),
     }
     if "--no-tests" not in sys.argv:
         results["cold_make_test"] = cold_make_test()
@@ -456,6 +620,13 @@ def table(r: dict) -> str:
     lines.append(f"closed loop weld-two-arm 20 s: {lo['our_loop_steps_per_s']:,.0f} steps/s against MuJoCo bare RK4 "
                  f"{lo['mujoco_bare_rk4_steps_per_s']:,.0f} ({lo['ratio_our_loop_over_mujoco_bare']:.2f} x)")
     lines.append(f"paper control interval: {lo['paper_ct_interval_us']:.1f} us (CT), {lo['paper_nn_interval_us']:.1f} us (CT + NN)")
+    if "spatial_step_against_mujoco" in r:
+        sp = r["spatial_step_against_mujoco"]
+        res = sp["max_weld_residual_position_m"]
+        lines.append(f"spatial two cc6 + box, RK4 1 ms: ours {sp['ours_steps_per_s']:,.0f} steps/s (max |g| "
+                     f"{res['ours']:.1e} m), projected {sp['ours_projected_steps_per_s']:,.0f} ({res['ours_projected']:.1e} m), "
+                     f"MuJoCo {sp['mujoco_steps_per_s']:,.0f} ({res['mujoco']:.1e} m): "
+                     f"{sp['ratio_ours_over_mujoco']:.2f} x, projected {sp['ratio_ours_projected_over_mujoco']:.2f} x")
     if "cold_make_test" in r:
         mt = r["cold_make_test"]
         lines.append(f"test suite, empty numba cache: {mt['pytest_cold_s']:.0f} s ({mt['summary']})")

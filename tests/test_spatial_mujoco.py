@@ -193,15 +193,14 @@ def _jdot_v(plant) -> np.ndarray:
 
 
 def _kkt(chain, x, nu, tau, c):
-    """Our KKT solution at (x, nu, tau) for the acceleration constraint A nudot = c, and the terms there."""
+    """Our KKT solution (nudot, lam) at (x, nu, tau) for the acceleration constraint A nudot = c."""
     ws = ch.chain_terms_at(chain, x, nu)
     f = -ws.h.copy()
     f[: chain.nq] += tau
-    A = ws.A.copy()
     ch.kkt_factor(chain, ws)
     nudot, lam = np.zeros(chain.nv), np.zeros(chain.nc)
     ch.kkt_solve(chain, ws, f, np.ascontiguousarray(c), nudot, lam)
-    return nudot, lam, A
+    return nudot, lam
 
 
 def test_one_forward_is_our_kkt_solve_with_mujocos_soft_weld():
@@ -219,7 +218,7 @@ def test_one_forward_is_our_kkt_solve_with_mujocos_soft_weld():
         # its curvature term is ours: Jdot v = W Adot nu (on the manifold, where A nu = 0)
         assert np.max(np.abs(_jdot_v(plant) - W @ ws.adnu)) < 1e-12 * np.max(np.abs(ws.adnu))  # observed 3e-14
         # its answer is the KKT solution for the constraint it solves, A nudot = W^-1 (a_ref - R f)
-        nudot, lam, _ = _kkt(chain, x, nu, tau, np.linalg.solve(W, aref - Rf))
+        nudot, lam = _kkt(chain, x, nu, tau, np.linalg.solve(W, aref - Rf))
         assert relative_error(nudot_mj, nudot) < 1e-9  # observed 9e-13
         assert relative_error(lam_mj, lam) < 1e-9  # observed 2e-11
         # lam (read from the object's side of each weld) is all a weld does: on the arm's joints MuJoCo's weld
@@ -252,7 +251,8 @@ def test_kkt_accel_agrees_with_mujoco_within_its_weld_softness():
         P = np.eye(chain.nv) - MinvAT @ np.linalg.solve(S, A)
         assert np.max(np.abs(P @ (nudot_mj - nudot))) < 1e-10 * np.max(np.abs(nudot))  # observed 4e-13
         # across it MuJoCo misses our constraint acceleration by W^-1 R f, so lam moves by S^-1 W^-1 R f and
-        # nudot by M^-1 A^T S^-1 W^-1 R f: bounded by the norms of those maps times |R f| (observed 0.1-0.6 of it)
+        # nudot by M^-1 A^T S^-1 W^-1 R f: bounded by the norms of those maps times |R f| (observed up to 0.14
+        # and 0.23 of the bounds)
         to_lam = np.linalg.solve(S, np.linalg.inv(W))
         assert np.linalg.norm(lam_mj - lam) <= np.linalg.norm(to_lam, 2) * np.linalg.norm(Rf) * (1 + 1e-9)
         bound = np.linalg.norm(MinvAT @ to_lam, 2) * np.linalg.norm(Rf)

@@ -529,17 +529,20 @@ def project_state(chain, x, nu, iterations, tol, ws):
     for i in range(chain.nv):
         ws.f[i] = 0.0
     res = 0.0
+    current = False  # ws holds the terms at the final x (the converged check evaluated them)
     for _ in range(iterations + 1):
         chain_terms(chain, x, nu, ws)
         res = 0.0
         for r in range(chain.nc):
             res = max(res, abs(ws.g[r]))
         if res <= tol:
+            current = True
             break
         kkt_factor(chain, ws)
         kkt_solve(chain, ws, ws.f, ws.g, d, ws.lam)
         integrate_pose(chain, x, d, -1.0, x)
-    chain_terms(chain, x, nu, ws)
+    if not current:
+        chain_terms(chain, x, nu, ws)
     kkt_factor(chain, ws)
     kkt_solve(chain, ws, ws.f, ws.vel, d, ws.lam)
     for i in range(chain.nv):
