@@ -11,6 +11,9 @@
   :func:`desired_pose`).
 * :mod:`.control`: object-space computed torque with internal wrenches and a posture task for redundant arms
   (:func:`spatial_ct_settings`, the compiled ``control.step``, :func:`spatial_ct` from Python).
+* :mod:`.mjcf`: :func:`chain_mjcf`, the chain as a MuJoCo model, and the maps between our (x, nu) and MuJoCo's
+  (qpos, qvel); :mod:`.mujoco_plant`: :class:`~.mujoco_plant.SpatialMujocoPlant`, MuJoCo stepping that model
+  (imported on demand, as it loads MuJoCo).
 * :mod:`.robots`: the arm descriptions shipped with the package (``robots.path("cc6")``).
 * :mod:`.figures`: 3-D drawings, snapshots, error and internal-wrench plots and an animation of spatial runs
   (imported on its own, ``closedchain.spatial.figures``, so that matplotlib loads only when it is used).
@@ -57,6 +60,7 @@ from .chain import (
     kkt_accel,
     project_state,
     rk4_step,
+    rk4_steps,
 )
 from .control import (
     SpatialCTSettings,
@@ -68,6 +72,7 @@ from .control import (
     torque_for_command,
 )
 from .trajectory import SpatialTrajectory, desired_pose, spatial_trajectory
+from .mjcf import chain_mjcf, nu_to_qvel, qpos_to_x, qvel_to_nu, x_to_qpos
 from .urdf import UrdfError, load_urdf, rpy_matrix
 
 __all__ = [
@@ -79,12 +84,14 @@ __all__ = [
     "ObjectSpec",
     "SpatialChain",
     "build_chain",
+    "chain_mjcf",
     "chain_workspace",
     "grasp_map",
     "internal_wrench_basis",
     "kkt_accel",
     "project_state",
     "rk4_step",
+    "rk4_steps",
     "JointSpec",
     "LinkSpec",
     "SpatialArms",
@@ -109,6 +116,9 @@ __all__ = [
     "load_urdf",
     "mass_and_bias",
     "mass_matrix",
+    "nu_to_qvel",
+    "qpos_to_x",
+    "qvel_to_nu",
     "robots",
     "rnea",
     "rotation_error",
@@ -118,4 +128,5 @@ __all__ = [
     "spatial_ct_state",
     "spatial_trajectory",
     "torque_for_command",
+    "x_to_qpos",
 ]
