@@ -17,9 +17,12 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from typing import TYPE_CHECKING
 
 from ..model import ROLLING
-from ..scenario.compile import System
+
+if TYPE_CHECKING:  # a type only: the spatial exporter shares MARKER without importing the scenario compiler
+    from ..scenario.compile import System
 
 DEPTH = 0.05
 """Half extent of the planar geoms along z [m] (drawing only; the sphere contact lies in the plane)."""

@@ -210,11 +210,11 @@ class ChainWork(NamedTuple):
     lam: np.ndarray
     """(nc,) stage multipliers [N m, N]."""
     lam0: np.ndarray
-    """(nc,) after :func:`rk4_step`: the multipliers at the step's start state (its first stage) [N m, N]."""
+    """(nc,) after :func:`rk4_step_kept`: the multipliers at the step's start state (its first stage) [N m, N]."""
     res0: np.ndarray
-    """(2,) after :func:`rk4_step`: max |g| and max |A nu| at the step's start state [-, m; rad/s, m/s]."""
+    """(2,) after :func:`rk4_step_kept`: max |g| and max |A nu| at the step's start state [-, m; rad/s, m/s]."""
     cond0: np.ndarray
-    """(n_arms,) after :func:`rk4_step`: each arm's conditioning at the step's start state (:func:`arm_conditioning`)."""
+    """(n_arms,) after :func:`rk4_step_kept`: each arm's conditioning at the step's start state (:func:`arm_conditioning`)."""
     JJ: np.ndarray
     """(6, 6) scratch of :func:`arm_conditioning`."""
 
@@ -607,6 +607,13 @@ def rk4_step(chain, x, nu, tau, h, ws):
     The configuration's rate is :func:`configuration_rate` (the quaternion as four numbers, renormalised after
     the step). Returns the smallest Cholesky pivot met (<= 0: the step is NaN).
     """
+    return rk4_step_kept(chain, x, nu, tau, h, ws, False)
+
+
+@kernel
+def rk4_step_kept(chain, x, nu, tau, h, ws, keep):
+    """:func:`rk4_step`; with ``keep``, what the first stage found at the start state stays in ws (``lam0``,
+    ``res0``, ``cond0``: the multipliers, residuals and arm conditioning a run records)."""
     nx = chain.nx
     nv = chain.nv
     piv = np.inf
@@ -618,7 +625,7 @@ def rk4_step(chain, x, nu, tau, h, ws):
             ws.nut[i] = nu[i] + (c * ws.acc[s - 1, i] if s > 0 else 0.0)
         configuration_rate(chain, ws.xt, ws.nut, ws.xdot[s])
         piv = min(piv, kkt_accel(chain, ws.xt, ws.nut, tau, ws, ws.acc[s], ws.lam))
-        if s == 0:
+        if keep and s == 0:
             _keep_start(chain, ws)
     for i in range(nx):
         x[i] += h / 6.0 * (ws.xdot[0, i] + 2.0 * ws.xdot[1, i] + 2.0 * ws.xdot[2, i] + ws.xdot[3, i])

@@ -4,7 +4,7 @@ The closed loop of :mod:`closedchain.loop` is written once; a spatial chain gets
 controller, with the spatial plant's stages (:data:`STAGES`) in place of the planar ones:
 
 * ``contact_forces``: the weld wrenches at (x, nu) under the last torque (the force sensor);
-* ``rk4_hold``: RK4 steps of :func:`closedchain.spatial.chain.rk4_step` under the held torque, each step's start
+* ``rk4_hold``: RK4 steps of :func:`closedchain.spatial.chain.rk4_step_kept` under the held torque, each step's start
   recorded: x, nu, the weld wrenches, the residuals max |g| and max |A nu|, the internal wrench coordinates
   y = C^T lam (C from :func:`closedchain.spatial.control.internal_basis_of`) and each arm's conditioning;
 * ``project``: :func:`closedchain.spatial.chain.project_state`;
@@ -43,7 +43,7 @@ from ..monitor import (
     monitor_for,
     note_event,
 )
-from .chain import ChainWork, SpatialChain, chain_terms, chain_workspace, kkt_accel, project_state, quaternion_matrix, rk4_step
+from .chain import ChainWork, SpatialChain, chain_terms, chain_workspace, kkt_accel, project_state, quaternion_matrix, rk4_step_kept
 from .control import SpatialCTSettings, internal_basis_of, rotation_error, spatial_ct_state, step
 from .trajectory import SpatialTrajectory, desired_pose
 
@@ -113,7 +113,7 @@ def spatial_hold(model, x, nu, tau, h, n_steps, ws, rec_z, rec_zd, rec_lam, rec_
             rec_z[k, i] = x[i]
         for i in range(nu.shape[0]):
             rec_zd[k, i] = nu[i]
-        piv = rk4_step(chain, x, nu, tau, h, cw)
+        piv = rk4_step_kept(chain, x, nu, tau, h, cw, True)
         for r in range(chain.nc):
             rec_lam[k, r] = cw.lam0[r]
         rec_res[k, 0] = cw.res0[0]
