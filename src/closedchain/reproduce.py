@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from ._jit import planned_steps
 from .control.registry import build_controller
 from .leaderboard import CONTROLLERS
 from .learning import run_trials
@@ -99,7 +100,9 @@ def reproduce_paper(
         raise ScenarioError(f"--trials must be at least 1 (got {trials})")
     systems = _systems(duration, overrides or [])
     out_dir = Path(out_dir)
-    with staged_folder(out_dir, overwrite=overwrite, what="reproduction of the paper") as tmp:
+    # the whole reproduction is one plan: its loops run the trials too, so they are compiled from the first run
+    plan = sum(s.settings.n_steps for s in systems.values()) * (trials + 2) * (2 if mujoco_check else 1)
+    with planned_steps(plan), staged_folder(out_dir, overwrite=overwrite, what="reproduction of the paper") as tmp:
         runs, learned = _run_set(systems, ("ct-perfect", "ct-half"), trials, tmp, "", progress)
         beyond = _beyond(duration, overrides or [], trials, tmp / BEYOND, progress)
         if mujoco_check:
