@@ -30,9 +30,9 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
-from matplotlib.animation import FFMpegWriter, PillowWriter, writers
 from matplotlib.artist import Artist
 from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
@@ -58,6 +58,7 @@ from .figures import (
     task_scale,
 )
 from .metrics import squeeze_forces
+from .movies import movie_writer, write_movie
 from .sim import SimResult
 
 _PAPER_POSITION_MM = 1e3 * paper.POSITION_CLAIM_M  # 1.5 mm
@@ -498,21 +499,6 @@ def _animation_figure(result: SimResult, rows: np.ndarray, size: tuple[float, fl
     return fig, ax
 
 
-ANIMATION_WRITERS = {".gif": "pillow", ".mp4": "ffmpeg"}
-"""File suffix -> matplotlib movie writer of :func:`save_animation` (ffmpeg must be installed for MP4)."""
-
-
-def _movie_writer(path: Path, fps: float):
-    name = ANIMATION_WRITERS.get(path.suffix.lower())
-    if name is None:
-        raise ValueError(f"{path}: an animation is a .gif or an .mp4 file")
-    if name == "pillow":
-        return PillowWriter(fps=fps)
-    if not writers.is_available(name):
-        raise ValueError(f"{path}: an MP4 needs ffmpeg, which matplotlib does not find; write a .gif instead")
-    return FFMpegWriter(fps=fps)
-
-
 def save_animation(result: SimResult, path: str | Path, *, t_start: float = 0.0, t_end: float | None = None,
                    fps: float = 25, title: str | None = None, object_size: tuple[float, float] | None = None,
                    progress: Callable[[float], None] | None = None) -> Path:
@@ -542,25 +528,31 @@ def save_animation(result: SimResult, path: str | Path, *, t_start: float = 0.0,
         ValueError: for times outside the recorded span, another suffix, or an MP4 without ffmpeg.
     """
     out = Path(path)
-    writer = _movie_writer(out, fps)
+    writer = movie_writer(out)
     rows = _frame_rows(result, t_start, t_end, fps)
     size = object_size if object_size is not None else default_box_size(result.model)
     fig, ax = _animation_figure(result, rows, size)
-    artists: list[Artist] = []
-    with writer.saving(fig, str(out), dpi=_ANIMATION_DPI):
+    fig.set_dpi(_ANIMATION_DPI)
+    canvas = FigureCanvasAgg(fig)
+
+    def frames():
+        artists: list[Artist] = []
         for k, j in enumerate(rows):
             for artist in artists:
                 artist.remove()
             artists = _draw_frame(ax, result, int(j), size)
             stamp = f"t = {result.t[j]:.2f} s ({plant_label(result)})"
             ax.set_title(f"{title}: {stamp}" if title else stamp, fontsize=11)
-            writer.grab_frame()
+            canvas.draw()
+            yield np.asarray(canvas.buffer_rgba())
             if progress is not None:
                 progress((k + 1) / len(rows))
             if k == 0:
                 # the limits are fixed, so the first frame's layout holds for all; solving it again per frame
                 # took most of the animation's time
                 fig.set_layout_engine("none")
+
+    write_movie(out, writer, frames(), fps, canvas.get_width_height())
     return out
 
 

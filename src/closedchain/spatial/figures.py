@@ -27,23 +27,20 @@ in N and N m (the basis mixes them at 1 m, docs/spatial.md "Internal wrenches").
 
 from __future__ import annotations
 
-import subprocess
-import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from matplotlib.animation import FFMpegWriter, writers
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from mpl_toolkits.mplot3d.art3d import Line3D, Poly3DCollection
 from mpl_toolkits.mplot3d.axes3d import Axes3D
-from PIL import Image
 
 from ..figures import DESIRED_PATH_STYLE, arm_color
+from ..movies import movie_writer, write_movie
 from .chain import SpatialChain, internal_wrench_basis, pose_of
 from .dynamics import frames_at
 
@@ -79,8 +76,6 @@ _ANIMATION_SIZE = 6.0
 """Side of the animation frame [in]."""
 _ANIMATION_DPI = 100
 """Resolution of the animation [dots per inch]: 600 x 600 pixels."""
-ANIMATION_WRITERS = {".gif": "pillow", ".mp4": "ffmpeg"}
-"""File suffix -> matplotlib movie writer of :func:`save_spatial_animation` (ffmpeg must be installed for MP4)."""
 
 # corners of the unit box in the object's axes, (+-1/2, +-1/2, +-1/2): the bottom face (z < 0) counter-clockwise
 # seen from above, then the top face in the same order
@@ -575,56 +570,6 @@ def frame_rows(t, last: int, t_start: float, t_end: float | None, fps: float) ->
     return _nearest_rows(t[: last + 1], t_start + np.arange(count) / fps)
 
 
-def _check_suffix(path: Path) -> str:
-    """The writer of path's suffix; refuses other suffixes, and an MP4 where matplotlib finds no ffmpeg."""
-    name = ANIMATION_WRITERS.get(path.suffix.lower())
-    if name is None:
-        raise ValueError(f"path {path}: an animation is a .gif or an .mp4 file")
-    if name == "ffmpeg" and not writers.is_available(name):
-        raise ValueError(f"path {path}: an MP4 needs ffmpeg, which matplotlib does not find; write a .gif instead")
-    return name
-
-
-def _write_gif(path: Path, frames: Iterable[np.ndarray], fps: float) -> None:
-    """A looping GIF of (h, w, 4) opaque RGBA frames with one palette, Pillow's adaptive palette of the first frame.
-
-    Every colour drawn is in the first frame (the moving artists are all there), and the later frames take the
-    nearest of its colours. An adaptive palette per frame, as matplotlib's PillowWriter makes, cost about 40 ms a
-    frame (median cut), twice what the drawing costs; the nearest-colour mapping costs about 1 ms.
-    """
-    images: list[Image.Image] = []
-    for frame in frames:
-        rgb = Image.fromarray(frame[..., :3])
-        if images:
-            images.append(rgb.quantize(palette=images[0], dither=Image.Dither.NONE))
-        else:
-            images.append(rgb.convert("P", palette=Image.Palette.ADAPTIVE))
-    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
-
-
-def _write_mp4(path: Path, frames: Iterable[np.ndarray], fps: float, size: tuple[int, int]) -> None:
-    """An H.264 MP4 of (h, w, 4) RGBA frames piped to ffmpeg, with matplotlib's FFMpegWriter's arguments."""
-    width, height = size
-    command = [FFMpegWriter.bin_path(), "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{width}x{height}",
-               "-pix_fmt", "rgba", "-framerate", str(fps), "-loglevel", "error", "-i", "pipe:",
-               "-vcodec", "h264", "-pix_fmt", "yuv420p", "-y", str(path)]
-    # stderr to a file, not a pipe: a pipe that nobody reads while frames are written could fill and block ffmpeg
-    with tempfile.TemporaryFile() as log:
-        proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=log)
-        try:
-            for frame in frames:
-                proc.stdin.write(np.ascontiguousarray(frame).tobytes())
-        except BrokenPipeError:
-            pass  # ffmpeg stopped early; its exit status and message say why
-        finally:
-            proc.stdin.close()
-            proc.wait()
-        if proc.returncode:
-            log.seek(0)
-            raise RuntimeError(f"path {path}: ffmpeg failed (exit {proc.returncode}): "
-                               f"{log.read().decode(errors='replace').strip()}")
-
-
 def _animation_frames(chain: SpatialChain, t: np.ndarray, x_rows: np.ndarray, rows: np.ndarray, size, lam_rows,
                       desired_path, wrench_scale: float, title: str | None,
                       progress: Callable[[float], None] | None) -> tuple[tuple[int, int], Iterator[np.ndarray]]:
@@ -690,7 +635,7 @@ def save_spatial_animation(chain: SpatialChain, t, x_rows, path: str | Path, *, 
     animation plays in real time. Each frame shows the time in its title, the object centre's path so far, the
     desired path (if given) and, with ``lam_rows``, the internal forces. The axis limits enclose every frame and
     keep 1 m the same length on x, y and z. The fixed parts are drawn once and each frame draws only what moves
-    (blitting); a GIF is encoded by Pillow with the first frame's palette for all (:func:`_write_gif`), an MP4 by
+    (blitting); a GIF is encoded by Pillow with the first frame's palette for all (:func:`closedchain.movies.write_gif`), an MP4 by
     ffmpeg with matplotlib's FFMpegWriter's arguments (H.264, yuv420p).
 
     Args:
@@ -717,7 +662,7 @@ def save_spatial_animation(chain: SpatialChain, t, x_rows, path: str | Path, *, 
             without ffmpeg; the message names the argument.
     """
     out = Path(path)
-    writer = _check_suffix(out)
+    writer = movie_writer(out)
     size = _size3(object_size)
     t, x_rows, last = _history(chain, t, x_rows)
     rows = frame_rows(t, last, t_start, t_end, fps)
@@ -734,8 +679,5 @@ def save_spatial_animation(chain: SpatialChain, t, x_rows, path: str | Path, *, 
     wrench_scale = _positive("wrench_scale", wrench_scale)
     pixels, frames = _animation_frames(chain, t, x_rows, rows, size, lam_rows, desired_path, wrench_scale, title,
                                        progress)
-    if writer == "pillow":
-        _write_gif(out, frames, fps)
-    else:
-        _write_mp4(out, frames, fps, pixels)
+    write_movie(out, writer, frames, fps, pixels)
     return out
