@@ -29,6 +29,7 @@ from .kinematics import (
     arm_frames,
     arm_mass_and_bias_of_frames,
     back_substitute,
+    cholesky_block,
     forward_substitute,
     mass_and_bias,
     object_mass_and_bias,
@@ -196,19 +197,7 @@ def kkt_factor(model, ws):
                         for i in range(qa, qa + na):
                             acc += ws.F[nz + r, i] * ws.F[nz + s, i]
                         ws.F[nz + r, nz + s] += acc
-        # Cholesky of the block, in place (written out: a call here would cost more than the factorisation)
-        for j in range(o, o + n):
-            d2 = ws.F[j, j]
-            for i in range(o, j):
-                d2 -= ws.F[j, i] * ws.F[j, i]
-            min_pivot = min(min_pivot, d2)
-            d = np.sqrt(d2) if d2 > 0.0 else np.nan
-            ws.F[j, j] = d
-            for i in range(j + 1, o + n):
-                t = ws.F[i, j]
-                for m in range(o, j):
-                    t -= ws.F[i, m] * ws.F[j, m]
-                ws.F[i, j] = t / d
+        min_pivot = min(min_pivot, cholesky_block(ws.F, o, n))  # the block, in place
         # rows of Y^T: F[nz + r, o:o+n] = L_k^-1 A[r, o:o+n]
         for r in range(r0, r0 + nr):
             for i in range(o, o + n):

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import kernel
+from ._jit import inner_kernel, kernel
 
 
 @kernel
@@ -263,17 +263,26 @@ def cholesky_inplace(K, n):
     diagonal of L). A pivot <= 0 (the block is not positive definite) leaves NaN on that diagonal
     entry, so every solve with the factor gives NaN.
     """
+    return cholesky_block(K, 0, n)
+
+
+@inner_kernel
+def cholesky_block(K, o, n):
+    """:func:`cholesky_inplace` of the diagonal block K[o:o+n, o:o+n], in place; returns its smallest pivot.
+
+    Inlined into its callers (the KKT factors call it once per block, where a call would cost more than the
+    factorisation)."""
     min_pivot = np.inf
-    for j in range(n):
+    for j in range(o, o + n):
         s = K[j, j]
-        for k in range(j):
+        for k in range(o, j):
             s -= K[j, k] * K[j, k]
         min_pivot = min(min_pivot, s)
         d = np.sqrt(s) if s > 0.0 else np.nan
         K[j, j] = d
-        for i in range(j + 1, n):
+        for i in range(j + 1, o + n):
             t = K[i, j]
-            for k in range(j):
+            for k in range(o, j):
                 t -= K[i, k] * K[j, k]
             K[i, j] = t / d
     return min_pivot

@@ -44,7 +44,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import inner_kernel, kernel
-from ..kinematics import cholesky_inplace, cholesky_solve
+from ..kinematics import cholesky_block, cholesky_inplace, cholesky_solve
 from .arm import DEFAULT_GRAVITY, SpatialArms, checked_array, spec_from_mapping, build_arms, check_inertia, check_rotation
 from .dynamics import (
     SpatialFrames,
@@ -407,19 +407,7 @@ def kkt_factor(chain, ws):
     piv = np.inf
     for k in range(chain.n_arms + 1):
         o, n, r0, nr = _block(chain, k)
-        # Cholesky of the block, in place (written out: a call here would cost more than the factorisation)
-        for j in range(o, o + n):
-            d2 = ws.M[j, j]
-            for i in range(o, j):
-                d2 -= ws.M[j, i] * ws.M[j, i]
-            piv = min(piv, d2)
-            d = np.sqrt(d2) if d2 > 0.0 else np.nan
-            ws.M[j, j] = d
-            for i in range(j + 1, o + n):
-                t = ws.M[i, j]
-                for m in range(o, j):
-                    t -= ws.M[i, m] * ws.M[j, m]
-                ws.M[i, j] = t / d
+        piv = min(piv, cholesky_block(ws.M, o, n))  # the block, in place
         # Y[r, block] = L_k^-1 A[r, block], column by column: the rows are independent, so their divisions overlap
         for i in range(o, o + n):
             for r in range(r0, r0 + nr):
