@@ -42,11 +42,13 @@ DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 """Gravitational acceleration used when none is given [m/s^2]: along -z of the world."""
 
 
-def _identity() -> np.ndarray:
+def identity3() -> np.ndarray:
+    """A fresh 3 x 3 identity (the default rotation of a spec's placement)."""
     return np.eye(3)
 
 
-def _zero3() -> np.ndarray:
+def zero3() -> np.ndarray:
+    """A fresh zero 3-vector (the default position of a spec's placement)."""
     return np.zeros(3)
 
 
@@ -60,9 +62,9 @@ class JointSpec:
     """``"revolute"`` or ``"prismatic"``."""
     axis: Sequence[float]
     """(3,) unit axis in the joint frame [-]."""
-    rotation: Sequence[Sequence[float]] = field(default_factory=_identity)
+    rotation: Sequence[Sequence[float]] = field(default_factory=identity3)
     """(3, 3) R_PJ: rotation of the joint frame in its parent link's frame (the base frame for the first joint)."""
-    position: Sequence[float] = field(default_factory=_zero3)
+    position: Sequence[float] = field(default_factory=zero3)
     """(3,) p_PJ: origin of the joint frame in its parent link's frame [m]."""
     lower: float = -math.inf
     """Lower joint limit [rad or m] (kept for controllers; the dynamics do not enforce it)."""
@@ -97,13 +99,13 @@ class ArmSpec:
     """The n joints, base to tip."""
     links: Sequence[LinkSpec]
     """The n links; link k is moved by joint k."""
-    base_rotation: Sequence[Sequence[float]] = field(default_factory=_identity)
+    base_rotation: Sequence[Sequence[float]] = field(default_factory=identity3)
     """(3, 3) R_WB: the base frame's rotation in the world."""
-    base_position: Sequence[float] = field(default_factory=_zero3)
+    base_position: Sequence[float] = field(default_factory=zero3)
     """(3,) p_WB: the base frame's origin in the world [m]."""
-    grasp_rotation: Sequence[Sequence[float]] = field(default_factory=_identity)
+    grasp_rotation: Sequence[Sequence[float]] = field(default_factory=identity3)
     """(3, 3) R_LG: the grasp frame's rotation in the last link's frame."""
-    grasp_position: Sequence[float] = field(default_factory=_zero3)
+    grasp_position: Sequence[float] = field(default_factory=zero3)
     """(3,) p_LG: the grasp frame's origin in the last link's frame [m]."""
 
 

@@ -45,7 +45,8 @@ import numpy as np
 
 from .._jit import inner_kernel, kernel
 from ..kinematics import cholesky_block, cholesky_inplace, cholesky_solve
-from .arm import DEFAULT_GRAVITY, SpatialArms, checked_array, spec_from_mapping, build_arms, check_inertia, check_rotation
+from .arm import (DEFAULT_GRAVITY, SpatialArms, build_arms, check_inertia, check_rotation, checked_array, identity3,
+                  spec_from_mapping, zero3)
 from .dynamics import (
     SpatialFrames,
     SpatialWork,
@@ -65,14 +66,6 @@ DEFAULT_BAUMGARTE = 20.0
 # --- data ---------------------------------------------------------------------------------------------------------
 
 
-def _identity() -> np.ndarray:
-    return np.eye(3)
-
-
-def _zero3() -> np.ndarray:
-    return np.zeros(3)
-
-
 @dataclass(frozen=True)
 class ObjectSpec:
     """The free rigid object; its frame O sits at its centre of mass."""
@@ -90,9 +83,9 @@ class ObjectSpec:
 class GraspSpec:
     """A weld: the object frame O_a that arm a's grasp frame G is welded to, placed in the object's frame."""
 
-    rotation: Sequence[Sequence[float]] = field(default_factory=_identity)
+    rotation: Sequence[Sequence[float]] = field(default_factory=identity3)
     """(3, 3) R_O,Oa [-]."""
-    position: Sequence[float] = field(default_factory=_zero3)
+    position: Sequence[float] = field(default_factory=zero3)
     """(3,) p_O,Oa from the centre of mass [m]."""
 
 
