@@ -20,8 +20,9 @@ FIGURES = {"errors": "task_errors.png", "internal": "internal_wrenches.png", "sn
 
 def trajectory_columns(result: SpatialResult) -> tuple[list[str], np.ndarray]:
     """Column names and the (rows, n_cols) table of a spatial ``trajectory.csv``: t; per arm and joint q, qd, tau;
-    the object's position, quaternion (w, x, y, z), velocity and angular velocity (world axes); the task error
-    (position and rotation vector); each arm's weld wrench on the object [N m; N]; the internal wrench coordinates.
+    the object's position, quaternion (w, x, y, z), velocity and angular velocity (world axes); the desired position
+    and the task error (position and rotation vector); each arm's weld wrench on the object [N m; N]; the internal
+    wrench coordinates; the residuals max |g| and max |A nu|.
     Force columns exist for the plant steps where a torque is applied; the final row holds NaN there."""
     chain = result.plant.chain
     rec = result.rec
@@ -46,7 +47,10 @@ def trajectory_columns(result: SpatialResult) -> tuple[list[str], np.ndarray]:
     for k, label in enumerate(("vx", "vy", "vz", "wx", "wy", "wz")):
         names.append(label)
         cols.append(rec.zd[:, nq + k])
-    errors = task_errors(result)
+    p_d, errors = desired_and_errors(result)
+    for k, label in enumerate(TASK_NAMES[:3]):
+        names.append(f"{label}_d")
+        cols.append(p_d[:, k])
     for k, label in enumerate(TASK_NAMES):
         names.append(f"e_{label}")
         cols.append(errors[:, k])
@@ -57,23 +61,25 @@ def trajectory_columns(result: SpatialResult) -> tuple[list[str], np.ndarray]:
     for m in range(rec.f_int.shape[1]):
         names.append(f"y_{m + 1}")
         cols.append(pad(rec.f_int[:, m]))
+    names += ["res_pos", "res_vel"]
+    cols += [rec.res[:, 0], rec.res[:, 1]]
     return names, np.column_stack(cols)
 
 
-def task_errors(result: SpatialResult) -> np.ndarray:
-    """(rows, 6) the task error of each kept state row: p_d - p [m] and log(R_d R^T) [rad], as the monitor
-    measures it."""
+def desired_and_errors(result: SpatialResult) -> tuple[np.ndarray, np.ndarray]:
+    """((rows, 3) the desired position p_d [m], (rows, 6) the task error p_d - p [m] and log(R_d R^T) [rad]) of each
+    kept state row, as the monitor measures it (NaN from a row that is not finite)."""
     chain = result.plant.chain
-    traj = result.traj
-    out = np.full((len(result.t), 6), np.nan)
+    n = len(result.t)
+    p_d, errors = np.full((n, 3), np.nan), np.full((n, 6), np.nan)
     for i, (t, x) in enumerate(zip(result.t, result.rec.z, strict=True)):
+        p_d[i], R_d, *_ = result.traj.evaluate(float(t))
         if not np.all(np.isfinite(x)):
             continue
-        p_d, R_d, *_ = traj.evaluate(float(t))
         p, R = pose_of(chain, x)
-        out[i, :3] = p_d - p
-        out[i, 3:] = rotation_error(np.ascontiguousarray(R_d), np.ascontiguousarray(R))
-    return out
+        errors[i, :3] = p_d[i] - p
+        errors[i, 3:] = rotation_error(np.ascontiguousarray(R_d), np.ascontiguousarray(R))
+    return p_d, errors
 
 
 def write_spatial_run(result: SpatialResult, system: SpatialSystem, out_dir: Path, *, figures: bool = True,
@@ -96,7 +102,7 @@ def _save_figures(result: SpatialResult, system: SpatialSystem, folder: Path, ta
     last = int(np.argmin(good)) if not good.all() else len(t)
     t, x = t[:last], result.rec.z[:last]
     e = table[:last, [names.index(f"e_{n}") for n in TASK_NAMES]]
-    desired = np.array([result.traj.evaluate(float(s))[0] for s in t])
+    desired = table[:last, [names.index(f"{n}_d") for n in TASK_NAMES[:3]]]
     figs = {"errors": plot_spatial_errors(t, e[:, :3], e[:, 3:], title=system.scenario.name),
             "snapshots": plot_spatial_snapshots(system.chain, t, x, object_size=system.object_size,
                                                 desired_path=desired, title=system.scenario.name)}
