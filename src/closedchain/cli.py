@@ -211,25 +211,7 @@ def _run_spatial(system, out: Path, quiet: bool, overwrite: bool) -> None:
         metrics = write_spatial_run(result, system, out, overwrite=overwrite)
     except OutputError as exc:
         _fail(str(exc))
-    _report_events(metrics)
-    name = system.scenario.name
-    nan = _nan_event(metrics)
-    if nan is not None:
-        console.print(f"{name}: the state became non-finite at t = {nan['t']:.3f} s and the run ended there; likely "
-                      f"causes: {NAN_CAUSES}; contact held: no -> {out}", highlight=False)
-    else:
-        parts = [f"{name}: max |e_p| {metrics['max_position_error'] * 1e3:.3f} mm",
-                 f"max |e_R| {metrics['max_orientation_error'] * 1e3:.3f} mrad"]
-        if metrics["max_abs_internal_force_error"] is not None:
-            parts.append(f"max |y - y_d| {metrics['max_abs_internal_force_error']:.4f} N, N m")
-        parts += [f"contact held: {'yes' if metrics['contact_held'] else 'no'}", f"-> {out}"]
-        console.print(", ".join(parts), highlight=False)
-    if not result.completed:
-        if nan is not None:
-            _fail(f"the run ended in NaN at t = {metrics['t_end']:.3f} s; see metrics.json", 1)
-        first = metrics["events"][0]
-        _fail(f"the run stopped at t = {metrics['t_end']:.3f} s at its first event ({first['kind']}), as "
-              "simulation.on_event = 'stop' asks; see metrics.json", 1)
+    _finish_run(system.scenario.name, metrics, out, result.completed)
 
 
 def _controller(system):
@@ -278,15 +260,34 @@ def _summary(name: str, metrics: dict, out: Path) -> str:
         # the errors before a blow-up describe the blow-up, not the controller: no numbers from it
         return (f"{name}: the state became non-finite at t = {nan['t']:.3f} s and the run ended there; likely "
                 f"causes: {NAN_CAUSES}; contact held: no -> {out}")
-    err = metrics["max_abs_error"]
-    parts = [f"{name}: max |e_x| {err['x'] * 1e3:.3f} mm, max |e_y| {err['y'] * 1e3:.3f} mm"]
-    if metrics["max_abs_internal_force_error"] is not None:
-        parts.append(f"max |F - f_d| {metrics['max_abs_internal_force_error']:.4f} N")
-    if metrics["min_friction_margin"] is not None:
-        parts.append(f"min margin {metrics['min_friction_margin']:.3f} N")
+    if "max_orientation_error" in metrics:  # a spatial run (closedchain.spatial.run.spatial_metrics)
+        parts = [f"{name}: max |e_p| {metrics['max_position_error'] * 1e3:.3f} mm",
+                 f"max |e_R| {metrics['max_orientation_error'] * 1e3:.3f} mrad"]
+        if metrics["max_abs_internal_force_error"] is not None:
+            parts.append(f"max |y - y_d| {metrics['max_abs_internal_force_error']:.4f} N, N m")
+    else:
+        err = metrics["max_abs_error"]
+        parts = [f"{name}: max |e_x| {err['x'] * 1e3:.3f} mm, max |e_y| {err['y'] * 1e3:.3f} mm"]
+        if metrics["max_abs_internal_force_error"] is not None:
+            parts.append(f"max |F - f_d| {metrics['max_abs_internal_force_error']:.4f} N")
+        if metrics["min_friction_margin"] is not None:
+            parts.append(f"min margin {metrics['min_friction_margin']:.3f} N")
     parts.append(f"contact held: {'yes' if metrics['contact_held'] else 'no'}")
     parts.append(f"-> {out}")
     return ", ".join(parts)
+
+
+def _finish_run(name: str, metrics: dict, out: Path, completed: bool) -> None:
+    """After `closedchain run` wrote its folder: the events, the summary line, and exit code 1 for a run that
+    ended early (NaN, or its first event with on_event = "stop")."""
+    _report_events(metrics)
+    console.print(_summary(name, metrics, out), highlight=False)
+    if not completed:
+        if _nan_event(metrics) is not None:
+            _fail(f"the run ended in NaN at t = {metrics['t_end']:.3f} s; see metrics.json", 1)
+        first = metrics["events"][0]
+        _fail(f"the run stopped at t = {metrics['t_end']:.3f} s at its first event ({first['kind']}), as "
+              "simulation.on_event = 'stop' asks; see metrics.json", 1)
 
 
 def _report_events(metrics: dict) -> None:
@@ -373,14 +374,7 @@ def run(
         _run_spatial(system, out, quiet, overwrite)
         return
     result, metrics = _run_and_write(system, out, quiet, system.scenario.name, overwrite)
-    _report_events(metrics)
-    console.print(_summary(system.scenario.name, metrics, out), highlight=False)
-    if not result.completed:
-        if _nan_event(metrics) is not None:
-            _fail(f"the run ended in NaN at t = {metrics['t_end']:.3f} s; see metrics.json", 1)
-        first = metrics["events"][0]
-        _fail(f"the run stopped at t = {metrics['t_end']:.3f} s at its first event ({first['kind']}), as "
-              "simulation.on_event = 'stop' asks; see metrics.json", 1)
+    _finish_run(system.scenario.name, metrics, out, result.completed)
 
 
 @app.command()
