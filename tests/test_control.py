@@ -161,6 +161,21 @@ def test_ilc_error_falls_from_trial_to_trial_on_the_paper_motion(system_of):
     assert learned.metrics[-1]["max_position_error"] < 1e-3
 
 
+def test_ilc_meets_the_half_model_targets_and_an_averaging_force_sensor_centres_each_hold(system_of):
+    """At the 10 ms hold, in 10 trials: position within 0.3 mm and F12 within 0.1 N of 40 N at every plant step
+    (seen: 0.250 / 0.112 mm, 0.092 N). The force still drifts over each hold under the held torque; a sensor
+    averaged over the hold lets the table centre the drift instead of zeroing its end (seen: the largest
+    interval-mean error 0.051 -> 0.005 N, the largest error 0.092 -> 0.046 N)."""
+    sample = _ilc_trials(system_of, "paper-half-model", 10).metrics[-1]
+    mean = _ilc_trials(system_of, "paper-half-model", 10, "sensing.force_average=true").metrics[-1]
+    assert sample["contact_held"] and mean["contact_held"]
+    assert max(sample["max_abs_error"]["x"], sample["max_abs_error"]["y"]) < 0.3e-3
+    assert sample["max_abs_internal_force_error"] < 0.1
+    key = "max_abs_internal_force_error_interval"
+    assert mean[key] < 0.3 * sample[key]
+    assert mean["max_abs_internal_force_error"] < 0.7 * sample["max_abs_internal_force_error"]
+
+
 def test_ilc_with_a_perfect_model_learns_almost_nothing_and_costs_nothing(system_of):
     sets = ("simulation.duration=1.0",)
     learned = _ilc_trials(system_of, "paper", 3, *sets)

@@ -35,6 +35,7 @@ class PythonController:
     def __init__(self, inner):
         self.inner = inner
         self.uses_force_sensor = inner.uses_force_sensor
+        self.learns_last_interval = inner.learns_last_interval
 
     def init(self):
         return self.inner.init()
@@ -111,6 +112,24 @@ def test_python_level_loop_equals_the_compiled_loop(name, extra):
     a, b = compute_metrics(compiled), compute_metrics(python)
     a.pop("wall_time_s"), b.pop("wall_time_s")
     assert a == b
+
+
+def test_the_sample_after_the_last_interval_and_the_averaged_force_sensor_agree_between_loops():
+    """ILC learns its last interval at the sample after it, here from a force sensor averaged over each interval:
+    the compiled loop and the Python-level loop take the same samples and learn the same table."""
+    from closedchain import build_controller
+
+    system = compile_scenario(load_scenario("paper-half-model", [
+        "simulation.duration=0.2", "controller.type='computed_torque_ilc'", "controller.hold='midpoint'",
+        "sensing.force_average=true", "sensing.force_noise=0.3"]))
+    ctrl = build_controller(system)
+    compiled = run_system(system, controller=ctrl)
+    python = run_system(system, controller=PythonController(ctrl))
+    for field in compiled.rec._fields:
+        np.testing.assert_array_equal(getattr(python.rec, field), getattr(compiled.rec, field), err_msg=field)
+    np.testing.assert_array_equal(python.ctrl_state.ff, compiled.ctrl_state.ff)
+    assert np.all(compiled.ctrl_state.ff[-1] != 0.0)  # the last interval is learned too
+    assert compiled.ctrl_state.counts[1] == system.settings.n_ctrl  # one update per interval
 
 
 @pytest.mark.parametrize("stride", [0, 1, 7])

@@ -68,3 +68,35 @@ def test_noise_and_delay_run_on_mujoco_too(system_of):
     sets = ("simulation.duration=0.1", "sensing.joint_noise=1e-4", "sensing.delay=true", "simulation.plant='mujoco'")
     result = run_system(system_of("paper", *sets))
     assert result.completed and compute_metrics(result)["contact_held"]
+
+
+class _Watching:
+    """A compiled controller seen through the Python protocol, keeping every force-sensor reading it gets."""
+
+    def __init__(self, inner):
+        self.inner, self.uses_force_sensor, self.seen = inner, inner.uses_force_sensor, []
+
+    def init(self):
+        return self.inner.init()
+
+    def step(self, state, meas):
+        self.seen.append(meas.lam_prev.copy())
+        return self.inner.step(state, meas)
+
+
+def test_an_averaging_force_sensor_reports_the_trapezoidal_mean_of_the_interval(system_of):
+    from closedchain import build_controller
+    from closedchain.plants.factory import make_plant
+
+    system = system_of("paper", SHORT, "controller.force_kp=0.5", "controller.force_ki=50",
+                       "sensing.force_average=true")
+    watching = _Watching(build_controller(system))
+    result = run_system(system, controller=watching)
+    plant, n = make_plant(system), system.settings.steps_per_ctrl
+    for k in (1, 17, system.settings.n_ctrl - 1):
+        rows = result.rec.lam[(k - 1) * n : k * n]  # at the start of each plant step of interval k - 1
+        end = plant.contact_forces(result.rec.z[k * n], result.rec.zd[k * n], result.rec.tau[k * n - 1])
+        mean = (0.5 * (rows[0] + end) + rows[1:].sum(axis=0)) / n
+        np.testing.assert_allclose(watching.seen[k], mean, rtol=1e-13, atol=1e-12)
+        # the forces move over the hold, so the mean is not the reading at the sample
+        assert np.max(np.abs(mean - end)) > 1e-4

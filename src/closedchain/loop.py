@@ -1,11 +1,14 @@
 """The closed loop, compiled: written once, used by single runs, replays, learning trials and batches.
 
     for k in 0 ... K-1:                        t_k = k dt_ctrl = (k n_sub) h
-        lam_s = force sensor (plant forces at t_k with the previous torque), if the controller reads it
+        lam_s = force sensor (plant forces at t_k with the previous torque, or their mean over the interval
+                that just ended), if the controller reads it
         tau   = controller step(k, t_k, z, zd, lam_s)
         (z, zd) = n_sub RK4 plant steps under the held tau, each recorded   (zero-order hold)
         project onto the constraint manifold, if asked
         watch the interval: events, running metrics, rows to keep, stop rule (closedchain.monitor)
+    (a controller registered with ``learns_last_interval`` is called once more at k = K, its torque unused,
+    so that it learns from the last interval too)
 
 A controller plugs in as its compiled ``step`` kernel, registered for the class of its settings
 (:func:`register_step`). The loop is written once (:func:`_closed_loop`); each controller gets a compiled copy
@@ -36,6 +39,9 @@ PROJECTION_ITERATIONS = 10
 PROJECTION_TOL = 1e-14
 """Constraint residual at which the projection stops [m]."""
 PROJECTION_RUNTIME = np.array([PROJECTION_ITERATIONS])
+LEARNS_LAST_INTERVAL = False
+"""In each controller's copy of the loop: whether its step gets the sample after the last interval
+(:func:`register_step`)."""
 """PROJECTION_ITERATIONS as kernels read it: a plain int64 (a literal constant would compile apart per value)."""
 
 
@@ -88,11 +94,14 @@ class Sensing(NamedTuple):
     is called (in pieces, in a batch). Off, every array is empty or zero and measurement is the true state.
 
     Attributes:
-        z_noise, zd_noise: (K or 0, nz) noise added to the measured state at each sample [rad, m; rad/s, m/s];
+        z_noise, zd_noise: (K + 1 or 0, nz) noise added to the measured state at each sample, the last row for
+            the sample after the last interval [rad, m; rad/s, m/s];
         z_step: (nz,) quantisation step of each measured coordinate (0: none) [rad, m];
-        lam_noise: (K or 0, nc) noise of the force sensor [N, N m]; lam_bias: (nc,) its bias [N, N m];
+        lam_noise: (K + 1 or 0, nc) noise of the force sensor [N, N m]; lam_bias: (nc,) its bias [N, N m];
         delay: apply each torque one sample late (a computation delay of one control interval);
-        tau_limit: (nq,) the largest |torque| each joint can give [N m] (inf: none).
+        tau_limit: (nq,) the largest |torque| each joint can give [N m] (inf: none);
+        force_mean: the force sensor reports the mean over the control interval that just ended of readings
+            taken at every plant step (trapezoidal rule), instead of one reading at the sample.
     """
 
     z_noise: np.ndarray
@@ -102,6 +111,7 @@ class Sensing(NamedTuple):
     lam_bias: np.ndarray
     delay: bool
     tau_limit: np.ndarray
+    force_mean: bool = False
 
     @classmethod
     def off(cls, model: Model) -> Sensing:
@@ -172,6 +182,18 @@ def sense(sn, k, z, zd, lam, z_meas, zd_meas, lam_meas):
     force_noisy = k < sn.lam_noise.shape[0]
     for r in range(lam.shape[0]):
         lam_meas[r] = (lam[r] + sn.lam_noise[k, r] if force_noisy else lam[r]) + sn.lam_bias[r]
+
+
+@inner_kernel
+def interval_mean(rows, lam):
+    """The force sensor's mean over the interval that just ended: ``rows`` (n_sub, nc) are the contact forces at
+    the start of each of its plant steps, ``lam`` holds those at its end and receives the mean (trapezoidal)."""
+    n = rows.shape[0]
+    for r in range(lam.shape[0]):
+        s = 0.5 * (rows[0, r] + lam[r])
+        for j in range(1, n):
+            s += rows[j, r]
+        lam[r] = s / n
 
 
 @inner_kernel
@@ -260,12 +282,18 @@ def _closed_loop(problem, ctrl_settings, ctrl_state, run, k0, k1):
     lam_sensor = w.lam_sensor
     tau = w.tau
     desired = w.desired
-    for k in range(k0, k1):
+    K = st.n_ctrl
+    last = k1 + 1 if LEARNS_LAST_INTERVAL and k1 >= K else k1
+    for k in range(k0, last):
         if ctrl_settings.force_sensor and k > 0:
             contact_forces(model, z, zd, run.tau, ws, lam_sensor)
+            if problem.sensing.force_mean:
+                interval_mean(sc.lam, lam_sensor)
         sense(problem.sensing, k, z, zd, lam_sensor, w.z_meas, w.zd_meas, w.lam_meas)
         step(ctrl_settings, ctrl_state, k, (k * n_sub) * h, w.z_meas, w.zd_meas, w.lam_meas,  # noqa: F821
              w.tau_cmd)
+        if k == K:
+            break  # the sample after the last interval: the controller has learned from it; no torque is held
         actuate(problem.sensing, k, w.tau_cmd, w.tau_prev, tau)
         done = rk4_hold(model, z, zd, tau, h, n_sub, ws, sc.z, sc.zd, sc.lam, sc.res, sc.f_int, sc.contact, sc.cond)
         if st.project and done == n_sub:
@@ -275,8 +303,8 @@ def _closed_loop(problem, ctrl_settings, ctrl_state, run, k0, k1):
         end = observe_interval(problem, run.summary, run.records, k, done, tau, sc, z, zd, desired)
         if end >= 0:
             return end
-    if k1 >= st.n_ctrl:
-        return end_run(problem, run.summary, run.records, st.n_ctrl * n_sub, z, zd)
+    if k1 >= K:
+        return end_run(problem, run.summary, run.records, K * n_sub, z, zd)
     return -1
 
 
@@ -293,18 +321,35 @@ controllers' loops with its own (``register_step(..., stages=...)``)."""
 LOOPS: dict[type, Callable] = {}
 """The compiled closed loop of each controller, keyed by the class of its settings (see :func:`register_step`)."""
 
+LEARNING_LAST_INTERVAL: set[type] = set()
+"""Settings classes of the controllers that are called once more after the last interval (k = K)."""
 
-def register_step(settings_class: type, step: Callable, stages: dict | None = None) -> None:
+
+def learns_last_interval(settings_class: type) -> bool:
+    """Whether the controller with settings of this class gets the sample after the last interval."""
+    return settings_class in LEARNING_LAST_INTERVAL
+
+
+def register_step(settings_class: type, step: Callable, stages: dict | None = None, *,
+                  learns_last_interval: bool = False) -> None:
     """Make ``step`` the controller step for settings of ``settings_class`` (a NamedTuple class).
 
     Builds that controller's copy of the closed loop: the same code, with ``step`` among its globals, and for a
-    plant other than the planar rigid one its ``stages`` (names of :data:`PLANT_STAGES` -> kernels).
+    plant other than the planar rigid one its ``stages`` (names of :data:`PLANT_STAGES` -> kernels). With
+    ``learns_last_interval`` the loop calls the step once more at k = K, after the last interval, with what the
+    sensors read then; its torque is not applied (a controller that learns from each interval at the next
+    sample, such as ILC, would otherwise never learn from the last one).
     """
     unknown = set(stages or {}) - set(PLANT_STAGES)
     if unknown:
         raise TypeError(f"register_step: unknown stages {sorted(unknown)}; allowed are {', '.join(PLANT_STAGES)}")
     name = f"closed_loop_{settings_class.__name__}"
-    fn = types.FunctionType(_closed_loop.__code__, {**globals(), "step": step, **(stages or {})}, name)
+    if learns_last_interval:
+        LEARNING_LAST_INTERVAL.add(settings_class)
+    else:
+        LEARNING_LAST_INTERVAL.discard(settings_class)
+    fn = types.FunctionType(_closed_loop.__code__, {**globals(), "step": step, **(stages or {}),
+                                                    "LEARNS_LAST_INTERVAL": learns_last_interval}, name)
     fn.__qualname__ = name  # its own cache file
     fn.__doc__ = _closed_loop.__doc__
     LOOPS[settings_class] = loop_kernel(fn)

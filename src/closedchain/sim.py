@@ -21,7 +21,8 @@ import numpy as np
 from .control.base import CompiledController, Controller, Measurement
 from .control.registry import build_controller
 from .control.torque_replay import TorqueReplay
-from .loop import Problem, RunSettings, RunState, Sensing, actuate, kept_rows, new_run, run_intervals, sense
+from .loop import (Problem, RunSettings, RunState, Sensing, actuate, interval_mean, kept_rows, new_run, run_intervals,
+                   sense)
 from .metrics import summary_metrics
 from .model import Model, task_names
 from .monitor import Event, Records, Summary, completed, end_run, events_of, observe_interval
@@ -233,14 +234,19 @@ def _python_loop(problem: Problem, controller: Controller, state: Any, run: RunS
     sc = run.interval
     z, zd = run.z, run.zd
     w = run.work
-    for k in range(st.n_ctrl):
+    K = st.n_ctrl
+    for k in range(K + 1 if getattr(controller, "learns_last_interval", False) else K):
         if controller.uses_force_sensor and k > 0:
             lam_sensor = plant.contact_forces(z, zd, run.tau)
+            if problem.sensing.force_mean:
+                interval_mean(sc.lam, lam_sensor)
         else:
             lam_sensor = np.zeros(model.nc)
         sense(problem.sensing, k, z, zd, lam_sensor, w.z_meas, w.zd_meas, w.lam_meas)
         cmd, state, _info = controller.step(state, Measurement(k, (k * n_sub) * st.h, w.z_meas.copy(),
                                                                w.zd_meas.copy(), w.lam_meas.copy()))
+        if k == K:
+            break  # the sample after the last interval (see closedchain.loop.register_step): no torque is held
         w.tau_cmd[:] = np.asarray(cmd, dtype=float)
         tau = np.empty(model.nq)
         actuate(problem.sensing, k, w.tau_cmd, w.tau_prev, tau)

@@ -26,6 +26,8 @@ from typing import Any, ClassVar, NamedTuple, Protocol
 
 import numpy as np
 
+from ..loop import learns_last_interval
+
 
 class Measurement(NamedTuple):
     """What the controller sees at sample k.
@@ -48,6 +50,7 @@ class Controller(Protocol):
     """A controller for the simulation loop."""
 
     uses_force_sensor: bool
+    learns_last_interval: bool  # optional: called once more after the last interval (closedchain.loop.register_step)
 
     def init(self) -> Any:
         """The controller's initial state."""
@@ -71,6 +74,11 @@ class CompiledController:
     @property
     def uses_force_sensor(self) -> bool:
         return bool(self.settings.force_sensor)
+
+    @property
+    def learns_last_interval(self) -> bool:
+        """Whether the loop calls the step once more after the last interval (:func:`closedchain.loop.register_step`)."""
+        return learns_last_interval(type(self.settings))
 
     @property
     def nq(self) -> int:

@@ -10,9 +10,11 @@ short, with the feedback-error signal of the neural compensator (docs/model.md Â
 
 and adds ``gain`` delta_tau to tau_ff[k], which the next trial applies at sample k. With the controller's
 model off by a factor c (the half model: c = 0.5), each trial removes about a fraction gain c of what is
-left; gain 1 is safe for 0 < c < 2. Entry k is applied before it is updated in the same trial, so updating in
-place is the same as keeping two tables. The table of the first trial is zero, or the file named by
-``controller.ilc.feedforward``. See docs/controllers.md.
+left once the motion is near the desired one; the default 0.8 was the fastest on the half model, whose first
+trials leave the friction cone. Entry k is applied before it is updated in the same trial, so updating in
+place is the same as keeping two tables. The last interval is learned at the sample after it, which the loop
+adds for this controller (``learns_last_interval``). The table of the first trial is zero, or the file named
+by ``controller.ilc.feedforward``. See docs/controllers.md.
 """
 
 from __future__ import annotations
@@ -99,7 +101,7 @@ def step(settings, state, k, t, z, zd, lam_sensor, tau):
     remember_sample(ct.est, state.ct.u, z, zd, state.pend_u, state.pend_pd, state.pend_z, state.counts)
 
 
-register_step(ILCSettings, step)
+register_step(ILCSettings, step, learns_last_interval=True)
 
 
 def save_feedforward(path: Path, table: np.ndarray, meta: dict) -> None:

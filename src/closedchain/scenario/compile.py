@@ -375,11 +375,19 @@ def _sensing(sc: Scenario, model: Model, settings: RunSettings) -> Sensing:
     z_noise = rng.standard_normal((K, nz)) * z_std if noisy else np.zeros((0, nz))
     zd_noise = rng.standard_normal((K, nz)) * zd_std if noisy else np.zeros((0, nz))
     lam_noise = rng.standard_normal((K, nc)) * cfg.force_noise if cfg.force_noise > 0 else np.zeros((0, nc))
+    # a row for the sample after the last interval (controllers that learn from it), drawn after the others so
+    # that the first K rows do not depend on it
+    if noisy:
+        z_noise = np.vstack([z_noise, rng.standard_normal((1, nz)) * z_std])
+        zd_noise = np.vstack([zd_noise, rng.standard_normal((1, nz)) * zd_std])
+    if cfg.force_noise > 0:
+        lam_noise = np.vstack([lam_noise, rng.standard_normal((1, nc)) * cfg.force_noise])
     z_step = np.concatenate([np.full(nq, cfg.joint_resolution), np.zeros(3)])
     limit = _vector(cfg.torque_limit, nq, "sensing.torque_limit", "N m") if cfg.torque_limit is not None \
         else np.full(nq, np.inf)
     return Sensing(np.ascontiguousarray(z_noise), np.ascontiguousarray(zd_noise), z_step,
-                   np.ascontiguousarray(lam_noise), np.full(nc, float(cfg.force_bias)), bool(cfg.delay), limit)
+                   np.ascontiguousarray(lam_noise), np.full(nc, float(cfg.force_bias)), bool(cfg.delay), limit,
+                   bool(cfg.force_average))
 
 
 def compile_scenario(sc: Scenario):

@@ -245,7 +245,7 @@ class ILC(_Strict):
     """Iterative learning control over trials: a feed-forward torque per sample (docs/controllers.md)."""
 
     gain: _quantity(gt=0.0, le=2.0) = Field(
-        1.0, description="learning gain on the feedback-error update of each sample's torque, in (0, 2] [-]")
+        0.8, description="learning gain on the feedback-error update of each sample's torque, in (0, 2] [-]")
     train: bool = Field(True, description="update the table over the run (false: apply a fixed, e.g. loaded, table)")
     feedforward: str | None = Field(None, description="file of the initial table (.npz written by closedchain; default zeros)")
 
@@ -379,6 +379,7 @@ class SensingSettings(_Strict):
     object_angle_rate_noise: _quantity(ge=0.0, le=100.0) = Field(0.0, description="standard deviation of the measured object angular rate [rad/s]")
     force_noise: _quantity(ge=0.0, le=1e4) = Field(0.0, description="standard deviation of each force-sensor component [N, N m]")
     force_bias: _quantity(ge=-1e4, le=1e4) = Field(0.0, description="bias of each force-sensor component [N, N m]")
+    force_average: bool = Field(False, description="the force sensor reports the mean over the control interval that just ended of readings at every plant step (trapezoidal rule), instead of one reading at the sample")
     delay: bool = Field(False, description="apply each torque one control interval late (a one-sample computation delay)")
     torque_limit: TorqueLimit | list[TorqueLimit] | None = Field(None, description="largest |torque| of each joint, one value or one per joint (none: unlimited) [N m]")
     seed: Count = Field(0, ge=0, le=2**63 - 1, description="seed of numpy.random.default_rng for the noise [-]")
