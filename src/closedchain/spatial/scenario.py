@@ -4,8 +4,10 @@ A scenario with ``kind = "spatial"`` is validated by :class:`SpatialScenario` (l
 a planar one: :func:`closedchain.scenario.load_scenario`) and compiled by :func:`compile_spatial`:
 
 * each arm is a serial chain from ``base_link`` to ``tip_link`` of its ``urdf`` (a shipped robot's name, e.g.
-  ``"cc6"``, or a file; relative to the scenario file), placed at ``base_position`` / ``base_rpy`` in the world and
-  started at joint angles ``q0``;
+  ``"cc6"``, or a file; relative to the scenario file), or an inline joint-placement table ``joints`` (each row a
+  joint, its placement in the link before it and the link it moves, with the grasp frame in the last link at
+  ``grasp_position`` / ``grasp_rpy``), placed at ``base_position`` / ``base_rpy`` in the world and started at joint
+  angles ``q0``;
 * the object is a box of ``size`` and ``mass`` (inertia from the box unless given), its centre at the mean of the
   arms' grasp points at q0 plus ``offset``, its axes those of the first arm's grasp frame turned by ``rpy``; each
   arm is welded where its grasp frame is at q0;
@@ -27,7 +29,7 @@ from pydantic import Field, model_validator
 
 from ..loop import RunSettings
 from . import robots
-from .arm import build_arms
+from .arm import ArmSpec, JointSpec, LinkSpec, build_arms, check_inertia
 from .chain import GraspSpec, ObjectSpec, SpatialChain, build_chain, pose_of, projected, quaternion_of
 from .control import SpatialCTSettings, spatial_ct_settings
 from .dynamics import frames_at, grasp_terms
@@ -41,15 +43,73 @@ Rpy = tuple[Angle, Angle, Angle]
 NonNegative = _quantity(ge=0.0, le=1e6)
 
 
-class SpatialArm(_Strict):
-    """One arm: a serial chain of a URDF, placed in the world."""
+Product = _quantity(ge=-1e9, le=1e9)
 
-    urdf: str = Field(description="a shipped robot (cc6) or a URDF file (relative to the scenario file)")
-    base_link: str = Field("base_link", description="the URDF link fixed to the world")
-    tip_link: str = Field("tool0", description="the URDF link whose frame holds the object")
+
+class SpatialJoint(_Strict):
+    """One row of an inline joint-placement table: a joint, its frame's placement in the link before it, and the
+    link it moves (docs/spatial.md, "Conventions": the link frame is the joint frame after the joint's motion)."""
+
+    name: str | None = Field(None, min_length=1, max_length=100,
+                             description="joint name (for messages; its link is named after it); default joint<k>")
+    type: Literal["revolute", "prismatic"] = Field("revolute", description="revolute or prismatic")
+    axis: Vec3 = Field((0.0, 0.0, 1.0), description="joint axis in the joint frame (normalised) [-]")
+    position: Vec3 = Field((0.0, 0.0, 0.0), description="joint frame origin in the frame of the link before it (the "
+                           "arm's base frame for the first joint) [m]")
+    rpy: Rpy = Field((0.0, 0.0, 0.0), description="joint frame orientation in that frame, roll-pitch-yaw (fixed "
+                     "axes) [rad]")
+    lower: Angle | None = Field(None, description="lower limit, kept, not enforced [rad or m]; default none")
+    upper: Angle | None = Field(None, description="upper limit, kept, not enforced [rad or m]; default none")
+    damping: NonNegative = Field(0.0, description="viscous friction [N m s/rad or N s/m]")
+    mass: Mass = Field(description="mass of the link the joint moves [kg]")
+    com: Vec3 = Field((0.0, 0.0, 0.0), description="that link's centre of mass in its frame [m]")
+    inertia: tuple[Inertia, Inertia, Inertia] = Field(
+        description="its moments of inertia I_xx, I_yy, I_zz about the centre of mass, link axes [kg m^2]")
+    products: tuple[Product, Product, Product] = Field(
+        (0.0, 0.0, 0.0), description="its products of inertia I_xy, I_xz, I_yz (URDF's sign) [kg m^2]")
+
+    @model_validator(mode="after")
+    def _axis(self):
+        if not math.hypot(*self.axis) > 0.0:
+            raise ValueError("axis must not be zero")
+        if self.lower is not None and self.upper is not None and self.lower > self.upper:
+            raise ValueError(f"lower = {self.lower} must not exceed upper = {self.upper}")
+        return self
+
+
+class SpatialArm(_Strict):
+    """One arm: a serial chain of a URDF or an inline joint-placement table, placed in the world."""
+
+    urdf: str | None = Field(None, description="a shipped robot (cc6) or a URDF file (relative to the scenario "
+                             "file); or give the arm inline as `joints`")
+    base_link: str = Field("base_link", description="URDF arms: the link fixed to the world")
+    tip_link: str = Field("tool0", description="URDF arms: the link whose frame holds the object")
+    joints: list[SpatialJoint] | None = Field(None, min_length=1, max_length=32, description="an inline arm: its "
+                                              "joint-placement table, base to tip (instead of urdf)")
+    grasp_position: Vec3 | None = Field(None, description="inline arms: the grasp frame's origin in the last link's "
+                                        "frame [m]; default that frame's origin")
+    grasp_rpy: Rpy | None = Field(None, description="inline arms: the grasp frame's orientation in the last link's "
+                                  "frame, roll-pitch-yaw (fixed axes) [rad]; default the link's axes")
     base_position: Vec3 = Field((0.0, 0.0, 0.0), description="base origin in the world [m]")
     base_rpy: Rpy = Field((0.0, 0.0, 0.0), description="base orientation, roll-pitch-yaw (fixed axes) [rad]")
     q0: list[Angle] = Field(description="joint angles at the start, one per joint [rad or m]")
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.urdf is None) == (self.joints is None):
+            raise ValueError("give the arm either as `urdf` (a shipped robot or a file) or as an inline `joints` "
+                             "table, " + ("not both" if self.urdf is not None else "one of them"))
+        if self.urdf is not None:
+            given = sorted(k for k in ("grasp_position", "grasp_rpy") if getattr(self, k) is not None)
+            if given:
+                raise ValueError(f"{' and '.join(given)} belong to inline arms; a URDF arm holds the object at "
+                                 f"its tip_link")
+        else:
+            given = sorted({"base_link", "tip_link"} & self.model_fields_set)
+            if given:
+                raise ValueError(f"{' and '.join(given)} belong to URDF arms; an inline arm's base is its base frame "
+                                 f"and its grasp frame is grasp_position / grasp_rpy")
+        return self
 
 
 class SpatialBox(_Strict):
@@ -192,6 +252,32 @@ def grasp_line_frame(p_WG: np.ndarray, gravity: np.ndarray) -> np.ndarray:
     return np.column_stack([ex, np.cross(ez, ex), ez])
 
 
+def inline_arm(arm: SpatialArm, name: str, where: str) -> ArmSpec:
+    """The :class:`ArmSpec` of an inline arm (its ``joints`` table), base placement left at the identity.
+
+    Raises:
+        ValueError: naming ``where``.joints[k] for a link whose inertia is not that of a rigid body (not positive
+            definite, or a principal moment above the sum of the other two).
+    """
+    joints, links = [], []
+    for k, row in enumerate(arm.joints):
+        joint_name = row.name or f"joint{k + 1}"
+        ixx, iyy, izz = row.inertia
+        ixy, ixz, iyz = row.products
+        inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        check_inertia(row.mass, row.com, inertia, f"{where}.joints[{k}] (mass, com, inertia, products)")
+        joints.append(JointSpec(name=joint_name, type=row.type, axis=np.array(row.axis) / np.linalg.norm(row.axis),
+                                rotation=rpy_matrix(row.rpy), position=np.array(row.position, dtype=float),
+                                lower=-math.inf if row.lower is None else row.lower,
+                                upper=math.inf if row.upper is None else row.upper, damping=row.damping))
+        links.append(LinkSpec(name=f"{joint_name} link", mass=row.mass, com=np.array(row.com, dtype=float),
+                              inertia=inertia))
+    return ArmSpec(name=name, joints=joints, links=links,
+                   grasp_rotation=rpy_matrix(arm.grasp_rpy if arm.grasp_rpy is not None else (0.0, 0.0, 0.0)),
+                   grasp_position=np.array(arm.grasp_position if arm.grasp_position is not None else (0.0, 0.0, 0.0),
+                                           dtype=float))
+
+
 def urdf_path(value: str) -> Path:
     """The file of an arm's ``urdf``: a shipped robot's name, else the path itself."""
     return robots.path(value) if value in robots.names() else Path(value)
@@ -230,11 +316,15 @@ def compile_spatial(scenario: SpatialScenario) -> SpatialSystem:
     specs, q0 = [], []
     for i, arm in enumerate(scenario.arms):
         where = f"arms[{i}]"
-        spec = load_urdf(urdf_path(arm.urdf), arm.base_link, arm.tip_link, name=f"arm{i + 1}")
+        if arm.urdf is not None:
+            spec = load_urdf(urdf_path(arm.urdf), arm.base_link, arm.tip_link, name=f"arm{i + 1}")
+            what = f"the arm {arm.urdf!r} from {arm.base_link} to {arm.tip_link}"
+        else:
+            spec = inline_arm(arm, f"arm{i + 1}", where)
+            what = "the inline arm"
         n = len(spec.joints)
         if len(arm.q0) != n:
-            raise ValueError(f"{where}.q0: the arm {arm.urdf!r} from {arm.base_link} to {arm.tip_link} has {n} "
-                             f"joints, q0 gives {len(arm.q0)} angles")
+            raise ValueError(f"{where}.q0: {what} has {n} joints, q0 gives {len(arm.q0)} angles")
         specs.append(replace(spec, base_position=list(arm.base_position), base_rotation=rpy_matrix(arm.base_rpy)))
         q0 += list(arm.q0)
     g = np.array(scenario.gravity, dtype=float)

@@ -1,0 +1,216 @@
+"""The spatial model of the paper's arms moving in a plane reproduces the planar model's trajectory to 1e-9.
+
+``spatial-planar-check`` is the planar ``weld-two-arm`` system built as a spatial chain (docs/spatial.md, "The planar
+check"): the same links, bases, grasps and box in the world's xy plane, each arm on a three-joint mount (rail, pan,
+tilt) that comes before its planar joints. Two independent computations meet here: the planar model's KKT dynamics
+(``closedchain.dynamics``, angles and planar vectors) and the spatial chain's (``closedchain.spatial.chain``:
+Newton-Euler and composite-body terms of 6-joint arms, a free body with a quaternion, 6-row welds). Under the same
+joint torques from the same state, with RK4 at the same step, they must give the same motion:
+
+* the planar run's torques (its computed-torque controller, held per control interval) replayed on the spatial
+  plant, zero on the mounts, give the planar joint angles, object pose and velocities to 1e-9, and the planar weld
+  forces as the in-plane part of the spatial weld wrenches;
+* the mounts and the object's out-of-plane pose and twist stay at 0 to 1e-12: the chain is symmetric about the
+  plane, so nothing drives them;
+* the check can fail: 1 % more mass on one link moves the motion by far more than its tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from closedchain import compile_scenario, load_scenario
+from closedchain.sim import run_system
+from closedchain.spatial import chain as ch
+from closedchain.spatial.run import simulate_spatial
+
+PLANAR, SPATIAL = "weld-two-arm", "spatial-planar-check"
+MOUNT = 3
+"""Mount joints (rail, pan, tilt) before each arm's planar joints."""
+STATE_TOL = 1e-9
+"""Planar against spatial states [rad, m, rad/s, m/s]: both are RK4 at 1 ms of one motion in different coordinates
+(angle against quaternion, planar against 6-row welds), so they differ by RK4's O(h^4) error terms and rounding."""
+PLANE_TOL = 1e-12
+"""Out-of-plane coordinates [m, rad, m/s, rad/s]: nothing drives them but rounding (the box's axes are turned by a
+rounded pi/2), which the unstable out-of-plane tilt of the passive mounts amplifies over 2 s."""
+
+
+def _rz(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _planar_cols(chain) -> np.ndarray:
+    """Each planar joint's index in the spatial q (the mount's joints come first in each arm)."""
+    arms = chain.arms
+    return np.concatenate([arms.arm_q0[a] + MOUNT + np.arange(arms.arm_nl[a] - MOUNT) for a in range(arms.n_arms)])
+
+
+def _mounts(chain) -> np.ndarray:
+    """The mount joints' indices in the spatial q."""
+    return np.setdiff1d(np.arange(chain.nq), _planar_cols(chain))
+
+
+class _Map:
+    """Planar states and torques in the spatial chain's coordinates, and back."""
+
+    def __init__(self, planar, spatial):
+        self.model, self.chain = planar.model, spatial.chain
+        self.cols = _planar_cols(self.chain)
+        self.R0 = ch.pose_of(self.chain, spatial.x0)[1] @ _rz(-planar.z0[self.model.nq + 2]).T
+        """The spatial object's rotation at psi = 0."""
+
+    def state(self, z, zd):
+        nq, chain = self.model.nq, self.chain
+        x, nu = np.zeros(chain.nx), np.zeros(chain.nv)
+        x[self.cols], nu[self.cols] = z[:nq], zd[:nq]
+        x[chain.nq : chain.nq + 3] = [z[nq], z[nq + 1], 0.0]
+        x[chain.nq + 3 :] = ch.quaternion_of(_rz(z[nq + 2]) @ self.R0)
+        nu[chain.nq : chain.nq + 3] = [zd[nq], zd[nq + 1], 0.0]
+        nu[chain.nq + 3 :] = [0.0, 0.0, zd[nq + 2]]
+        return x, nu
+
+    def torque(self, tau):
+        out = np.zeros(self.chain.nq)
+        out[self.cols] = tau
+        return out
+
+    def planar_part(self, x, nu):
+        """(z, zd) of the spatial state: the planar joints, the object's x, y and its turn about z."""
+        nq = self.chain.nq
+        p, R = ch.pose_of(self.chain, x)
+        turn = R @ self.R0.T
+        z = np.r_[x[self.cols], p[0], p[1], math.atan2(turn[1, 0], turn[0, 0])]
+        zd = np.r_[nu[self.cols], nu[nq], nu[nq + 1], nu[nq + 5]]
+        return z, zd
+
+    def out_of_plane(self, x, nu):
+        """The mounts' q and qd; the object's z, vz, omega_x, omega_y and its tilt out of the plane."""
+        nq = self.chain.nq
+        mounts = _mounts(self.chain)
+        turn = ch.pose_of(self.chain, x)[1] @ self.R0.T
+        return np.r_[x[mounts], nu[mounts], x[nq + 2], nu[nq + 2], nu[nq + 3], nu[nq + 4], turn[2, :2], turn[:2, 2]]
+
+    def wrench(self, lam_planar):
+        """Planar weld forces (f_x, f_y, n_z) per arm, on the object at the grasp point, as the spatial weld wrench
+        [n; f] at the same point."""
+        return np.concatenate([[0.0, 0.0, lam_planar[3 * a + 2], lam_planar[3 * a], lam_planar[3 * a + 1], 0.0]
+                               for a in range(self.model.n_arms)])
+
+
+DURATION = "simulation.duration=1.5"
+"""The planar run compared [s]: the replay is open loop, and its unstable modes (the arms under gravity, no feedback)
+amplify the two integrations' difference about 400 times a second (observed 5e-13 at 1 s, 1.1e-11 at 1.5 s, 2e-10
+at 2 s in the joint angles)."""
+
+
+@pytest.fixture(scope="module")
+def planar():
+    system = compile_scenario(load_scenario(PLANAR, [DURATION]))
+    return system, run_system(system)
+
+
+def _spatial(*overrides: str):
+    return compile_scenario(load_scenario(SPATIAL, list(overrides)))
+
+
+def _replay(spatial, planar_system, planar_result):
+    """The planar run's torques, held per control interval, on the spatial plant from the planar start state; rows
+    of (z, zd) and weld wrenches at each step's start, the out-of-plane coordinates, and the final state."""
+    m = _Map(planar_system, spatial)
+    st = planar_system.settings
+    x, nu = m.state(planar_system.z0, planar_system.zd0)
+    ws = ch.chain_workspace(spatial.chain)
+    z_rows, zd_rows, lam_rows, off = [], [], [], []
+    for k in range(st.n_ctrl):
+        tau = m.torque(planar_result.rec.tau[k * st.steps_per_ctrl])
+        for _ in range(st.steps_per_ctrl):
+            z, zd = m.planar_part(x, nu)
+            z_rows.append(z), zd_rows.append(zd), off.append(m.out_of_plane(x, nu))
+            ch.rk4_step_kept(spatial.chain, x, nu, tau, st.h, ws, True)
+            lam_rows.append(ws.lam0.copy())
+    z, zd = m.planar_part(x, nu)
+    z_rows.append(z), zd_rows.append(zd), off.append(m.out_of_plane(x, nu))
+    return m, np.array(z_rows), np.array(zd_rows), np.array(lam_rows), np.array(off)
+
+
+def test_the_scenario_is_weld_two_arm_built_in_space(planar):
+    """Every number the scenario file states agrees with the planar scenario's compiled model."""
+    system, _ = planar
+    model, spatial = system.model, _spatial()
+    arms, cols = spatial.chain.arms, _planar_cols(spatial.chain)
+    assert spatial.chain.n_arms == model.n_arms and np.all(arms.arm_nl == model.arm_nl + MOUNT)
+    assert np.array_equal(arms.gravity, np.r_[model.gravity, 0.0])
+    assert np.array_equal(arms.link_mass[cols], model.link_mass)
+    assert np.array_equal(arms.link_com[cols], np.c_[model.link_com, np.zeros(model.nq)])
+    assert np.array_equal(arms.link_inertia[cols, 2, 2], model.link_inertia)
+    assert np.array_equal(arms.joint_damping[cols], model.joint_damping)
+    for a in range(model.n_arms):
+        first, nl = int(model.arm_q0[a]), int(model.arm_nl[a])
+        assert np.array_equal(arms.arm_base_p[a], np.r_[model.arm_base[a], 0.0])
+        assert np.allclose(arms.arm_base_R[a], _rz(model.arm_base_angle[a]), rtol=0, atol=1e-15)
+        assert np.array_equal(arms.arm_grasp_p[a], np.r_[model.weld_tip[a], 0.0])
+        planar_joints = cols[first : first + nl]
+        lengths = [0.0, *model.link_len[first : first + nl - 1]]
+        assert np.array_equal(arms.joint_p[planar_joints], np.c_[lengths, np.zeros((nl, 2))])
+        assert np.array_equal(arms.joint_axis[planar_joints], np.tile([0.0, 0.0, 1.0], (nl, 1)))
+        # the mount sits at the base origin: at rest it leaves the planar arm where the planar model has it
+        mount = np.arange(arms.arm_q0[a], arms.arm_q0[a] + MOUNT)
+        assert np.array_equal(arms.joint_p[mount], np.zeros((MOUNT, 3))) and not np.any(arms.link_com[mount])
+    assert np.array_equal(spatial.x0[cols], system.z0[: model.nq])
+    assert not np.any(np.delete(spatial.x0[: spatial.chain.nq], cols))  # the mounts start at rest
+    p, R = ch.pose_of(spatial.chain, spatial.x0)
+    assert np.allclose(p, np.r_[system.z0[model.nq : model.nq + 2], 0.0], rtol=0, atol=1e-15)
+    assert spatial.chain.obj_mass == model.obj_mass
+    assert abs((R @ spatial.chain.obj_inertia @ R.T)[2, 2] - model.obj_inertia) < 1e-15 * model.obj_inertia
+    # the welds: grasp points in the object and the grasp frames' turn against the object, as the planar welds
+    m = _Map(system, spatial)
+    for a in range(model.n_arms):
+        assert np.allclose(spatial.chain.grasp_p[a], np.r_[model.weld_r[a], 0.0], rtol=0, atol=1e-15)
+        assert np.allclose(m.R0 @ spatial.chain.grasp_R[a] @ m.R0.T, _rz(model.weld_beta[a]), rtol=0, atol=1e-15)
+
+
+def test_replayed_planar_torques_give_the_planar_motion_to_1e_9(planar):
+    system, result = planar
+    assert result.completed and system.settings.duration >= 1.0  # at least 1 s of the planar computed torque's motion
+    m, z, zd, lam, off = _replay(_spatial(), system, result)
+    rec = result.rec
+    # a real trajectory: the object moves 0.1 m each way and turns 0.2 rad each way, the joints swing by 0.08-0.7 rad
+    nq = system.model.nq
+    assert np.ptp(rec.z[:, nq]) > 0.15 and np.ptp(rec.z[:, nq + 1]) > 0.05 and np.ptp(rec.z[:, nq + 2]) > 0.3
+    assert np.min(np.ptp(rec.z[:, :nq], axis=0)) > 0.05
+    assert np.max(np.abs(z - rec.z)) < STATE_TOL
+    assert np.max(np.abs(zd - rec.zd)) < STATE_TOL
+    assert np.max(np.abs(off)) < PLANE_TOL
+    # the weld forces: the spatial wrench's in-plane part is the planar (f_x, f_y, n_z), the rest 0
+    expected = np.array([m.wrench(row) for row in rec.lam])
+    scale = np.max(np.abs(expected))
+    assert scale > 1.0  # newtons: the welds carry the arms' and the box's loads
+    assert np.max(np.abs(lam - expected)) < STATE_TOL * scale  # relative, as the states (observed ~1e-12)
+
+
+def test_one_percent_more_mass_on_a_link_is_seen(planar):
+    """The comparison can fail: the elbow link of the first arm 1 % heavier in the spatial chain."""
+    system, result = planar
+    mass = 1.01 * float(system.model.link_mass[1])
+    heavier = _spatial(f"arms[0].joints[{MOUNT + 1}].mass={mass!r}")
+    assert heavier.chain.arms.link_mass[MOUNT + 1] == mass
+    _, z, zd, _, _ = _replay(heavier, system, result)
+    assert np.max(np.abs(z - result.rec.z)) > 1e3 * STATE_TOL
+    assert np.max(np.abs(zd - result.rec.zd)) > 1e3 * STATE_TOL
+
+
+def test_the_scenario_runs_under_spatial_computed_torque_in_its_plane():
+    spatial = _spatial()
+    run = simulate_spatial(spatial.chain, spatial.controller, spatial.x0, spatial.nu0, spatial.settings)
+    metrics = run.metrics()
+    assert metrics["completed"] and metrics["contact_held"] and metrics["events"] == []
+    # computed torque with a perfect model: the error is the torque hold's lag (first order in dt_ctrl)
+    assert metrics["max_position_error"] < 2e-3 and metrics["max_orientation_error"] < 2e-2
+    assert metrics["max_constraint_residual"] < 1e-9
+    mounts, nq = _mounts(spatial.chain), spatial.chain.nq
+    assert np.max(np.abs(run.rec.z[:, mounts])) < PLANE_TOL and np.max(np.abs(run.rec.z[:, nq + 2])) < PLANE_TOL
+    assert np.max(np.abs(run.rec.tau[:, mounts])) < 1e-9  # N m, N: the law asks nothing of the mounts
