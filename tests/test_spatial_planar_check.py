@@ -1,8 +1,8 @@
 """The spatial model of the paper's arms moving in a plane reproduces the planar model's trajectory to 1e-9.
 
 ``spatial-planar-check`` is the planar ``weld-two-arm`` system built as a spatial chain (docs/spatial.md, "The planar
-check"): the same links, bases, grasps and box in the world's xy plane, each arm on a three-joint mount (rail, pan,
-tilt) that comes before its planar joints. Two independent computations meet here: the planar model's KKT dynamics
+check"): the same links, bases, grasps and box in the world's vertical x-z plane, each arm on a three-joint mount
+(rail, pan, tilt) that comes before its planar joints. Two independent computations meet here: the planar model's KKT dynamics
 (``closedchain.dynamics``, angles and planar vectors) and the spatial chain's (``closedchain.spatial.chain``:
 Newton-Euler and composite-body terms of 6-joint arms, a free body with a quaternion, 6-row welds). Under the same
 joint torques from the same state, with RK4 at the same step, they must give the same motion:
@@ -34,13 +34,23 @@ STATE_TOL = 1e-9
 """Planar against spatial states [rad, m, rad/s, m/s]: both are RK4 at 1 ms of one motion in different coordinates
 (angle against quaternion, planar against 6-row welds), so they differ by RK4's O(h^4) error terms and rounding."""
 PLANE_TOL = 1e-12
-"""Out-of-plane coordinates [m, rad, m/s, rad/s]: nothing drives them but rounding (the box's axes are turned by a
-rounded pi/2), which the unstable out-of-plane tilt of the passive mounts amplifies over 2 s."""
+"""Out-of-plane coordinates [m, rad, m/s, rad/s]: the chain is symmetric about the plane, so nothing drives them.
+With the plane along world axes every out-of-plane term is an exact zero (observed: exactly 0); the bound leaves room
+for rounding, which the passive mounts' unstable tilt would amplify (about 400 times a second)."""
+
+
+E = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+"""The planar frame (x, y, normal) in the world: x along x, y up along z, the normal along -y (the scenario's plane)."""
 
 
 def _rz(angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _in_world(v2) -> np.ndarray:
+    """A planar vector (x, y) in the world."""
+    return E @ np.r_[v2, 0.0]
 
 
 def _planar_cols(chain) -> np.ndarray:
@@ -55,22 +65,22 @@ def _mounts(chain) -> np.ndarray:
 
 
 class _Map:
-    """Planar states and torques in the spatial chain's coordinates, and back."""
+    """Planar states, torques and weld forces in the spatial chain's coordinates, and back."""
 
     def __init__(self, planar, spatial):
         self.model, self.chain = planar.model, spatial.chain
         self.cols = _planar_cols(self.chain)
-        self.R0 = ch.pose_of(self.chain, spatial.x0)[1] @ _rz(-planar.z0[self.model.nq + 2]).T
+        self.R0 = E @ _rz(-planar.z0[self.model.nq + 2]) @ E.T @ ch.pose_of(self.chain, spatial.x0)[1]
         """The spatial object's rotation at psi = 0."""
 
     def state(self, z, zd):
         nq, chain = self.model.nq, self.chain
         x, nu = np.zeros(chain.nx), np.zeros(chain.nv)
         x[self.cols], nu[self.cols] = z[:nq], zd[:nq]
-        x[chain.nq : chain.nq + 3] = [z[nq], z[nq + 1], 0.0]
-        x[chain.nq + 3 :] = ch.quaternion_of(_rz(z[nq + 2]) @ self.R0)
-        nu[chain.nq : chain.nq + 3] = [zd[nq], zd[nq + 1], 0.0]
-        nu[chain.nq + 3 :] = [0.0, 0.0, zd[nq + 2]]
+        x[chain.nq : chain.nq + 3] = _in_world(z[nq : nq + 2])
+        x[chain.nq + 3 :] = ch.quaternion_of(E @ _rz(z[nq + 2]) @ E.T @ self.R0)
+        nu[chain.nq : chain.nq + 3] = _in_world(zd[nq : nq + 2])
+        nu[chain.nq + 3 :] = E @ [0.0, 0.0, zd[nq + 2]]
         return x, nu
 
     def torque(self, tau):
@@ -78,26 +88,28 @@ class _Map:
         out[self.cols] = tau
         return out
 
-    def planar_part(self, x, nu):
-        """(z, zd) of the spatial state: the planar joints, the object's x, y and its turn about z."""
+    def _planar_frame(self, x, nu):
         nq = self.chain.nq
         p, R = ch.pose_of(self.chain, x)
-        turn = R @ self.R0.T
-        z = np.r_[x[self.cols], p[0], p[1], math.atan2(turn[1, 0], turn[0, 0])]
-        zd = np.r_[nu[self.cols], nu[nq], nu[nq + 1], nu[nq + 5]]
+        return E.T @ p, E.T @ nu[nq : nq + 3], E.T @ nu[nq + 3 :], E.T @ R @ self.R0.T @ E
+
+    def planar_part(self, x, nu):
+        """(z, zd) of the spatial state: the planar joints, the object's planar x, y and its turn about the normal."""
+        p, v, w, turn = self._planar_frame(x, nu)
+        z = np.r_[x[self.cols], p[:2], math.atan2(turn[1, 0], turn[0, 0])]
+        zd = np.r_[nu[self.cols], v[:2], w[2]]
         return z, zd
 
     def out_of_plane(self, x, nu):
-        """The mounts' q and qd; the object's z, vz, omega_x, omega_y and its tilt out of the plane."""
-        nq = self.chain.nq
+        """The mounts' q and qd; the object's offset, velocity, in-plane angular velocity and tilt off the plane."""
+        p, v, w, turn = self._planar_frame(x, nu)
         mounts = _mounts(self.chain)
-        turn = ch.pose_of(self.chain, x)[1] @ self.R0.T
-        return np.r_[x[mounts], nu[mounts], x[nq + 2], nu[nq + 2], nu[nq + 3], nu[nq + 4], turn[2, :2], turn[:2, 2]]
+        return np.r_[x[mounts], nu[mounts], p[2], v[2], w[:2], turn[2, :2], turn[:2, 2]]
 
     def wrench(self, lam_planar):
         """Planar weld forces (f_x, f_y, n_z) per arm, on the object at the grasp point, as the spatial weld wrench
         [n; f] at the same point."""
-        return np.concatenate([[0.0, 0.0, lam_planar[3 * a + 2], lam_planar[3 * a], lam_planar[3 * a + 1], 0.0]
+        return np.concatenate([np.r_[E @ [0.0, 0.0, lam_planar[3 * a + 2]], _in_world(lam_planar[3 * a : 3 * a + 2])]
                                for a in range(self.model.n_arms)])
 
 
@@ -143,34 +155,36 @@ def test_the_scenario_is_weld_two_arm_built_in_space(planar):
     model, spatial = system.model, _spatial()
     arms, cols = spatial.chain.arms, _planar_cols(spatial.chain)
     assert spatial.chain.n_arms == model.n_arms and np.all(arms.arm_nl == model.arm_nl + MOUNT)
-    assert np.array_equal(arms.gravity, np.r_[model.gravity, 0.0])
+    assert np.array_equal(arms.gravity, _in_world(model.gravity))
     assert np.array_equal(arms.link_mass[cols], model.link_mass)
-    assert np.array_equal(arms.link_com[cols], np.c_[model.link_com, np.zeros(model.nq)])
-    assert np.array_equal(arms.link_inertia[cols, 2, 2], model.link_inertia)
+    assert np.array_equal(arms.link_com[cols], [_in_world(c) for c in model.link_com])
+    assert np.array_equal(arms.link_inertia[cols, 1, 1], model.link_inertia)  # about the normal, -y
     assert np.array_equal(arms.joint_damping[cols], model.joint_damping)
     for a in range(model.n_arms):
         first, nl = int(model.arm_q0[a]), int(model.arm_nl[a])
-        assert np.array_equal(arms.arm_base_p[a], np.r_[model.arm_base[a], 0.0])
-        assert np.allclose(arms.arm_base_R[a], _rz(model.arm_base_angle[a]), rtol=0, atol=1e-15)
-        assert np.array_equal(arms.arm_grasp_p[a], np.r_[model.weld_tip[a], 0.0])
+        assert np.array_equal(arms.arm_base_p[a], _in_world(model.arm_base[a]))
+        assert np.allclose(arms.arm_base_R[a], E @ _rz(model.arm_base_angle[a]) @ E.T, rtol=0, atol=1e-15)
+        assert np.array_equal(arms.arm_grasp_p[a], _in_world(model.weld_tip[a]))
         planar_joints = cols[first : first + nl]
         lengths = [0.0, *model.link_len[first : first + nl - 1]]
-        assert np.array_equal(arms.joint_p[planar_joints], np.c_[lengths, np.zeros((nl, 2))])
-        assert np.array_equal(arms.joint_axis[planar_joints], np.tile([0.0, 0.0, 1.0], (nl, 1)))
+        assert np.array_equal(arms.joint_p[planar_joints], [_in_world([length, 0.0]) for length in lengths])
+        assert np.array_equal(arms.joint_axis[planar_joints], np.tile(E[:, 2], (nl, 1)))
         # the mount sits at the base origin: at rest it leaves the planar arm where the planar model has it
         mount = np.arange(arms.arm_q0[a], arms.arm_q0[a] + MOUNT)
         assert np.array_equal(arms.joint_p[mount], np.zeros((MOUNT, 3))) and not np.any(arms.link_com[mount])
     assert np.array_equal(spatial.x0[cols], system.z0[: model.nq])
-    assert not np.any(np.delete(spatial.x0[: spatial.chain.nq], cols))  # the mounts start at rest
+    assert not np.any(spatial.x0[_mounts(spatial.chain)])  # the mounts start at rest
     p, R = ch.pose_of(spatial.chain, spatial.x0)
-    assert np.allclose(p, np.r_[system.z0[model.nq : model.nq + 2], 0.0], rtol=0, atol=1e-15)
+    assert np.allclose(p, _in_world(system.z0[model.nq : model.nq + 2]), rtol=0, atol=1e-15)
     assert spatial.chain.obj_mass == model.obj_mass
-    assert abs((R @ spatial.chain.obj_inertia @ R.T)[2, 2] - model.obj_inertia) < 1e-15 * model.obj_inertia
+    n = E[:, 2]
+    assert abs(n @ R @ spatial.chain.obj_inertia @ R.T @ n - model.obj_inertia) < 1e-15 * model.obj_inertia
     # the welds: grasp points in the object and the grasp frames' turn against the object, as the planar welds
     m = _Map(system, spatial)
     for a in range(model.n_arms):
-        assert np.allclose(spatial.chain.grasp_p[a], np.r_[model.weld_r[a], 0.0], rtol=0, atol=1e-15)
-        assert np.allclose(m.R0 @ spatial.chain.grasp_R[a] @ m.R0.T, _rz(model.weld_beta[a]), rtol=0, atol=1e-15)
+        assert np.allclose(m.R0 @ spatial.chain.grasp_p[a], _in_world(model.weld_r[a]), rtol=0, atol=1e-15)
+        assert np.allclose(m.R0 @ spatial.chain.grasp_R[a] @ m.R0.T, E @ _rz(model.weld_beta[a]) @ E.T, rtol=0,
+                           atol=1e-15)
 
 
 def test_replayed_planar_torques_give_the_planar_motion_to_1e_9(planar):
@@ -212,5 +226,5 @@ def test_the_scenario_runs_under_spatial_computed_torque_in_its_plane():
     assert metrics["max_position_error"] < 2e-3 and metrics["max_orientation_error"] < 2e-2
     assert metrics["max_constraint_residual"] < 1e-9
     mounts, nq = _mounts(spatial.chain), spatial.chain.nq
-    assert np.max(np.abs(run.rec.z[:, mounts])) < PLANE_TOL and np.max(np.abs(run.rec.z[:, nq + 2])) < PLANE_TOL
+    assert np.max(np.abs(run.rec.z[:, mounts])) < PLANE_TOL and np.max(np.abs(run.rec.z[:, nq + 1])) < PLANE_TOL
     assert np.max(np.abs(run.rec.tau[:, mounts])) < 1e-9  # N m, N: the law asks nothing of the mounts

@@ -82,8 +82,8 @@ class SpatialArm(_Strict):
 
     urdf: str | None = Field(None, description="a shipped robot (cc6) or a URDF file (relative to the scenario "
                              "file); or give the arm inline as `joints`")
-    base_link: str = Field("base_link", description="URDF arms: the link fixed to the world")
-    tip_link: str = Field("tool0", description="URDF arms: the link whose frame holds the object")
+    base_link: str | None = Field(None, description="URDF arms: the link fixed to the world; default base_link")
+    tip_link: str | None = Field(None, description="URDF arms: the link whose frame holds the object; default tool0")
     joints: list[SpatialJoint] | None = Field(None, min_length=1, max_length=32, description="an inline arm: its "
                                               "joint-placement table, base to tip (instead of urdf)")
     grasp_position: Vec3 | None = Field(None, description="inline arms: the grasp frame's origin in the last link's "
@@ -99,16 +99,12 @@ class SpatialArm(_Strict):
         if (self.urdf is None) == (self.joints is None):
             raise ValueError("give the arm either as `urdf` (a shipped robot or a file) or as an inline `joints` "
                              "table, " + ("not both" if self.urdf is not None else "one of them"))
-        if self.urdf is not None:
-            given = sorted(k for k in ("grasp_position", "grasp_rpy") if getattr(self, k) is not None)
-            if given:
-                raise ValueError(f"{' and '.join(given)} belong to inline arms; a URDF arm holds the object at "
-                                 f"its tip_link")
-        else:
-            given = sorted({"base_link", "tip_link"} & self.model_fields_set)
-            if given:
-                raise ValueError(f"{' and '.join(given)} belong to URDF arms; an inline arm's base is its base frame "
-                                 f"and its grasp frame is grasp_position / grasp_rpy")
+        if self.urdf is not None and (self.grasp_position is not None or self.grasp_rpy is not None):
+            raise ValueError("grasp_position and grasp_rpy belong to inline arms; a URDF arm holds the object at its "
+                             "tip_link")
+        if self.joints is not None and (self.base_link is not None or self.tip_link is not None):
+            raise ValueError("base_link and tip_link belong to URDF arms; an inline arm's base is its base frame and "
+                             "its grasp frame is grasp_position / grasp_rpy")
         return self
 
 
@@ -317,8 +313,9 @@ def compile_spatial(scenario: SpatialScenario) -> SpatialSystem:
     for i, arm in enumerate(scenario.arms):
         where = f"arms[{i}]"
         if arm.urdf is not None:
-            spec = load_urdf(urdf_path(arm.urdf), arm.base_link, arm.tip_link, name=f"arm{i + 1}")
-            what = f"the arm {arm.urdf!r} from {arm.base_link} to {arm.tip_link}"
+            base_link, tip_link = arm.base_link or "base_link", arm.tip_link or "tool0"
+            spec = load_urdf(urdf_path(arm.urdf), base_link, tip_link, name=f"arm{i + 1}")
+            what = f"the arm {arm.urdf!r} from {base_link} to {tip_link}"
         else:
             spec = inline_arm(arm, f"arm{i + 1}", where)
             what = "the inline arm"
