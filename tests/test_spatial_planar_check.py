@@ -13,6 +13,9 @@ joint torques from the same state, with RK4 at the same step, they must give the
 * the mounts and the object's out-of-plane pose and twist stay at 0 to 1e-12: the chain is symmetric about the
   plane, so nothing drives them;
 * the check can fail: 1 % more mass on one link moves the motion by far more than its tolerance.
+
+The scenario gives its arms inline, as joint-placement tables: the same numbers written as a URDF build the same arms,
+the scenario runs and reruns from its folder on the command line, and bad rows are refused by name.
 """
 
 from __future__ import annotations
@@ -22,10 +25,15 @@ import math
 import numpy as np
 import pytest
 
-from closedchain import compile_scenario, load_scenario
+from pydantic import ValidationError
+from test_spatial_cli import _invoke
+
+from closedchain import builtin_names, compile_scenario, load_scenario
 from closedchain.sim import run_system
+from closedchain.spatial import build_arms, load_urdf
 from closedchain.spatial import chain as ch
 from closedchain.spatial.run import simulate_spatial
+from closedchain.spatial.scenario import SpatialArm, inline_arm
 
 PLANAR, SPATIAL = "weld-two-arm", "spatial-planar-check"
 MOUNT = 3
@@ -228,3 +236,87 @@ def test_the_scenario_runs_under_spatial_computed_torque_in_its_plane():
     mounts, nq = _mounts(spatial.chain), spatial.chain.nq
     assert np.max(np.abs(run.rec.z[:, mounts])) < PLANE_TOL and np.max(np.abs(run.rec.z[:, nq + 1])) < PLANE_TOL
     assert np.max(np.abs(run.rec.tau[:, mounts])) < 1e-9  # N m, N: the law asks nothing of the mounts
+
+
+# --- inline arms ----------------------------------------------------------------------------------------------
+
+_URDF = """<robot name="r">
+  <link name="base"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <origin xyz="0.1 -0.2 0.3" rpy="0.3 -0.4 0.5"/><axis xyz="0 3 4"/>
+    <limit lower="-1.5" upper="2.0" effort="1" velocity="1"/><dynamics damping="0.2"/></joint>
+  <link name="l1"><inertial><origin xyz="0.05 0.01 -0.02"/><mass value="1.3"/>
+    <inertia ixx="0.02" ixy="0.001" ixz="-0.002" iyy="0.03" iyz="0.0015" izz="0.035"/></inertial></link>
+  <joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0.4 0.0 -0.1" rpy="-0.7 0.2 0.0"/><axis xyz="1 0 0"/>
+    <limit lower="-0.2" upper="0.3" effort="1" velocity="1"/></joint>
+  <link name="l2"><inertial><origin xyz="0.2 -0.03 0.0"/><mass value="0.7"/>
+    <inertia ixx="0.004" ixy="-0.0005" ixz="0.0" iyy="0.011" iyz="0.0002" izz="0.012"/></inertial></link>
+  <joint name="j3" type="continuous"><parent link="l2"/><child link="tip"/>
+    <origin xyz="0.0 0.25 0.05" rpy="0.0 0.0 -1.1"/><axis xyz="1 -1 0"/><dynamics damping="0.05"/></joint>
+  <link name="tip"><inertial><origin xyz="0.0 0.0 0.04"/><mass value="0.4"/>
+    <inertia ixx="0.001" ixy="0.0" ixz="0.0001" iyy="0.0012" iyz="0.0" izz="0.0008"/></inertial></link>
+  <joint name="flange" type="fixed"><parent link="tip"/><child link="tool0"/><origin xyz="0 0.02 0.1" rpy="0.1 0.2 0.3"/></joint>
+  <link name="tool0"/>
+</robot>
+"""
+_ROWS = [
+    dict(name="j1", position=(0.1, -0.2, 0.3), rpy=(0.3, -0.4, 0.5), axis=(0.0, 3.0, 4.0), lower=-1.5, upper=2.0,
+         damping=0.2, mass=1.3, com=(0.05, 0.01, -0.02), inertia=(0.02, 0.03, 0.035), products=(0.001, -0.002, 0.0015)),
+    dict(name="j2", type="prismatic", position=(0.4, 0.0, -0.1), rpy=(-0.7, 0.2, 0.0), axis=(1.0, 0.0, 0.0),
+         lower=-0.2, upper=0.3, mass=0.7, com=(0.2, -0.03, 0.0), inertia=(0.004, 0.011, 0.012),
+         products=(-0.0005, 0.0, 0.0002)),
+    dict(name="j3", position=(0.0, 0.25, 0.05), rpy=(0.0, 0.0, -1.1), axis=(1.0, -1.0, 0.0), damping=0.05, mass=0.4,
+         com=(0.0, 0.0, 0.04), inertia=(0.001, 0.0012, 0.0008), products=(0.0, 0.0001, 0.0)),
+]
+
+
+def test_an_inline_table_builds_the_arm_its_urdf_builds(tmp_path):
+    """Turned joint frames, a prismatic and a continuous joint, axes to normalise, limits, damping, products of
+    inertia and a turned grasp frame: the table and the URDF with the same numbers give the same flat arrays."""
+    (tmp_path / "r.urdf").write_text(_URDF)
+    from_urdf = build_arms([load_urdf(tmp_path / "r.urdf", "base", "tool0")])
+    arm = SpatialArm(joints=_ROWS, grasp_position=(0.0, 0.02, 0.1), grasp_rpy=(0.1, 0.2, 0.3), q0=[0.0] * 3)
+    inline = build_arms([inline_arm(arm, "arm1", "arms[0]")])
+    for field in from_urdf._fields:
+        a, b = getattr(from_urdf, field), getattr(inline, field)
+        if isinstance(a, np.ndarray):
+            assert a.shape == b.shape and np.allclose(a, b, rtol=0, atol=1e-15), field  # one rounding apart at most
+        else:
+            assert a == b, field
+
+
+def test_an_arm_is_a_urdf_or_a_table_not_both_nor_neither():
+    with pytest.raises(ValidationError, match="one of them"):
+        SpatialArm(q0=[0.0])
+    with pytest.raises(ValidationError, match="not both"):
+        SpatialArm(urdf="cc6", joints=_ROWS, q0=[0.0] * 3)
+    with pytest.raises(ValidationError, match="belong to inline arms"):
+        SpatialArm(urdf="cc6", grasp_position=(0.0, 0.0, 0.1), q0=[0.0] * 6)
+
+
+@pytest.mark.parametrize("overrides, words", [
+    (["arms[0].tip_link='tool0'"], ["arms[0]", "belong to URDF arms"]),
+    (["arms[0].joints[1].axis=[0, 0, 0]"], ["arms[0].joints[1]", "axis"]),
+    (["arms[0].joints[3].inertia=[0.01, 0.01, 0.5]"], ["arms[0].joints[3]", "triangle"]),
+    (["arms[0].joints[0].type='ball'"], ["arms[0].joints[0].type", "prismatic"]),
+    (["arms[0].joints[3].mass=0"], ["arms[0].joints[3].mass"]),
+    (["arms[1].joints[2].lower=1.0", "arms[1].joints[2].upper=0.0"], ["arms[1].joints[2]", "lower"]),
+    (["arms[0].q0=[0.1, 0.2]"], ["arms[0].q0", "6 joints"]),
+])
+def test_bad_rows_of_an_inline_arm_are_refused_by_name_with_exit_2_and_no_files(tmp_path, overrides, words):
+    out = tmp_path / "out"
+    done = _invoke("run", SPATIAL, *[a for o in overrides for a in ("--set", o)], "--out", str(out))
+    assert done.exit_code == 2, done.output
+    assert all(w in done.output for w in words), done.output
+    assert not out.exists()
+
+
+def test_the_command_line_lists_runs_and_reruns_the_scenario(tmp_path):
+    assert SPATIAL in builtin_names("spatial") and SPATIAL not in builtin_names()
+    assert f"{SPATIAL} (spatial)" in _invoke("list").output
+    out = tmp_path / "run"
+    assert _invoke("run", SPATIAL, "--set", "simulation.duration=0.3", "--out", str(out), "-q").exit_code == 0
+    again = tmp_path / "rerun"
+    assert _invoke("run", str(out / "scenario.toml"), "--out", str(again), "-q").exit_code == 0
+    assert (again / "trajectory.csv").read_text() == (out / "trajectory.csv").read_text()

@@ -84,8 +84,8 @@ class SpatialArm(_Strict):
                              "file); or give the arm inline as `joints`")
     base_link: str | None = Field(None, description="URDF arms: the link fixed to the world; default base_link")
     tip_link: str | None = Field(None, description="URDF arms: the link whose frame holds the object; default tool0")
-    joints: list[SpatialJoint] | None = Field(None, min_length=1, max_length=32, description="an inline arm: its "
-                                              "joint-placement table, base to tip (instead of urdf)")
+    joints: list[SpatialJoint] = Field(default_factory=list, max_length=32, description="an inline arm: its "
+                                       "joint-placement table, base to tip (instead of urdf)")
     grasp_position: Vec3 | None = Field(None, description="inline arms: the grasp frame's origin in the last link's "
                                         "frame [m]; default that frame's origin")
     grasp_rpy: Rpy | None = Field(None, description="inline arms: the grasp frame's orientation in the last link's "
@@ -96,13 +96,13 @@ class SpatialArm(_Strict):
 
     @model_validator(mode="after")
     def _one_source(self):
-        if (self.urdf is None) == (self.joints is None):
+        if (self.urdf is not None) == bool(self.joints):
             raise ValueError("give the arm either as `urdf` (a shipped robot or a file) or as an inline `joints` "
                              "table, " + ("not both" if self.urdf is not None else "one of them"))
         if self.urdf is not None and (self.grasp_position is not None or self.grasp_rpy is not None):
             raise ValueError("grasp_position and grasp_rpy belong to inline arms; a URDF arm holds the object at its "
                              "tip_link")
-        if self.joints is not None and (self.base_link is not None or self.tip_link is not None):
+        if self.joints and (self.base_link is not None or self.tip_link is not None):
             raise ValueError("base_link and tip_link belong to URDF arms; an inline arm's base is its base frame and "
                              "its grasp frame is grasp_position / grasp_rpy")
         return self
