@@ -43,8 +43,8 @@ STATE_TOL = 1e-9
 (angle against quaternion, planar against 6-row welds), so they differ by RK4's O(h^4) error terms and rounding."""
 PLANE_TOL = 1e-12
 """Out-of-plane coordinates [m, rad, m/s, rad/s]: the chain is symmetric about the plane, so nothing drives them.
-With the plane along world axes every out-of-plane term is an exact zero (observed: exactly 0); the bound leaves room
-for rounding, which the passive mounts' unstable tilt would amplify (about 400 times a second)."""
+With the plane along world axes every out-of-plane term is an exact zero (observed: exactly 0). The bound leaves room
+for rounding, which the passive mounts would amplify: a 1e-12 rad/s tilt rate at the start grows to 1.5e-10 in 1.5 s."""
 
 
 E = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
