@@ -44,6 +44,8 @@ NonNegative = _quantity(ge=0.0, le=1e6)
 
 
 Product = _quantity(ge=-1e9, le=1e9)
+DEFAULT_BASE_LINK, DEFAULT_TIP_LINK = "base_link", "tool0"
+"""The URDF links an arm runs between where the scenario names none (the shipped robots' names)."""
 
 
 class SpatialJoint(_Strict):
@@ -82,8 +84,10 @@ class SpatialArm(_Strict):
 
     urdf: str | None = Field(None, description="a shipped robot (cc6) or a URDF file (relative to the scenario "
                              "file); or give the arm inline as `joints`")
-    base_link: str | None = Field(None, description="URDF arms: the link fixed to the world; default base_link")
-    tip_link: str | None = Field(None, description="URDF arms: the link whose frame holds the object; default tool0")
+    base_link: str | None = Field(None, description=f"URDF arms: the link fixed to the world; default "
+                                  f"{DEFAULT_BASE_LINK}")
+    tip_link: str | None = Field(None, description=f"URDF arms: the link whose frame holds the object; default "
+                                 f"{DEFAULT_TIP_LINK}")
     joints: list[SpatialJoint] = Field(default_factory=list, max_length=32, description="an inline arm: its "
                                        "joint-placement table, base to tip (instead of urdf)")
     grasp_position: Vec3 | None = Field(None, description="inline arms: the grasp frame's origin in the last link's "
@@ -313,7 +317,7 @@ def compile_spatial(scenario: SpatialScenario) -> SpatialSystem:
     for i, arm in enumerate(scenario.arms):
         where = f"arms[{i}]"
         if arm.urdf is not None:
-            base_link, tip_link = arm.base_link or "base_link", arm.tip_link or "tool0"
+            base_link, tip_link = arm.base_link or DEFAULT_BASE_LINK, arm.tip_link or DEFAULT_TIP_LINK
             spec = load_urdf(urdf_path(arm.urdf), base_link, tip_link, name=f"arm{i + 1}")
             what = f"the arm {arm.urdf!r} from {base_link} to {tip_link}"
         else:
