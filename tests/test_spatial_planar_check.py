@@ -2,9 +2,10 @@
 
 ``spatial-planar-check`` is the planar ``weld-two-arm`` system built as a spatial chain (docs/spatial.md, "The planar
 check"): the same links, bases, grasps and box in the world's vertical x-z plane, each arm on a three-joint mount
-(rail, pan, tilt) that comes before its planar joints. Two independent computations meet here: the planar model's KKT dynamics
-(``closedchain.dynamics``, angles and planar vectors) and the spatial chain's (``closedchain.spatial.chain``:
-Newton-Euler and composite-body terms of 6-joint arms, a free body with a quaternion, 6-row welds). Under the same
+(rail, pan, tilt) that comes before its planar joints. Two independent computations meet here: the planar model's
+KKT dynamics (``closedchain.dynamics``, angles and planar vectors) and the spatial chain's
+(``closedchain.spatial.chain``: Newton-Euler and composite-body terms of 6-joint arms, a free body with a
+quaternion, 6-row welds). Under the same
 joint torques from the same state, with RK4 at the same step, they must give the same motion:
 
 * the planar run's torques (its computed-torque controller, held per control interval) replayed on the spatial
@@ -24,7 +25,6 @@ import math
 
 import numpy as np
 import pytest
-
 from pydantic import ValidationError
 from test_spatial_cli import _invoke
 
@@ -138,23 +138,25 @@ def _spatial(*overrides: str):
 
 
 def _replay(spatial, planar_system, planar_result):
-    """The planar run's torques, held per control interval, on the spatial plant from the planar start state; rows
-    of (z, zd) and weld wrenches at each step's start, the out-of-plane coordinates, and the final state."""
+    """The planar run's torques, held per control interval, on the spatial plant from the planar start state.
+
+    Returns the map and, as arrays with a leading step axis: (z, zd) and the out-of-plane coordinates at each step's
+    start and at the end, and the weld wrenches at each step's start (as the planar records hold them).
+    """
     m = _Map(planar_system, spatial)
     st = planar_system.settings
     x, nu = m.state(planar_system.z0, planar_system.zd0)
     ws = ch.chain_workspace(spatial.chain)
-    z_rows, zd_rows, lam_rows, off = [], [], [], []
+    rows, lam_rows = [], []
     for k in range(st.n_ctrl):
         tau = m.torque(planar_result.rec.tau[k * st.steps_per_ctrl])
         for _ in range(st.steps_per_ctrl):
-            z, zd = m.planar_part(x, nu)
-            z_rows.append(z), zd_rows.append(zd), off.append(m.out_of_plane(x, nu))
-            ch.rk4_step_kept(spatial.chain, x, nu, tau, st.h, ws, True)
+            rows.append((*m.planar_part(x, nu), m.out_of_plane(x, nu)))
+            ch.rk4_step_kept(spatial.chain, x, nu, tau, st.h, ws, True)  # keeps the first stage's wrenches: lam0
             lam_rows.append(ws.lam0.copy())
-    z, zd = m.planar_part(x, nu)
-    z_rows.append(z), zd_rows.append(zd), off.append(m.out_of_plane(x, nu))
-    return m, np.array(z_rows), np.array(zd_rows), np.array(lam_rows), np.array(off)
+    rows.append((*m.planar_part(x, nu), m.out_of_plane(x, nu)))
+    z, zd, off = (np.array(column) for column in zip(*rows, strict=True))
+    return m, z, zd, np.array(lam_rows), off
 
 
 def test_the_scenario_is_weld_two_arm_built_in_space(planar):
@@ -211,7 +213,7 @@ def test_replayed_planar_torques_give_the_planar_motion_to_1e_9(planar):
     expected = np.array([m.wrench(row) for row in rec.lam])
     scale = np.max(np.abs(expected))
     assert scale > 1.0  # newtons: the welds carry the arms' and the box's loads
-    assert np.max(np.abs(lam - expected)) < STATE_TOL * scale  # relative, as the states (observed ~1e-12)
+    assert np.max(np.abs(lam - expected)) < STATE_TOL * scale  # relative, as the states (observed 8e-12)
 
 
 def test_one_percent_more_mass_on_a_link_is_seen(planar):
@@ -256,7 +258,8 @@ _URDF = """<robot name="r">
     <origin xyz="0.0 0.25 0.05" rpy="0.0 0.0 -1.1"/><axis xyz="1 -1 0"/><dynamics damping="0.05"/></joint>
   <link name="tip"><inertial><origin xyz="0.0 0.0 0.04"/><mass value="0.4"/>
     <inertia ixx="0.001" ixy="0.0" ixz="0.0001" iyy="0.0012" iyz="0.0" izz="0.0008"/></inertial></link>
-  <joint name="flange" type="fixed"><parent link="tip"/><child link="tool0"/><origin xyz="0 0.02 0.1" rpy="0.1 0.2 0.3"/></joint>
+  <joint name="flange" type="fixed"><parent link="tip"/><child link="tool0"/>
+    <origin xyz="0 0.02 0.1" rpy="0.1 0.2 0.3"/></joint>
   <link name="tool0"/>
 </robot>
 """
