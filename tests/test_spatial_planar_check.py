@@ -315,6 +315,7 @@ def test_bad_rows_of_an_inline_arm_are_refused_by_name_with_exit_2_and_no_files(
     assert not out.exists()
 
 
+@pytest.mark.slow  # two run folders with their figures: about 5 s
 def test_the_command_line_lists_runs_and_reruns_the_scenario(tmp_path):
     assert SPATIAL in builtin_names("spatial") and SPATIAL not in builtin_names()
     assert f"{SPATIAL} (spatial)" in _invoke("list").output
