@@ -26,6 +26,7 @@ from matplotlib.patches import Circle, Polygon
 from matplotlib.patheffects import Normal, Stroke
 from matplotlib.transforms import Bbox
 
+from .drawing import draw_all, figure_job
 from .model import INT_F12, INT_LINKAGE, ROLLING, Model
 from .sim import SimResult
 
@@ -520,14 +521,10 @@ def save_figures(result: SimResult, out_dir: str | Path, *, object_size: tuple[f
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     errors, forces, snapshots = RUN_FIGURES
-    figures = {
-        errors: plot_task_errors(result, title=title),
-        forces: plot_contact_forces(result, title=title),
-        snapshots: plot_snapshots(result, object_size=object_size, title=title),
+    jobs = {
+        errors: figure_job(lambda: plot_task_errors(result, title=title), out / errors, DPI),
+        forces: figure_job(lambda: plot_contact_forces(result, title=title), out / forces, DPI),
+        snapshots: figure_job(lambda: plot_snapshots(result, object_size=object_size, title=title), out / snapshots,
+                              DPI),
     }
-    paths = []
-    for name, fig in figures.items():
-        path = out / name
-        fig.savefig(path, dpi=DPI)
-        paths.append(path)
-    return paths
+    return list(draw_all(jobs).values())

@@ -41,6 +41,7 @@ from matplotlib.ticker import FormatStrFormatter, FuncFormatter, MaxNLocator
 # the animation draws the mechanism exactly as the snapshots do, and the task labels and units match the
 # single-run figures: both come from closedchain.figures
 from . import paper
+from .drawing import draw_all, figure_job
 from .figures import (
     DESIRED_PATH_STYLE,
     DPI,
@@ -573,25 +574,46 @@ BEYOND_FILES = {name: f"beyond_{REPRODUCTION_FILES[name]}" for name in
 """Name -> file name of the paper's Figs. 5-8 redrawn for the controllers beyond it (:func:`save_beyond_figures`)."""
 
 
-def _papers_figures(runs: Mapping[str, SimResult]) -> dict[str, Figure]:
-    """The paper's Figs. 5-8 for the runs (label -> run, in legend order), by their names in REPRODUCTION_FILES."""
+def _papers_figures(runs: Mapping[str, SimResult]) -> dict[str, Callable[[], Figure]]:
+    """The paper's Figs. 5-8 for the runs (label -> run, in legend order), by their names in REPRODUCTION_FILES,
+    each as the function that draws it."""
     return {
-        "fig5_x_error": plot_position_error(runs, "x"),
-        "fig6_y_error": plot_position_error(runs, "y"),
-        "fig7_force_error_robot1": plot_force_error(runs, 1),
-        "fig8_force_error_robot2": plot_force_error(runs, 2),
+        "fig5_x_error": lambda: plot_position_error(runs, "x"),
+        "fig6_y_error": lambda: plot_position_error(runs, "y"),
+        "fig7_force_error_robot1": lambda: plot_force_error(runs, 1),
+        "fig8_force_error_robot2": lambda: plot_force_error(runs, 2),
     }
+
+
+def beyond_figure_jobs(runs: Mapping[str, SimResult], out_dir: str | Path) -> dict[str, Callable[[], Path]]:
+    """The jobs (see :mod:`closedchain.drawing`) that write the paper's Figs. 5-8 for the runs that go beyond
+    it (label -> run, in legend order) into out_dir, by the names of BEYOND_FILES."""
+    out = Path(out_dir)
+    return {name: figure_job(make, out / BEYOND_FILES[name], DPI) for name, make in _papers_figures(runs).items()}
 
 
 def save_beyond_figures(runs: Mapping[str, SimResult], out_dir: str | Path) -> dict[str, Path]:
     """The paper's Figs. 5-8 for the runs that go beyond it (label -> run, in legend order), into out_dir."""
+    return draw_all(beyond_figure_jobs(runs, out_dir))
+
+
+def reproduction_figure_jobs(runs: Mapping[str, SimResult], curve: Mapping[str, np.ndarray],
+                             final_nn_label: str, out_dir: str | Path) -> dict[str, Callable[[], Path]]:
+    """The jobs (see :mod:`closedchain.drawing`) of :func:`save_reproduction_figures`, the animation first (the
+    longest); out_dir must exist."""
+    if final_nn_label not in runs:
+        raise KeyError(f"final_nn_label {final_nn_label!r} is not one of the runs {list(runs)}")
     out = Path(out_dir)
-    figures = _papers_figures(runs)
-    paths = {}
-    for name, fig in figures.items():
-        paths[name] = out / BEYOND_FILES[name]
-        fig.savefig(paths[name], dpi=DPI)
-    return paths
+    makers = {
+        **_papers_figures(runs),
+        "learning_curve": lambda: plot_learning_curve(curve),
+        "friction_margins": lambda: plot_friction_margins(runs),
+        "object_path": lambda: plot_object_path(runs),
+    }
+    jobs = {"animation": lambda: save_animation(runs[final_nn_label], out / REPRODUCTION_FILES["animation"],
+                                                title=final_nn_label)}
+    jobs.update({name: figure_job(make, out / REPRODUCTION_FILES[name], DPI) for name, make in makers.items()})
+    return jobs
 
 
 def save_reproduction_figures(runs: Mapping[str, SimResult], curve: Mapping[str, np.ndarray],
@@ -607,20 +629,5 @@ def save_reproduction_figures(runs: Mapping[str, SimResult], curve: Mapping[str,
     Returns:
         Name -> path of each file, for the names and files of :data:`REPRODUCTION_FILES`.
     """
-    if final_nn_label not in runs:
-        raise KeyError(f"final_nn_label {final_nn_label!r} is not one of the runs {list(runs)}")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    figures = {
-        **_papers_figures(runs),
-        "learning_curve": plot_learning_curve(curve),
-        "friction_margins": plot_friction_margins(runs),
-        "object_path": plot_object_path(runs),
-    }
-    paths = {}
-    for name, fig in figures.items():
-        paths[name] = out / REPRODUCTION_FILES[name]
-        fig.savefig(paths[name], dpi=DPI)
-    paths["animation"] = save_animation(runs[final_nn_label], out / REPRODUCTION_FILES["animation"],
-                                        title=final_nn_label)
-    return paths
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    return draw_all(reproduction_figure_jobs(runs, curve, final_nn_label, out_dir))

@@ -11,11 +11,12 @@ from pathlib import Path
 
 from ._jit import planned_steps
 from .control.registry import build_controller
+from .drawing import draw_all
 from .leaderboard import CONTROLLERS
 from .learning import run_trials
 from .output import staged_folder, write_learning_curve, write_run, write_trials
 from .report import BEYOND, BEYOND_RUNS, write_report
-from .report_figures import save_beyond_figures, save_reproduction_figures
+from .report_figures import beyond_figure_jobs, reproduction_figure_jobs
 from .scenario import ScenarioError, System, compile_scenario, load_scenario
 from .sim import SimResult, run_system
 
@@ -117,13 +118,16 @@ def reproduce_paper(
         labels[final_label] = learned.results[-1]
         if progress:
             progress("figures", 0.0)
-        save_reproduction_figures(labels, learned.learning_curve(), final_label, tmp)
         perfect_key, ilc_key = BEYOND_RUNS
-        save_beyond_figures({
+        beyond_labels = {
             f"the paper's CT + NN, trial {trials}": learned.results[-1],
             BEYOND_RUNS[perfect_key]: beyond[perfect_key],
             f"{BEYOND_RUNS[ilc_key]}, trial {trials}": beyond[ilc_key],
-        }, tmp)
+        }
+        # one set of jobs, so that the workers share all of them
+        jobs = reproduction_figure_jobs(labels, learned.learning_curve(), final_label, tmp)
+        jobs.update({f"beyond/{name}": job for name, job in beyond_figure_jobs(beyond_labels, tmp).items()})
+        draw_all(jobs)
         report_path = write_report(tmp, trials=trials)
     if progress:
         progress("figures", 1.0)

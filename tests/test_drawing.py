@@ -1,0 +1,41 @@
+"""Several figures at once (closedchain.drawing): every job runs once, results come back by name in order, a
+failing job's error reaches the caller, and a figure job writes its file."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from closedchain.drawing import draw_all, figure_job, workers_for
+
+
+def test_every_job_runs_once_and_its_result_comes_back_by_name_in_order():
+    values = np.arange(7.0)  # a job sees the caller's data as it was at the call
+    out = draw_all({f"job{i}": (lambda i=i: (float(values[i]) ** 2, os.getpid())) for i in range(7)})
+    assert list(out) == [f"job{i}" for i in range(7)]
+    assert [v for v, _ in out.values()] == [float(i) ** 2 for i in range(7)]
+    pids = {pid for _, pid in out.values()}
+    if workers_for(7) > 1:
+        assert os.getpid() not in pids  # drawn in the workers, not here
+    else:
+        assert pids == {os.getpid()}
+
+
+def test_a_failing_job_raises_in_the_caller():
+    with pytest.raises(ZeroDivisionError):
+        draw_all({"fine": lambda: 1, "broken": lambda: 1 / 0, "also fine": lambda: 2})
+
+
+def test_a_figure_job_writes_its_png(tmp_path):
+    def make():
+        fig = Figure(figsize=(3, 2))
+        fig.subplots().plot([0, 1], [1, 0])
+        return fig
+
+    out = draw_all({"a": figure_job(make, tmp_path / "a.png", 50), "b": figure_job(make, tmp_path / "b.png", 50)})
+    assert out == {"a": tmp_path / "a.png", "b": tmp_path / "b.png"}
+    for path in out.values():
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
