@@ -1,5 +1,11 @@
 """Our plant against MuJoCo on the same scenario: open-loop replay of one torque history on both, and
-closed-loop runs on both, with a table of differences over time and an overlay figure."""
+closed-loop runs on both, with a table of differences over time and an overlay figure.
+
+Planar scenarios run on :class:`closedchain.plants.MujocoPlant`; spatial ones (``kind = "spatial"``) on
+:class:`closedchain.spatial.mujoco_plant.SpatialMujocoPlant`, through the same Python-level loop with the spatial
+monitor (:func:`closedchain.spatial.run.simulate_spatial`). For a spatial chain the comparison also says how close
+the closed-loop runs should be: :func:`agreement_bound`, from the welds' softness.
+"""
 
 from __future__ import annotations
 
@@ -16,7 +22,17 @@ from .model import ROLLING
 from .output import csv_cell, staged_folder, write_run
 from .scenario import System, compile_scenario, load_scenario
 from .metrics import compute_metrics
-from .sim import SimResult, replay, run_system
+from .sim import SimResult, interval_torques, replay, run_system
+from .spatial.chain import SpatialChain, quaternion_matrix
+from .spatial.control import SpatialCTSettings, rotation_error
+from .spatial.mjcf import chain_mjcf
+from .spatial.run import SpatialResult, simulate_spatial
+from .spatial.scenario import SpatialSystem
+
+
+SPATIAL_SUBSTEPS = 10
+"""MuJoCo steps per plant step of a spatial comparison (0.1 ms for a 1 ms plant step): the planar default of
+``mujoco.substeps``, with the welds' time constant of :data:`closedchain.spatial.mjcf.DEFAULT_SOLREF` (0.2 ms)."""
 
 
 @dataclass
@@ -26,16 +42,89 @@ class PlantComparison:
     Attributes:
         rigid: closed loop on our plant; mujoco_replay: the rigid run's torques replayed open loop on MuJoCo;
         mujoco: closed loop on MuJoCo (same controller, same control rate).
+        bound: for a spatial chain, how close the closed-loop runs should be (:func:`agreement_bound`); None for a
+            planar scenario.
     """
 
-    rigid: SimResult
-    mujoco_replay: SimResult
-    mujoco: SimResult
+    rigid: SimResult | SpatialResult
+    mujoco_replay: SimResult | SpatialResult
+    mujoco: SimResult | SpatialResult
+    bound: dict | None = None
+
+
+def _is_spatial(run) -> bool:
+    return isinstance(run, SpatialResult)
+
+
+def spatial_mujoco_plant(system: SpatialSystem, chain: SpatialChain | None = None) -> SpatialMujocoPlant:
+    """A spatial scenario's chain (or ``chain``, e.g. a deliberately wrong one) in MuJoCo at its start pose, with
+    :data:`SPATIAL_SUBSTEPS` MuJoCo steps per plant step and the default weld softness."""
+    from .spatial.mujoco_plant import SpatialMujocoPlant  # MuJoCo is only loaded by comparisons that use it
+
+    return SpatialMujocoPlant(system.chain if chain is None else chain, system.x0,
+                              timestep=system.settings.h / SPATIAL_SUBSTEPS)
+
+
+def run_spatial(system: SpatialSystem, plant: SpatialMujocoPlant | None = None, torques=None) -> SpatialResult:
+    """A spatial scenario's run on our chain (``plant`` None, compiled loop) or on ``plant``, closed loop or with
+    ``torques`` replayed (see :func:`closedchain.spatial.run.simulate_spatial`)."""
+    return simulate_spatial(system.chain, system.controller, system.x0, system.nu0, system.settings,
+                            stride=system.scenario.simulation.record_every, plant=plant, torques=torques)
+
+
+def _impulse_l1(kp: float, kd: float) -> float:
+    """∫|h| dt [s^2] of the impulse response h of e'' + kd e' + kp e = a: the largest |e| per unit of a bounded
+    acceleration |a(t)| <= 1 from rest (1/kp when critically or over-damped, where h >= 0; more when underdamped)."""
+    if kp <= 0.0:
+        return float("inf")
+    t = np.linspace(0.0, 40.0 / min(np.sqrt(kp), max(kd, 1e-9)), 200001)
+    disc = kd * kd - 4.0 * kp
+    if abs(disc) < 1e-12 * kd * kd:
+        h = t * np.exp(-0.5 * kd * t)
+    elif disc > 0.0:
+        r1, r2 = 0.5 * (-kd + np.sqrt(disc)), 0.5 * (-kd - np.sqrt(disc))
+        h = (np.exp(r1 * t) - np.exp(r2 * t)) / (r1 - r2)
+    else:
+        w = 0.5 * np.sqrt(-disc)
+        h = np.exp(-0.5 * kd * t) * np.sin(w * t) / w
+    return float(np.sum(np.abs(h[1:]) + np.abs(h[:-1])) * 0.5 * (t[1] - t[0]))
+
+
+def agreement_bound(controller: SpatialCTSettings, weld_miss) -> dict:
+    """How far the closed-loop object poses of MuJoCo and of our chain may differ because MuJoCo's welds are soft.
+
+    ``weld_miss`` is the largest object acceleration that the welds' softness took away from the rigid weld's along
+    the MuJoCo run (:attr:`closedchain.spatial.mujoco_plant.SpatialMujocoPlant.weld_miss`: translational
+    [m/s^2], rotational [rad/s^2]). On a plant equal to the controller's model the computed torque makes the
+    object's error follow e'' + K_d e' + K_p e = 0; a miss a(t) drives it, so |Δe| <= ∫|h| sup |a| with h the impulse
+    response of that second-order law (1/K_p for the critically damped default gains). This treats the whole miss
+    as a disturbance; MuJoCo's weld springs take most of it back (the miss is the weld's stretch times its stiffness),
+    so the bound is conservative, but it is the size any error of the plant's physics beyond that softness must
+    exceed: 10 % of the object's mass makes K_p^-1 of about g / 10 (:func:`summarize` compares the two).
+
+    Returns:
+        {"position" [m], "orientation" [rad]: the bounds; "weld_miss": the two sup |a|; "impulse_l1": the
+        two ∫|h| [s^2]}.
+    """
+    kp, kd = np.asarray(controller.kp), np.asarray(controller.kd)
+    l1 = [max(_impulse_l1(float(kp[i]), float(kd[i])) for i in part) for part in (range(3), range(3, 6))]
+    miss = [float(v) for v in weld_miss]
+    return {"position": l1[0] * miss[0], "orientation": l1[1] * miss[1], "weld_miss": miss, "impulse_l1": l1}
 
 
 def compare_plants(scenario: str, overrides: list[str] | None = None) -> tuple[PlantComparison, dict[str, System]]:
-    """Run the comparison; returns the runs and the two compiled systems (keys "rigid", "mujoco")."""
+    """Run the comparison; returns the runs and the two compiled systems (keys "rigid", "mujoco"; for a spatial
+    scenario both the same :class:`closedchain.spatial.scenario.SpatialSystem`)."""
     sets = list(overrides or [])
+    loaded = load_scenario(scenario, sets)
+    if getattr(loaded, "kind", "planar") == "spatial":
+        system = compile_scenario(loaded)
+        rigid = run_spatial(system)
+        opened = run_spatial(system, spatial_mujoco_plant(system), torques=_spatial_torques(rigid, system))
+        plant = spatial_mujoco_plant(system)
+        closed = run_spatial(system, plant)
+        return (PlantComparison(rigid, opened, closed, agreement_bound(system.controller, plant.weld_miss)),
+                {"rigid": system, "mujoco": system})
     systems = {
         "rigid": compile_scenario(load_scenario(scenario, [*sets, "simulation.plant='rigid'"])),
         "mujoco": compile_scenario(load_scenario(scenario, [*sets, "simulation.plant='mujoco'"])),
@@ -46,22 +135,57 @@ def compare_plants(scenario: str, overrides: list[str] | None = None) -> tuple[P
     return PlantComparison(rigid, opened, closed), systems
 
 
-def _pose_difference(a: SimResult, b: SimResult) -> np.ndarray:
+def _spatial_torques(run: SpatialResult, system: SpatialSystem) -> np.ndarray:
+    """(n_ctrl, nq) the torque of each control interval of a spatial run that kept every plant step's row."""
+    return interval_torques(run.rec.tau, run.stride, system.settings.steps_per_ctrl)
+
+
+def _pose_difference(a, b) -> np.ndarray:
+    """(rows both reached, 2): the object position difference [m] (planar |dx, dy|, spatial |dp|) and orientation
+    difference [rad] (planar |dpsi|; spatial the angle of R_b R_a^T) of run b against run a."""
     n = min(a.rec.z.shape[0], b.rec.z.shape[0])
-    nq = a.model.nq
+    nq = a.plant.nq if _is_spatial(a) else a.model.nq
     diff = b.rec.z[:n, nq : nq + 3] - a.rec.z[:n, nq : nq + 3]
-    return np.column_stack([np.hypot(diff[:, 0], diff[:, 1]), np.abs(diff[:, 2])])
+    if not _is_spatial(a):
+        return np.column_stack([np.hypot(diff[:, 0], diff[:, 1]), np.abs(diff[:, 2])])
+    angle = np.full(n, np.nan)
+    R_a, R_b = np.empty((3, 3)), np.empty((3, 3))
+    for j in range(n):
+        if np.all(np.isfinite(a.rec.z[j])) and np.all(np.isfinite(b.rec.z[j])):
+            quaternion_matrix(a.rec.z[j], nq + 3, R_a)
+            quaternion_matrix(b.rec.z[j], nq + 3, R_b)
+            angle[j] = np.linalg.norm(rotation_error(R_b, R_a))
+    return np.column_stack([np.linalg.norm(diff, axis=1), angle])
 
 
-def _force_difference(a: SimResult, b: SimResult) -> np.ndarray:
+def _force_difference(a, b) -> np.ndarray:
+    """Largest |Δlam| per force row (rows both reached) [N; spatial: the weld forces' rows only]."""
     n = min(a.rec.lam.shape[0], b.rec.lam.shape[0])
-    return np.max(np.abs(b.rec.lam[:n] - a.rec.lam[:n]), axis=1)
+    d = np.abs(b.rec.lam[:n] - a.rec.lam[:n])
+    if _is_spatial(a):
+        return np.max(d.reshape(n, -1, 6)[:, :, 3:], axis=(1, 2))
+    return np.max(d, axis=1)
+
+
+def _moment_difference(a: SpatialResult, b: SpatialResult) -> np.ndarray:
+    """Largest |Δ moment| of the weld wrenches per force row (rows both reached) [N m]."""
+    n = min(a.rec.lam.shape[0], b.rec.lam.shape[0])
+    return np.max(np.abs(b.rec.lam[:n] - a.rec.lam[:n]).reshape(n, -1, 6)[:, :, :3], axis=(1, 2))
+
+
+def _nanmax(v: np.ndarray) -> float:
+    finite = v[np.isfinite(v)]
+    return float(finite.max()) if finite.size else float("nan")
 
 
 def summarize(cmp: PlantComparison, times: tuple[float, ...] = (0.1, 0.2, 0.5, 1.0, 2.0)) -> dict:
     """Differences of MuJoCo against our plant: object position [m] and angle [rad] at given times, largest
     contact-force difference [N], slip and contact loss seen in MuJoCo, and our plant's friction check against
-    MuJoCo's slip (:func:`friction_prediction`)."""
+    MuJoCo's slip (:func:`friction_prediction`); for a spatial chain instead of the contact terms the largest
+    weld moment difference [N m], the largest pose differences, each run's metrics, and ``agreement``: the bound of
+    :func:`agreement_bound` and whether the closed-loop runs keep within it."""
+    if _is_spatial(cmp.rigid):
+        return _summarize_spatial(cmp, times)
     m = cmp.rigid.model
     h = cmp.rigid.settings.h
     out: dict = {"times": [], "open_loop": {}, "closed_loop": {}}
@@ -93,8 +217,43 @@ def summarize(cmp: PlantComparison, times: tuple[float, ...] = (0.1, 0.2, 0.5, 1
     return out
 
 
+def _summarize_spatial(cmp: PlantComparison, times: tuple[float, ...]) -> dict:
+    h = cmp.rigid.settings.h
+    out: dict = {"kind": "spatial", "times": [t for t in times if int(round(t / h)) < cmp.rigid.rec.z.shape[0]]}
+    for key, other in (("open_loop", cmp.mujoco_replay), ("closed_loop", cmp.mujoco)):
+        pose = _pose_difference(cmp.rigid, other)
+        force, moment = _force_difference(cmp.rigid, other), _moment_difference(cmp.rigid, other)
+        rows = [{"t": t, "position": float(pose[j, 0]), "angle": float(pose[j, 1])}
+                for t in times if (j := int(round(t / h))) < pose.shape[0]]
+        out[key] = {
+            "pose_difference": rows,
+            "max_position_difference": _nanmax(pose[:, 0]),
+            "max_angle_difference": _nanmax(pose[:, 1]),
+            "max_force_difference": _nanmax(force) if force.size else 0.0,
+            "max_moment_difference": _nanmax(moment) if moment.size else 0.0,
+            "completed": bool(other.completed),
+            "events": [ev.as_dict() for ev in other.events],
+        }
+    out["rigid_events"] = [ev.as_dict() for ev in cmp.rigid.events]
+    out["metrics"] = {"rigid": cmp.rigid.metrics(), "mujoco_replay": cmp.mujoco_replay.metrics(),
+                      "mujoco": cmp.mujoco.metrics()}
+    if cmp.bound is not None:
+        closed = out["closed_loop"]
+        out["agreement"] = {
+            **cmp.bound,
+            "max_position_difference": closed["max_position_difference"],
+            "max_angle_difference": closed["max_angle_difference"],
+            "within": bool(cmp.mujoco.completed and closed["max_position_difference"] <= cmp.bound["position"]
+                           and closed["max_angle_difference"] <= cmp.bound["orientation"]),
+        }
+    return out
+
+
 def plot_comparison(cmp: PlantComparison) -> Figure:
-    """Object position, contact forces and slip on both plants, overlaid."""
+    """Object position, contact forces and slip on both plants, overlaid (spatial: the differences over time,
+    :func:`_plot_spatial_comparison`)."""
+    if _is_spatial(cmp.rigid):
+        return _plot_spatial_comparison(cmp)
     m = cmp.rigid.model
     nq = m.nq
     runs = (("ours (rigid, KKT)", cmp.rigid, "k", "-"), ("MuJoCo, same torques", cmp.mujoco_replay, "tab:red", "--"),
@@ -123,19 +282,62 @@ def plot_comparison(cmp: PlantComparison) -> Figure:
     return fig
 
 
+def _plot_spatial_comparison(cmp: PlantComparison) -> Figure:
+    """Object position and orientation differences to our chain (log scale, with the closed loop's bound), and the
+    weld force of arm 1 on each plant."""
+    runs = (("MuJoCo, same torques", cmp.mujoco_replay, "tab:red", "--"), ("MuJoCo, closed loop", cmp.mujoco, "tab:blue", "-"))
+    fig = Figure(figsize=(10, 7.8), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    tiny = 1e-15  # a difference of exactly 0 has no place on a log axis
+    for label, r, color, style in runs:
+        pose = _pose_difference(cmp.rigid, r)
+        t = cmp.rigid.t[: pose.shape[0]]
+        axes[0].semilogy(t, np.maximum(pose[:, 0], tiny), color=color, ls=style, label=label)
+        axes[1].semilogy(t, np.maximum(pose[:, 1], tiny), color=color, ls=style, label=label)
+    if cmp.bound is not None:
+        for ax, key in ((axes[0], "position"), (axes[1], "orientation")):
+            ax.axhline(cmp.bound[key], color="tab:blue", lw=0.8, ls=":", label="closed loop: weld-softness bound")
+    for label, r, color, style in (("ours (rigid welds, KKT)", cmp.rigid, "k", "-"), *runs):
+        n = r.rec.lam.shape[0]
+        axes[2].plot(r.t[:n], np.linalg.norm(r.rec.lam[:, 3:6], axis=1), color=color, ls=style, label=label)
+    axes[0].set_ylabel("|p - p_ours| [m]")
+    axes[1].set_ylabel("angle of R R_ours^T [rad]")
+    axes[2].set_ylabel("|weld force of arm 1| [N]")
+    axes[-1].set_xlabel("t [s]")
+    axes[0].legend(loc="best", fontsize=8)
+    axes[2].legend(loc="best", fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3, which="both")
+    fig.suptitle("MuJoCo against our spatial chain: object pose difference and weld forces")
+    return fig
+
+
 def write_comparison(cmp: PlantComparison, systems: dict[str, System], out_dir: Path, *,
                      overwrite: bool = False) -> dict:
     """Run folders for the three runs, ``comparison.json`` and ``comparison.png`` (an earlier comparison in
-    ``out_dir`` is replaced only with ``overwrite``)."""
+    ``out_dir`` is replaced only with ``overwrite``), and the MuJoCo model as ``model.xml``."""
     summary = summarize(cmp)
+    spatial = _is_spatial(cmp.rigid)
+    if spatial:
+        from .spatial.output import write_spatial_run as write
+
+        xml = spatial_mjcf(systems["mujoco"])
+    else:
+        write = write_run
+        xml = export_mjcf(systems["mujoco"])
     with staged_folder(Path(out_dir), overwrite=overwrite, what="plant comparison") as tmp:
-        write_run(cmp.rigid, systems["rigid"], tmp / "rigid", figures=False)
-        write_run(cmp.mujoco_replay, systems["mujoco"], tmp / "mujoco-replay", figures=False)
-        write_run(cmp.mujoco, systems["mujoco"], tmp / "mujoco", figures=False)
+        write(cmp.rigid, systems["rigid"], tmp / "rigid", figures=False)
+        write(cmp.mujoco_replay, systems["mujoco"], tmp / "mujoco-replay", figures=False)
+        write(cmp.mujoco, systems["mujoco"], tmp / "mujoco", figures=False)
         (tmp / "comparison.json").write_text(json.dumps(summary, indent=2) + "\n")
-        (tmp / "model.xml").write_text(export_mjcf(systems["mujoco"]))
+        (tmp / "model.xml").write_text(xml)
         plot_comparison(cmp).savefig(tmp / "comparison.png", dpi=120)
     return summary
+
+
+def spatial_mjcf(system: SpatialSystem) -> str:
+    """The MJCF model a spatial comparison runs (:func:`spatial_mujoco_plant`'s), named after the scenario."""
+    return chain_mjcf(system.chain, system.x0, timestep=system.settings.h / SPATIAL_SUBSTEPS, name=system.scenario.name)
 
 
 STUDY_TIME_CONSTANTS = (2e-3, 1e-3, 5e-4, 2e-4, 1e-4)

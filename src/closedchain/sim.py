@@ -225,8 +225,15 @@ def _compiled_loop(problem: Problem, controller: CompiledController, state: Any,
 
 
 def _python_loop(problem: Problem, controller: Controller, state: Any, run: RunState, plant: Plant,
-                 progress: Callable[[float], None] | None) -> None:
-    """The stages of :func:`closedchain.loop.closed_loop` in Python, for what cannot run compiled."""
+                 progress: Callable[[float], None] | None, *, stages: dict | None = None) -> None:
+    """The stages of :func:`closedchain.loop.closed_loop` in Python, for what cannot run compiled.
+
+    ``stages`` holds another plant family's monitor stages (``observe_interval`` and ``end_run``, as in
+    :data:`closedchain.loop.PLANT_STAGES`; the spatial chain's are :data:`closedchain.spatial.run.STAGES`); the
+    default is the planar monitor. The plant's own stages are the methods of ``plant``.
+    """
+    observe = (stages or {}).get("observe_interval", observe_interval)
+    finish = (stages or {}).get("end_run", end_run)
     model = problem.model
     st = problem.settings
     n_sub = st.steps_per_ctrl
@@ -248,11 +255,11 @@ def _python_loop(problem: Problem, controller: Controller, state: Any, run: RunS
         if st.project and done == n_sub:
             plant.project(z, zd)
         run.tau[:] = tau
-        if observe_interval(problem, run.summary, run.records, k, done, tau, sc, z, zd, run.work.desired) >= 0:
+        if observe(problem, run.summary, run.records, k, done, tau, sc, z, zd, run.work.desired) >= 0:
             return
         if progress is not None:
             progress((k + 1) / st.n_ctrl)
-    end_run(problem, run.summary, run.records, st.n_steps, z, zd)
+    finish(problem, run.summary, run.records, st.n_steps, z, zd)
 
 
 def run_system(system: System, *, controller: Controller | None = None, plant: Plant | None = None,

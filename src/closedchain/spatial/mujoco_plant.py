@@ -14,6 +14,11 @@ MuJoCo's rows reach J qacc = a_ref - R f instead of our A nudot = c, with R = (1
 each row's inverse inertia. The motion the welds allow (the accelerations' part tangent to the constraint
 manifold) does not depend on that and agrees exactly; the constrained part differs by the softness R f at one
 instant, and over a run MuJoCo's weld springs take it up as a small deflection instead.
+
+The plant also offers the Python-level loop's plant interface (``advance``, ``contact_forces``, ``project``: see
+:class:`closedchain.plants.base.Plant`), so :func:`closedchain.spatial.run.simulate_spatial` drives it with the same
+controller, monitor and records as our chain. While it runs it keeps the largest softness term it met,
+:attr:`SpatialMujocoPlant.weld_miss` (docs/spatial.md, "compare-plants").
 """
 
 from __future__ import annotations
@@ -23,7 +28,9 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from .chain import SpatialChain, pose_of
+from ..monitor import Records
+from .chain import SpatialChain, arm_conditioning, chain_terms_at, pose_of, quaternion_matrix
+from .control import internal_basis_of
 from .mjcf import (
     DEFAULT_SOLIMP,
     DEFAULT_SOLREF,
@@ -62,10 +69,14 @@ class SpatialMujocoPlant:
         self.data = mujoco.MjData(self.model)
         self._welds = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_EQUALITY, weld_name(a))
                        for a in range(chain.n_arms)]
+        self.weld_miss = np.zeros(2)
+        """The largest object acceleration miss that the welds' softness caused at a step :meth:`advance` recorded:
+        (translational [m/s^2], rotational [rad/s^2]), see :meth:`_softness`."""
         self.reset(x0, np.zeros(chain.nv))
 
     def reset(self, x, nu) -> None:
-        """Set the state to (x (nx,), nu (nv,)), time 0, no torque."""
+        """Set the state to (x (nx,), nu (nv,)), time 0, no torque; :attr:`weld_miss` starts again at 0."""
+        self.weld_miss = np.zeros(2)
         d = self.data
         mujoco.mj_resetData(self.model, d)
         d.qpos[:] = x_to_qpos(self.chain, x)
@@ -121,3 +132,98 @@ class SpatialMujocoPlant:
             lam[6 * a : 6 * a + 3] = moment - np.cross(r, force)
             lam[6 * a + 3 : 6 * a + 6] = force
         return lam
+
+    # --- the Python-level loop's plant interface (closedchain.plants.base.Plant) ------------------------------------
+
+    def advance(self, x: np.ndarray, nu: np.ndarray, tau: np.ndarray, h: float, n_steps: int, rec: Records) -> int:
+        """Advance (x, nu) in place by n_steps plant steps of h [s] under the held tau, each h / timestep MuJoCo
+        steps, recording each step's start in rows 0 ... n_steps-1 of rec as the chain's ``rk4_hold`` stage does:
+        x, nu, MuJoCo's weld wrenches lam, our residuals (max |g|, max |A nu|) at that state, the internal wrench
+        coordinates y = C^T lam and each arm's conditioning.
+
+        Returns:
+            n_steps, or the index k of the step where MuJoCo diverged (row k recorded, (x, nu) left at its start).
+        """
+        n_sub = int(round(h / self.model.opt.timestep))
+        if n_sub < 1 or abs(n_sub * self.model.opt.timestep - h) > 1e-12 * h:
+            raise ValueError(f"the plant step h = {h:g} s is not a whole number of MuJoCo steps of "
+                             f"{self.model.opt.timestep:g} s")
+        chain = self.chain
+        C = np.empty((chain.nc, chain.nc - 6))
+        R = np.empty((3, 3))
+        self._sync(x, nu)
+        miss = self.weld_miss
+        for k in range(n_steps):
+            xk, nuk = self.state()
+            rec.z[k] = xk
+            rec.zd[k] = nuk
+            self._apply(tau)
+            lam = self.weld_wrenches()
+            rec.lam[k] = lam
+            ws = chain_terms_at(chain, xk, nuk)
+            miss[:] = np.maximum(miss, self._softness(ws))
+            rec.res[k] = (np.max(np.abs(ws.g)), np.max(np.abs(ws.vel)))
+            for a in range(chain.n_arms):
+                rec.cond[k, a] = arm_conditioning(chain, ws, a)
+            quaternion_matrix(xk, chain.nq + 3, R)
+            internal_basis_of(chain, R, C)
+            rec.f_int[k] = C.T @ lam
+            try:
+                self.step(tau, n_sub)
+            except FloatingPointError:
+                self._sync(xk, nuk)
+                x[:], nu[:] = xk, nuk
+                return k
+        x[:], nu[:] = self.state()
+        return n_steps
+
+    def contact_forces(self, x: np.ndarray, nu: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """MuJoCo's weld wrenches (nc,) at (x, nu) under tau (the force sensor), the plant's state left as it was."""
+        saved = (self.data.qpos.copy(), self.data.qvel.copy(), self.data.qfrc_applied.copy())
+        self.data.qpos[:] = x_to_qpos(self.chain, x)
+        self.data.qvel[:] = nu_to_qvel(self.chain, x, nu)
+        self._apply(tau)
+        lam = self.weld_wrenches()
+        self.data.qpos[:], self.data.qvel[:], self.data.qfrc_applied[:] = saved
+        mujoco.mj_forward(self.model, self.data)
+        return lam
+
+    def project(self, x: np.ndarray, nu: np.ndarray) -> None:
+        """MuJoCo keeps its own (soft) welds: nothing to project."""
+
+    def _sync(self, x, nu) -> None:
+        """Make (x, nu) MuJoCo's state unless it already is (the loop hands back what :meth:`advance` left, and
+        nu -> qvel -> nu is exact only to a few ulp), keeping MuJoCo's time and warm start."""
+        now_x, now_nu = self.state()
+        if not (np.array_equal(now_x, x) and np.array_equal(now_nu, nu)):
+            self.data.qpos[:] = x_to_qpos(self.chain, x)
+            self.data.qvel[:] = nu_to_qvel(self.chain, x, nu)
+
+    def _apply(self, tau) -> None:
+        self.data.qfrc_applied[:] = 0.0
+        self.data.qfrc_applied[: self.chain.nq] = tau
+
+    def _softness(self, ws) -> np.ndarray:
+        """The object's acceleration miss that MuJoCo's weld softness causes at the present state, after
+        :meth:`weld_wrenches`'s ``mj_forward``: (|translational| [m/s^2], |rotational| [rad/s^2]) of the object part
+        of M^-1 A^T S^-1 W^-1 R f (docs/spatial.md, "Why the welds agree only up to their softness").
+
+        MuJoCo's weld rows reach J qacc = a_ref - R f instead of the rigid weld's acceleration; W (J T = W A, T: nu ->
+        qvel) takes its rows to ours, and our KKT solve takes a miss in the constraint rows to the accelerations it
+        causes (S = A M^-1 A^T). ``ws`` holds our M and A at this state (:func:`.chain.chain_terms_at`).
+        """
+        d = self.data
+        chain = self.chain
+        nefc, nv = d.nefc, self.model.nv
+        rows = np.concatenate([np.flatnonzero((d.efc_type[:nefc] == _EQUALITY) & (d.efc_id[:nefc] == weld))
+                               for weld in self._welds])
+        J = d.efc_J[: nefc * nv].reshape(nefc, nv)[rows]
+        nq = chain.nq
+        JT = J.copy()
+        JT[:, nq + 3 : nq + 6] = J[:, nq + 3 : nq + 6] @ pose_of(chain, qpos_to_x(chain, d.qpos))[1].T
+        A, M = ws.A, ws.M
+        W = np.linalg.solve(A @ A.T, A @ JT.T).T  # J T A^T (A A^T)^-1: exact, as J T = W A
+        miss_rows = np.linalg.solve(W, d.efc_R[rows] * d.efc_force[rows])
+        MinvAT = np.linalg.solve(M, A.T)
+        miss = MinvAT @ np.linalg.solve(A @ MinvAT, miss_rows)
+        return np.array([np.linalg.norm(miss[nq : nq + 3]), np.linalg.norm(miss[nq + 3 : nq + 6])])

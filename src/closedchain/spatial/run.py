@@ -25,6 +25,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .._jit import inner_kernel, kernel
+from ..control.base import CompiledController
 from ..loop import PROJECTION_RUNTIME, PROJECTION_TOL, LoopWork, Problem, RunSettings, RunState, Sensing, kept_rows, register_step, run_intervals
 from ..monitor import (
     MAX_FORCE_ERROR,
@@ -280,22 +281,43 @@ def spatial_metrics(plant: SpatialPlant, settings: RunSettings, y_d: np.ndarray,
     return out
 
 
+class SpatialCT(CompiledController):
+    """The spatial computed torque as a controller of the Python-level loop (:func:`closedchain.sim._python_loop`):
+    its compiled :func:`closedchain.spatial.control.step`, called once per sample."""
+
+    step_kernel = staticmethod(step)
+    name = "spatial_computed_torque"
+
+    @property
+    def nq(self) -> int:
+        return self.settings.model.nq
+
+    def init(self):
+        return spatial_ct_state(self.settings)
+
+
 def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0, settings: RunSettings, *,
-                     stride: int = 1) -> SpatialResult:
+                     stride: int = 1, plant=None, torques=None) -> SpatialResult:
     """Run the spatial chain ``chain`` (the plant) under the spatial computed torque ``controller`` (its own model
-    and desired motion) from (x0, nu0) through the compiled closed loop.
+    and desired motion) from (x0, nu0) through the compiled closed loop; or, with ``plant``, drive that plant (e.g.
+    :class:`closedchain.spatial.mujoco_plant.SpatialMujocoPlant`) through the same stages in the Python-level loop
+    of :mod:`closedchain.sim`, with this module's monitor.
 
     Args:
-        chain: the plant.
+        chain: the plant (with ``plant``: the chain the records' residuals and internal wrenches are taken on).
         controller: the law's settings (:func:`closedchain.spatial.control.spatial_ct_settings`); its ``y_d`` is the
-            desired internal wrench the force errors are measured against.
+            desired internal wrench the force errors are measured against, its ``traj`` the desired motion.
         x0, nu0: (nx,), (nv,) start state (on the welds: see :func:`closedchain.spatial.chain.projected`).
         settings: duration, steps, projection, events (:meth:`closedchain.loop.RunSettings.make`).
         stride: keep every ``stride``-th plant step (0: running metrics only).
+        plant: None for our chain in the compiled loop, or an object with the Python-level loop's plant interface
+            (:class:`closedchain.plants.base.Plant`: ``advance``, ``contact_forces``, ``project``).
+        torques: (n_ctrl, nq) a torque history [N m, N] to replay open loop instead of the law (needs ``plant``);
+            the law's desired motion and y_d still measure the errors.
 
     Raises:
-        ValueError: for a start state of the wrong size or not finite, a controller for other arms, or a
-            negative stride.
+        ValueError: for a start state of the wrong size or not finite, a controller for other arms, a negative
+            stride, or a torque history of the wrong shape or without a plant.
     """
     if not isinstance(controller, SpatialCTSettings):
         raise ValueError(f"simulate_spatial: controller must be SpatialCTSettings, got {type(controller).__name__}")
@@ -309,13 +331,26 @@ def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0
             raise ValueError(f"simulate_spatial: {name} must be {n} finite numbers, got shape {v.shape}")
     if stride < 0:
         raise ValueError(f"simulate_spatial: stride must be >= 0 (got {stride})")
-    plant = spatial_plant(chain)
+    if torques is not None:
+        torques = np.ascontiguousarray(torques, dtype=float)
+        if plant is None or torques.shape != (settings.n_ctrl, chain.nq):
+            raise ValueError(f"simulate_spatial: torques must come with a plant and have shape ({settings.n_ctrl}, "
+                             f"{chain.nq}) (n_ctrl, nq), got {torques.shape}{'' if plant is not None else ' and no plant'}")
+    model = spatial_plant(chain)
     y_d = np.ascontiguousarray(controller.y_d, dtype=float)
-    problem = Problem(plant, settings, controller.traj, y_d, int(stride), spatial_sensing(plant))
+    problem = Problem(model, settings, controller.traj, y_d, int(stride), spatial_sensing(model))
     run = new_spatial_run(problem, x0, nu0)
-    state = spatial_ct_state(controller)
     start = time.perf_counter()
-    run_intervals(problem, controller, state, run, 0, settings.n_ctrl)
+    if plant is None:
+        state = spatial_ct_state(controller)
+        run_intervals(problem, controller, state, run, 0, settings.n_ctrl)
+    else:
+        from ..control.torque_replay import TorqueReplay
+        from ..sim import _python_loop  # the Python-level loop imports the planar plants: only runs that use it
+
+        law = SpatialCT(controller) if torques is None else TorqueReplay.of(torques)
+        state = law.init()
+        _python_loop(problem, law, state, run, plant, None, stages=STAGES)
     wall = time.perf_counter() - start
     end = run.summary.end
     rec = run.records
@@ -325,5 +360,5 @@ def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0
         t = np.arange(S) * stride * settings.h
     else:
         t = np.zeros(0)
-    return SpatialResult(plant, settings, controller.traj, y_d, int(stride), t, rec, run.summary, events_of(run.summary, settings.h),
+    return SpatialResult(model, settings, controller.traj, y_d, int(stride), t, rec, run.summary, events_of(run.summary, settings.h),
                          completed(run.summary, settings.n_steps), wall, state)
