@@ -44,7 +44,7 @@ from .plants.mjcf import export_mjcf
 from .report_figures import plot_learning_curve
 from .report import run_labels
 from .reproduce import FIGURES_WEIGHT, reproduce_paper, stages
-from .rundir import load_run
+from .rundir import load_run, run_folder_system
 from .scenario import ScenarioError, builtin_names, compile_scenario, load_scenario, raw_scenario
 from .sim import replay as replay_run
 from .sim import run_system
@@ -166,7 +166,7 @@ def _nn_overrides(weights: Path | None, kind: str = "computed_torque_nn") -> lis
     return [f"controller.type={kind!r}", f"controller.nn.weights={json.dumps(str(weights))}"]
 
 
-SPATIAL_COMMANDS = ("run", "show", "list", "fields")
+SPATIAL_COMMANDS = ("run", "show", "list", "fields", "compare-plants", "export-mjcf", "animate")
 """The commands that take spatial scenarios (kind = "spatial") so far."""
 
 
@@ -515,8 +515,15 @@ def export_mjcf_command(
     output: Annotated[Path | None, typer.Option("--output", "-o", help="file to write (default: standard output)")] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="replace an earlier export at --output")] = False,
 ) -> None:
-    """Write the scenario as a MuJoCo MJCF model (joints arm<i>_joint<j>, then object_x, object_y, object_rot)."""
-    xml = export_mjcf(_system(scenario, set_))
+    """Write the scenario as a MuJoCo MJCF model (planar: joints arm<i>_joint<j>, then object_x, object_y,
+    object_rot; spatial: arm<i>_joint<j>, then the object's free joint, welds arm<i>_weld)."""
+    system = _system(scenario, set_, spatial=True)
+    if _is_spatial(system):
+        from .compare import spatial_mjcf
+
+        xml = spatial_mjcf(system)
+    else:
+        xml = export_mjcf(system)
     if output is None:
         print(xml, end="")
         return
@@ -583,13 +590,18 @@ def compare_plants_command(
         "--study", help="instead: MuJoCo in closed loop over contact time constant x MuJoCo timestep, against our "
         "plant (study.csv, study.png; default folder results/<name>-plant-study)")] = False,
 ) -> None:
-    """Our plant against MuJoCo: the same torques open loop, and closed loop on both."""
-    system = _system(scenario, set_)  # validate before running anything
+    """Our plant against MuJoCo: the same torques open loop, and closed loop on both (planar and spatial
+    scenarios; --study: planar only)."""
+    system = _system(scenario, set_, spatial=not study)  # validate before running anything
+    spatial = _is_spatial(system)
     out = out or Path("results") / f"{system.scenario.name}-plant{'-study' if study else 's'}"
     _check_out(out, overwrite)
     if study:
         _plant_study(scenario, set_ or [], out, overwrite=overwrite, quiet=quiet)
         return
+    if not quiet:
+        err_console.print(f"{system.scenario.name}: {system.settings.duration:g} s on our plant, then twice on MuJoCo",
+                          highlight=False)
     try:
         cmp, systems = compare_plants(scenario, set_ or [])
         summary = write_comparison(cmp, systems, out, overwrite=overwrite)
@@ -600,11 +612,18 @@ def compare_plants_command(
         part = summary[key]
         tab = Table(title=title)
         tab.add_column("t s", justify="right")
-        tab.add_column("|dx, dy| mm", justify="right")
-        tab.add_column("|dpsi| mrad", justify="right")
+        # spatial: the welds hold the plants to micrometres, so the table is in µm and µrad
+        scale, units = (1e6, ("|dp| µm", "angle µrad")) if spatial else (1e3, ("|dx, dy| mm", "|dpsi| mrad"))
+        tab.add_column(units[0], justify="right")
+        tab.add_column(units[1], justify="right")
         for row in part["pose_difference"]:
-            tab.add_row(f"{row['t']:.2f}", f"{row['position'] * 1e3:.4f}", f"{row['angle'] * 1e3:.4f}")
+            tab.add_row(f"{row['t']:.2f}", f"{row['position'] * scale:.4f}", f"{row['angle'] * scale:.4f}")
         console.print(tab)
+        if spatial:
+            console.print(f"  max weld force difference {part['max_force_difference']:.4f} N, moment "
+                          f"{part['max_moment_difference']:.4f} N m; largest |dp| {part['max_position_difference']:.3g} m, "
+                          f"angle {part['max_angle_difference']:.3g} rad", highlight=False)
+            continue
         slip = part["slip"][0]["t"] if part["slip"] else None
         lost = part["contact_lost"][0]["t"] if part["contact_lost"] else None
         console.print(
@@ -613,8 +632,21 @@ def compare_plants_command(
             f"{'-' if slip is None else f'{slip:.3f} s'}; contact lost first at {'-' if lost is None else f'{lost:.3f} s'}",
             highlight=False,
         )
-    _print_friction_prediction(summary["friction_prediction"])
+    if spatial:
+        _print_agreement(summary["agreement"])
+    else:
+        _print_friction_prediction(summary["friction_prediction"])
     console.print(f"comparison -> {out}", highlight=False)
+
+
+def _print_agreement(agreement: dict) -> None:
+    """Where the spatial closed-loop runs should agree (compare.agreement_bound) and how far apart they are."""
+    verdict = "within" if agreement["within"] else "[red]NOT within[/]"
+    console.print(
+        f"closed loop: |dp| {agreement['max_position_difference']:.3g} m, angle {agreement['max_angle_difference']:.3g} "
+        f"rad; the welds' softness allows {agreement['position']:.3g} m and {agreement['orientation']:.3g} rad "
+        f"(largest miss {agreement['weld_miss'][0]:.3g} m/s^2, {agreement['weld_miss'][1]:.3g} rad/s^2, times "
+        f"{agreement['impulse_l1'][0]:.3g} s^2 of the PD law): {verdict}")
 
 
 def _print_friction_prediction(prediction: dict) -> None:
@@ -755,6 +787,19 @@ def _load_run(run_dir: Path):
         _fail(str(exc))
 
 
+def _load_any_run(run_dir: Path):
+    """A planar (closedchain.rundir.load_run) or spatial (closedchain.spatial.output.load_spatial_run) run folder,
+    read back and checked; exit 2 naming what is wrong."""
+    from .spatial.output import load_spatial_run
+    from .spatial.scenario import SpatialSystem
+
+    try:
+        system = run_folder_system(run_dir)
+        return load_spatial_run(run_dir) if isinstance(system, SpatialSystem) else load_run(run_dir)
+    except ScenarioError as exc:
+        _fail(str(exc))
+
+
 def _same_folder(a: Path, b: Path) -> bool:
     return Path(a).resolve() == Path(b).resolve()
 
@@ -811,10 +856,12 @@ def animate(
     ] = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Animate a run from its folder: the arms and the object over the whole run, in real time."""
+    """Animate a run from its folder (planar or spatial): the arms and the object over the whole run, in real time
+    (spatial: in 3-D, with the internal weld wrenches)."""
     from matplotlib.animation import writers
 
     from .report_figures import last_finite_time, save_animation
+    from .spatial.output import SpatialRunFolder, save_run_animation
 
     suffix = out.suffix.lower().lstrip(".") if out is not None else None
     if format_ is not None and format_ not in ANIMATION_FORMATS:
@@ -832,12 +879,15 @@ def animate(
         check_adding(out.parent, [out.name])
     except OutputError as exc:
         _fail(str(exc))
-    run = _load_run(run_dir)
+    run = _load_any_run(run_dir)
     bar = _LazyProgress("animation", quiet)
     try:
         with adding_files(out.parent, [out.name]) as tmp:
-            save_animation(run.result, tmp / out.name, t_end=last_finite_time(run.result), title=run.name,
-                           object_size=run.object_size, progress=bar)
+            if isinstance(run, SpatialRunFolder):
+                save_run_animation(run, tmp / out.name, progress=bar)
+            else:
+                save_animation(run.result, tmp / out.name, t_end=last_finite_time(run.result), title=run.name,
+                               object_size=run.object_size, progress=bar)
     except OutputError as exc:
         _fail(str(exc))
     except ValueError as exc:  # e.g. a run with no finite state

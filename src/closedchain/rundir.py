@@ -245,8 +245,11 @@ def _nan_step(metrics: dict[str, Any]) -> int | None:
 
 
 def check_trajectory(system: System, names: list[str], data: np.ndarray, metrics: dict[str, Any],
-                     folder: Path) -> int:
+                     folder: Path, *, expected: set[str] | None = None) -> int:
     """Check a trajectory table against its scenario and metrics; returns the plant steps the run covered.
+
+    ``expected`` is the set of columns; default those of the planar model (:func:`trajectory_names`); a spatial
+    run's reader (:func:`closedchain.spatial.output.load_spatial_run`) gives its chain's.
 
     Raises:
         RunFolderError: columns that are not the model's, a time column that is not r s h, rows that do not
@@ -254,14 +257,15 @@ def check_trajectory(system: System, names: list[str], data: np.ndarray, metrics
     """
     folder = Path(folder)
     traj, scen = _what(folder / TRAJECTORY), _what(folder / SCENARIO)
-    expected = trajectory_names(system.model)
+    sizes = getattr(system, "model", None) or system.chain  # a planar Model, or a spatial chain
+    expected = trajectory_names(system.model) if expected is None else expected
     missing = [c for c in sorted(expected) if c not in names]
     extra = [c for c in names if c not in expected]
     if missing or extra:
         parts = [f"lacks the columns {_listing(missing)}"] if missing else []
         parts += [f"has columns {_listing(extra)} that the model does not"] if extra else []
         raise RunFolderError(f"{traj}: {' and '.join(parts)}; expected the columns of the model in {scen} "
-                             f"({system.model.n_arms} arms, {system.model.nq} joints): does {SCENARIO} belong to "
+                             f"({sizes.n_arms} arms, {sizes.nq} joints): does {SCENARIO} belong to "
                              f"this {TRAJECTORY}?")
     st = system.settings
     stride = _stride(system)
@@ -421,20 +425,34 @@ class RunFolder:
         return _interval_torques(self.system, self.result.rec.tau, self.folder)
 
 
-def _read(folder: Path, system: System | None = None) -> tuple[System, dict[str, Any], list[str], np.ndarray, int]:
-    """The folder's files, checked: (system, metrics, column names, table, plant steps covered); ``system``, if
-    given, stands in for the one compiled from its scenario.toml."""
+def run_folder_system(folder: str | Path):
+    """The compiled scenario of a run folder's scenario.toml: a planar :class:`System` or a spatial
+    :class:`closedchain.spatial.scenario.SpatialSystem`.
+
+    Raises:
+        RunFolderError: the folder does not exist or is not a folder, or its scenario.toml is missing or refused.
+    """
     folder = Path(folder)
     if not folder.is_dir():
         raise RunFolderError(f"{folder}: {'not a folder' if folder.exists() else 'no such folder'}; expected "
                              f"{_expected_run()}")
+    try:
+        return compile_scenario(load_run_scenario(folder))
+    except RunFolderError:
+        raise
+    except ScenarioError as exc:
+        raise RunFolderError(f"{_what(folder / SCENARIO)}: {exc}") from None
+
+
+def _read(folder: Path, system: System | None = None) -> tuple[System, dict[str, Any], list[str], np.ndarray, int]:
+    """The folder's files, checked: (system, metrics, column names, table, plant steps covered); ``system``, if
+    given, stands in for the one compiled from its scenario.toml."""
+    folder = Path(folder)
     if system is None:
-        try:
-            system = compile_scenario(load_run_scenario(folder))
-        except RunFolderError:
-            raise
-        except ScenarioError as exc:
-            raise RunFolderError(f"{_what(folder / SCENARIO)}: {exc}") from None
+        system = run_folder_system(folder)
+        if getattr(system.scenario, "kind", "planar") == "spatial":
+            raise RunFolderError(f"{folder}: a spatial run (kind = \"spatial\" in {SCENARIO}); read it with "
+                                 "closedchain.spatial.output.load_spatial_run (`closedchain animate` takes it)")
     metrics = read_metrics(folder)
     names, data = read_trajectory(folder / TRAJECTORY)
     end = check_trajectory(system, names, data, metrics, folder)
