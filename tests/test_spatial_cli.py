@@ -115,8 +115,8 @@ def test_bad_fields_are_refused_by_name(tmp_path, override, words):
 @pytest.mark.parametrize("command", [
     ["sweep", "spatial-two-arm", "--vary", "object.mass=uniform(1,2)", "--n", "2"],
     ["train", "spatial-two-arm"],
-    ["export-mjcf", "spatial-two-arm"],
-])
+    ["compare-plants", "spatial-two-arm", "--study"],  # the study's contact settings are planar (export-mjcf and
+])                                                     # compare-plants itself take spatial scenarios)
 def test_commands_for_planar_scenarios_refuse_a_spatial_one_by_name(tmp_path, command):
     done = _invoke(*command, "--out" if command[0] != "export-mjcf" else "--output", str(tmp_path / "x"))
     assert done.exit_code == 2 and "is spatial" in done.output, done.output

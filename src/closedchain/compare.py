@@ -75,10 +75,11 @@ def run_spatial(system: SpatialSystem, plant: SpatialMujocoPlant | None = None, 
 def _impulse_l1(kp: float, kd: float) -> float:
     """∫|h| dt [s^2] of the impulse response h of e'' + kd e' + kp e = a: the largest |e| per unit of a bounded
     acceleration |a(t)| <= 1 from rest (1/kp when critically or over-damped, where h >= 0; more when underdamped)."""
-    if kp <= 0.0:
-        return float("inf")
-    t = np.linspace(0.0, 40.0 / min(np.sqrt(kp), max(kd, 1e-9)), 200001)
+    if kp <= 0.0 or kd <= 0.0:
+        return float("inf")  # no restoring force, or no damping: the error need not stay bounded
     disc = kd * kd - 4.0 * kp
+    slowest = 0.5 * (kd - np.sqrt(disc)) if disc > 0.0 else 0.5 * kd  # decay rate of the slowest mode [1/s]
+    t = np.linspace(0.0, 40.0 / slowest, 400001)  # e^-40 of h is left out
     if abs(disc) < 1e-12 * kd * kd:
         h = t * np.exp(-0.5 * kd * t)
     elif disc > 0.0:
