@@ -51,8 +51,8 @@ def test_compare_plants_writes_both_runs_the_differences_and_a_figure(comparison
     summary = json.loads((out / "comparison.json").read_text())
     closed = summary["closed_loop"]
     assert [row["t"] for row in closed["pose_difference"]] == [0.1, 0.2]
-    # the weld forces are the same physics: within 0.2 % of the ~15 N each weld carries (observed 0.017 N, at the
-    # first step, where MuJoCo's weld has not sunk in yet)
+    # the weld forces are the same physics: within 0.2 % of the ~15 N each weld carries (observed 0.017 N over
+    # 0.3 s, 0.026 N over the full 2 s)
     assert 0.0 < closed["max_force_difference"] < 0.03
     assert "within" in output and "comparison ->" in output
     xml = (out / "model.xml").read_text()
