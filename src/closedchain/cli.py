@@ -592,8 +592,12 @@ def compare_plants_command(
 ) -> None:
     """Our plant against MuJoCo: the same torques open loop, and closed loop on both (planar and spatial
     scenarios; --study: planar only)."""
-    system = _system(scenario, set_, spatial=not study)  # validate before running anything
+    system = _system(scenario, set_, spatial=True)  # validate before running anything
     spatial = _is_spatial(system)
+    if study and spatial:
+        _fail(f"scenario {system.scenario.name!r} is spatial (kind = \"spatial\"): --study varies the planar "
+              "scenarios' contact and weld settings (mujoco.contact_solref, mujoco.weld_solref, mujoco.substeps), which "
+              "a spatial one does not have; run compare-plants without --study")
     out = out or Path("results") / f"{system.scenario.name}-plant{'-study' if study else 's'}"
     _check_out(out, overwrite)
     if study:

@@ -13,6 +13,7 @@ import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -23,11 +24,13 @@ from .output import csv_cell, staged_folder, write_run
 from .scenario import System, compile_scenario, load_scenario
 from .metrics import compute_metrics
 from .sim import SimResult, interval_torques, replay, run_system
-from .spatial.chain import SpatialChain, quaternion_matrix
-from .spatial.control import SpatialCTSettings, rotation_error
-from .spatial.mjcf import chain_mjcf
-from .spatial.run import SpatialResult, simulate_spatial
-from .spatial.scenario import SpatialSystem
+
+if TYPE_CHECKING:  # the spatial modules are imported where a spatial comparison needs them (the CLI starts faster)
+    from .spatial.chain import SpatialChain
+    from .spatial.control import SpatialCTSettings
+    from .spatial.mujoco_plant import SpatialMujocoPlant
+    from .spatial.run import SpatialResult
+    from .spatial.scenario import SpatialSystem
 
 
 SPATIAL_SUBSTEPS = 10
@@ -53,6 +56,8 @@ class PlantComparison:
 
 
 def _is_spatial(run) -> bool:
+    from .spatial.run import SpatialResult
+
     return isinstance(run, SpatialResult)
 
 
@@ -68,6 +73,8 @@ def spatial_mujoco_plant(system: SpatialSystem, chain: SpatialChain | None = Non
 def run_spatial(system: SpatialSystem, plant: SpatialMujocoPlant | None = None, torques=None) -> SpatialResult:
     """A spatial scenario's run on our chain (``plant`` None, compiled loop) or on ``plant``, closed loop or with
     ``torques`` replayed (see :func:`closedchain.spatial.run.simulate_spatial`)."""
+    from .spatial.run import simulate_spatial
+
     return simulate_spatial(system.chain, system.controller, system.x0, system.nu0, system.settings,
                             stride=system.scenario.simulation.record_every, plant=plant, torques=torques)
 
@@ -149,6 +156,9 @@ def _pose_difference(a, b) -> np.ndarray:
     diff = b.rec.z[:n, nq : nq + 3] - a.rec.z[:n, nq : nq + 3]
     if not _is_spatial(a):
         return np.column_stack([np.hypot(diff[:, 0], diff[:, 1]), np.abs(diff[:, 2])])
+    from .spatial.chain import quaternion_matrix
+    from .spatial.control import rotation_error
+
     angle = np.full(n, np.nan)
     R_a, R_b = np.empty((3, 3)), np.empty((3, 3))
     for j in range(n):
@@ -338,6 +348,8 @@ def write_comparison(cmp: PlantComparison, systems: dict[str, System], out_dir: 
 
 def spatial_mjcf(system: SpatialSystem) -> str:
     """The MJCF model a spatial comparison runs (:func:`spatial_mujoco_plant`'s), named after the scenario."""
+    from .spatial.mjcf import chain_mjcf
+
     return chain_mjcf(system.chain, system.x0, timestep=system.settings.h / SPATIAL_SUBSTEPS, name=system.scenario.name)
 
 

@@ -425,6 +425,12 @@ class RunFolder:
         return _interval_torques(self.system, self.result.rec.tau, self.folder)
 
 
+def _need_folder(folder: Path) -> None:
+    if not folder.is_dir():
+        raise RunFolderError(f"{folder}: {'not a folder' if folder.exists() else 'no such folder'}; expected "
+                             f"{_expected_run()}")
+
+
 def run_folder_system(folder: str | Path):
     """The compiled scenario of a run folder's scenario.toml: a planar :class:`System` or a spatial
     :class:`closedchain.spatial.scenario.SpatialSystem`.
@@ -433,9 +439,7 @@ def run_folder_system(folder: str | Path):
         RunFolderError: the folder does not exist or is not a folder, or its scenario.toml is missing or refused.
     """
     folder = Path(folder)
-    if not folder.is_dir():
-        raise RunFolderError(f"{folder}: {'not a folder' if folder.exists() else 'no such folder'}; expected "
-                             f"{_expected_run()}")
+    _need_folder(folder)
     try:
         return compile_scenario(load_run_scenario(folder))
     except RunFolderError:
@@ -448,6 +452,7 @@ def _read(folder: Path, system: System | None = None) -> tuple[System, dict[str,
     """The folder's files, checked: (system, metrics, column names, table, plant steps covered); ``system``, if
     given, stands in for the one compiled from its scenario.toml."""
     folder = Path(folder)
+    _need_folder(folder)
     if system is None:
         system = run_folder_system(folder)
         if getattr(system.scenario, "kind", "planar") == "spatial":

@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 
 from ..monitor import Records
-from .chain import SpatialChain, arm_conditioning, chain_terms_at, pose_of, quaternion_matrix
+from .chain import SpatialChain, arm_conditioning, chain_terms, chain_workspace, pose_of, quaternion_matrix
 from .control import internal_basis_of
 from .mjcf import (
     DEFAULT_SOLIMP,
@@ -69,6 +69,7 @@ class SpatialMujocoPlant:
         self.data = mujoco.MjData(self.model)
         self._welds = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_EQUALITY, weld_name(a))
                        for a in range(chain.n_arms)]
+        self._ws = chain_workspace(chain)  # our terms at the recorded states
         self.weld_miss = np.zeros(2)
         """The largest object acceleration miss that the welds' softness caused at a step :meth:`advance` recorded:
         (translational [m/s^2], rotational [rad/s^2]), see :meth:`_softness`."""
@@ -160,7 +161,8 @@ class SpatialMujocoPlant:
             self._apply(tau)
             lam = self.weld_wrenches()
             rec.lam[k] = lam
-            ws = chain_terms_at(chain, xk, nuk)
+            ws = self._ws
+            chain_terms(chain, xk, nuk, ws)
             miss[:] = np.maximum(miss, self._softness(ws))
             rec.res[k] = (np.max(np.abs(ws.g)), np.max(np.abs(ws.vel)))
             for a in range(chain.n_arms):
@@ -210,7 +212,7 @@ class SpatialMujocoPlant:
 
         MuJoCo's weld rows reach J qacc = a_ref - R f instead of the rigid weld's acceleration; W (J T = W A, T: nu ->
         qvel) takes its rows to ours, and our KKT solve takes a miss in the constraint rows to the accelerations it
-        causes (S = A M^-1 A^T). ``ws`` holds our M and A at this state (:func:`.chain.chain_terms_at`).
+        causes (S = A M^-1 A^T). ``ws`` holds our M and A at this state (:func:`.chain.chain_terms`).
         """
         d = self.data
         chain = self.chain
