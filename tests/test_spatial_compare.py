@@ -22,6 +22,7 @@ from closedchain.compare import (PlantComparison, _impulse_l1, agreement_bound, 
                                  summarize)
 from closedchain.rundir import RunFolderError, load_run
 from closedchain.scenario import compile_scenario, load_scenario
+from closedchain.spatial.chain import forward_dynamics
 from closedchain.spatial.output import load_spatial_run
 
 runner = CliRunner()
@@ -88,6 +89,24 @@ def test_a_ten_percent_heavier_object_in_mujoco_breaks_the_bound():
     # 10 % of the object's weight unmodelled is about 0.1 g of acceleration: K_p^-1 0.1 g = 2.5 mm at most;
     # the position difference it leaves must exceed the softness bound (8e-6 m here) many times over
     assert summary["closed_loop"]["max_position_difference"] > 10 * bound["position"]
+
+
+def test_the_weld_miss_is_mujocos_acceleration_miss_on_the_welds():
+    # at a state on the welds the spring and damper terms of MuJoCo's reference vanish, so MuJoCo's nudot differs
+    # from our KKT solve by the softness term alone: the object part of M^-1 A^T S^-1 W^-1 R f, computed in the plant
+    # from MuJoCo's efc_R and efc_force; here against the two engines' accelerations, a second computation
+    system = compile_scenario(load_scenario("spatial-two-arm", [SHORT]))
+    chain = system.chain
+    tau = np.random.default_rng(7).uniform(-8.0, 8.0, chain.nq)
+    plant = spatial_mujoco_plant(system)
+    plant.reset(system.x0, system.nu0)
+    miss = np.asarray(plant.accelerations(tau)) - forward_dynamics(chain, system.x0, system.nu0, tau)[0]
+    got = plant.object_miss()
+    nq = chain.nq
+    # 1e-6: the two accelerations agree to about 1e-12 m/s^2 off the miss (docs/spatial.md), the miss is ~1e-3
+    assert got[0] == pytest.approx(np.linalg.norm(miss[nq : nq + 3]), rel=1e-6)
+    assert got[1] == pytest.approx(np.linalg.norm(miss[nq + 3 :]), rel=1e-6)
+    assert got[0] > 0.0 and got[1] > 0.0
 
 
 def test_the_impulse_response_integral_of_the_pd_law():

@@ -205,6 +205,15 @@ class SpatialMujocoPlant:
         self.data.qfrc_applied[:] = 0.0
         self.data.qfrc_applied[: self.chain.nq] = tau
 
+    def object_miss(self) -> np.ndarray:
+        """(translational [m/s^2], rotational [rad/s^2]) size of the object acceleration that the welds' softness
+        takes away from the rigid welds' at the present state, under the torques last applied (after
+        :meth:`accelerations` or :meth:`weld_wrenches`): see :meth:`_softness`. At a state on the welds (g = 0,
+        A nu = 0) it is the object part of MuJoCo's nudot minus our :func:`.chain.kkt_accel`'s."""
+        x, nu = self.state()
+        chain_terms(self.chain, x, nu, self._ws)
+        return self._softness(self._ws)
+
     def _softness(self, ws) -> np.ndarray:
         """The object's acceleration miss that MuJoCo's weld softness causes at the present state, after
         :meth:`weld_wrenches`'s ``mj_forward``: (|translational| [m/s^2], |rotational| [rad/s^2]) of the object part
