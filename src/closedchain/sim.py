@@ -3,7 +3,7 @@
 A compiled controller (:class:`closedchain.control.CompiledController`) on our rigid plant runs in the compiled
 loop (:func:`closedchain.loop.closed_loop`), a chunk of control intervals per call so that progress can be shown.
 Anything that cannot be compiled (a controller written in Python, the MuJoCo plant) runs in
-:func:`_python_loop`, the same sequence of stages written in Python, which hands each interval to the same
+:func:`python_loop`, the same sequence of stages written in Python, which hands each interval to the same
 :func:`closedchain.monitor.observe_interval` and ends with the same :func:`closedchain.monitor.end_run`. Either
 way the result holds the same records, summary, events and metrics.
 """
@@ -176,7 +176,7 @@ def simulate(
     if isinstance(controller, CompiledController) and (plant is None or isinstance(plant, RigidPlant)):
         _compiled_loop(problem, controller, state, run, progress)
     else:
-        _python_loop(problem, controller, state, run, plant if plant is not None else RigidPlant(model), progress)
+        python_loop(problem, controller, state, run, plant if plant is not None else RigidPlant(model), progress)
     wall = time.perf_counter() - start
     if progress is not None:
         progress(1.0)
@@ -225,9 +225,16 @@ def _compiled_loop(problem: Problem, controller: CompiledController, state: Any,
         chunk = max(1, min(K, int(chunk * min(4.0, _CHUNK_S / max(elapsed, 1e-6)))))
 
 
-def _python_loop(problem: Problem, controller: Controller, state: Any, run: RunState, plant: Plant,
-                 progress: Callable[[float], None] | None) -> None:
-    """The stages of :func:`closedchain.loop.closed_loop` in Python, for what cannot run compiled."""
+def python_loop(problem: Problem, controller: Controller, state: Any, run: RunState, plant: Plant,
+                 progress: Callable[[float], None] | None, *, stages: dict | None = None) -> None:
+    """The stages of :func:`closedchain.loop.closed_loop` in Python, for what cannot run compiled.
+
+    ``stages`` holds another plant family's monitor stages (``observe_interval`` and ``end_run``, as in
+    :data:`closedchain.loop.PLANT_STAGES`; the spatial chain's are :data:`closedchain.spatial.run.STAGES`); the
+    default is the planar monitor. The plant's own stages are the methods of ``plant``.
+    """
+    observe = (stages or {}).get("observe_interval", observe_interval)
+    finish = (stages or {}).get("end_run", end_run)
     model = problem.model
     st = problem.settings
     n_sub = st.steps_per_ctrl
@@ -254,11 +261,11 @@ def _python_loop(problem: Problem, controller: Controller, state: Any, run: RunS
         if st.project and done == n_sub:
             plant.project(z, zd)
         run.tau[:] = tau
-        if observe_interval(problem, run.summary, run.records, k, done, tau, sc, z, zd, run.work.desired) >= 0:
+        if observe(problem, run.summary, run.records, k, done, tau, sc, z, zd, run.work.desired) >= 0:
             return
         if progress is not None:
             progress((k + 1) / st.n_ctrl)
-    end_run(problem, run.summary, run.records, st.n_steps, z, zd)
+    finish(problem, run.summary, run.records, st.n_steps, z, zd)
 
 
 def run_system(system: System, *, controller: Controller | None = None, plant: Plant | None = None,
