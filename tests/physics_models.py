@@ -317,3 +317,57 @@ def second_derivative(fn, eps):
 def rotation_z(t):
     """The rotation by t [rad] about z (3, 3)."""
     return np.array([[math.cos(t), -math.sin(t), 0.0], [math.sin(t), math.cos(t), 0.0], [0.0, 0.0, 1.0]])
+
+
+# --- spatial arms ---------------------------------------------------------------------------------------------------
+
+
+def arm_states(rng: np.random.Generator, arms, count: int = 4):
+    """``count`` random (q, qd, qdd) of spatial arms [rad or m, /s, /s^2]: q in +-2.5, qd in +-2, qdd in +-3."""
+    return [(rng.uniform(-2.5, 2.5, arms.nq), rng.uniform(-2.0, 2.0, arms.nq), rng.uniform(-3.0, 3.0, arms.nq))
+            for _ in range(count)]
+
+
+def pinocchio_q(pin, model, q):
+    """Pinocchio's configuration for our joint coordinates (a continuous joint is (cos q, sin q) there)."""
+    out = pin.neutral(model)
+    for j in range(1, model.njoints):
+        i, iq = model.idx_vs[j], model.idx_qs[j]
+        if model.nqs[j] == 2:
+            out[iq : iq + 2] = math.cos(q[i]), math.sin(q[i])
+        else:
+            out[iq] = q[i]
+    return out
+
+
+def assert_arm_equals_pinocchio(pin, model, arms, gravity, frame_name: str, states, rtol: float, name: str) -> None:
+    """Our M, h, inverse dynamics, grasp frame, its Jacobian and Jdot qd of a one-arm ``arms`` equal those of the
+    Pinocchio ``model`` (built from the same URDF; its frame ``frame_name`` is our grasp frame) at ``states``
+    ((q, qd, qdd) triples), each relative to the compared quantity's norm within ``rtol``."""
+    from closedchain.spatial import grasp_terms, inverse_dynamics, mass_and_bias
+
+    model.gravity = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))
+    data = model.createData()
+    assert model.nv == arms.nq, name
+    frame = model.getFrameId(frame_name)
+    damping = arms.joint_damping
+    for q, qd, qdd in states:
+        qp = pinocchio_q(pin, model, q)
+        M, h = mass_and_bias(arms, q, qd)
+        M_pin = pin.crba(model, data, qp)
+        M_pin = np.triu(M_pin) + np.triu(M_pin, 1).T  # Pinocchio fills the upper triangle
+        assert relative_error(M, M_pin) < rtol, name
+        # Pinocchio's rnea has no joint friction: ours adds D qd
+        assert relative_error(h - damping * qd, pin.rnea(model, data, qp, qd, np.zeros(arms.nq))) < rtol, name
+        tau_pin = pin.rnea(model, data, qp, qd, qdd)
+        assert relative_error(inverse_dynamics(arms, q, qd, qdd) - damping * qd, tau_pin) < rtol, name
+        # grasp frame, its Jacobian and its classical acceleration at qdd = 0 (Pinocchio: linear rows first)
+        pin.forwardKinematics(model, data, qp, qd, np.zeros(arms.nq))
+        pin.updateFramePlacements(model, data)
+        frames, J, jdqd = grasp_terms(arms, q, qd)
+        assert relative_error(frames.p_WG[0], data.oMf[frame].translation) < rtol, name
+        assert relative_error(frames.R_WG[0], data.oMf[frame].rotation) < rtol, name
+        J_pin = pin.computeFrameJacobian(model, data, qp, frame, pin.LOCAL_WORLD_ALIGNED)
+        assert relative_error(J, np.vstack([J_pin[3:], J_pin[:3]])) < rtol, name
+        acc = pin.getFrameClassicalAcceleration(model, data, frame, pin.LOCAL_WORLD_ALIGNED)
+        assert relative_error(jdqd, np.concatenate([acc.angular, acc.linear])) < rtol, name

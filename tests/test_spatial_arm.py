@@ -29,6 +29,8 @@ import mujoco
 import numpy as np
 import pytest
 from physics_models import (
+    arm_states,
+    assert_arm_equals_pinocchio,
     first_derivative,
     random_general_model,
     random_state,
@@ -229,24 +231,7 @@ def _cases(tmp_path):
     return cases
 
 
-def _states(rng, arms, count=4):
-    return [(rng.uniform(-2.5, 2.5, arms.nq), rng.uniform(-2.0, 2.0, arms.nq), rng.uniform(-3.0, 3.0, arms.nq))
-            for _ in range(count)]
-
-
 # --- Pinocchio ----------------------------------------------------------------------------------------------------
-
-
-def _pinocchio_q(pin, model, q):
-    """Pinocchio's configuration for our joint coordinates (a continuous joint is (cos q, sin q) there)."""
-    out = pin.neutral(model)
-    for j in range(1, model.njoints):
-        i, iq = model.idx_vs[j], model.idx_qs[j]
-        if model.nqs[j] == 2:
-            out[iq : iq + 2] = math.cos(q[i]), math.sin(q[i])
-        else:
-            out[iq] = q[i]
-    return out
 
 
 def test_mass_matrix_bias_and_grasp_terms_equal_pinocchio(tmp_path):
@@ -254,31 +239,8 @@ def test_mass_matrix_bias_and_grasp_terms_equal_pinocchio(tmp_path):
     rng = np.random.default_rng(31)
     for name, path, arms, gravity in _cases(tmp_path):
         model = pin.buildModelFromUrdf(str(path))
-        model.gravity = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))
-        data = model.createData()
-        assert model.nv == arms.nq, name
-        frame = model.getFrameId("tool0" if name == "cc6" else "tip")
-        damping = arms.joint_damping
-        for q, qd, qdd in _states(rng, arms):
-            qp = _pinocchio_q(pin, model, q)
-            M, h = mass_and_bias(arms, q, qd)
-            M_pin = pin.crba(model, data, qp)
-            M_pin = np.triu(M_pin) + np.triu(M_pin, 1).T  # Pinocchio fills the upper triangle
-            assert relative_error(M, M_pin) < ENGINE_RTOL, name
-            # Pinocchio's rnea has no joint friction: ours adds D qd
-            assert relative_error(h - damping * qd, pin.rnea(model, data, qp, qd, np.zeros(arms.nq))) < ENGINE_RTOL, name
-            tau_pin = pin.rnea(model, data, qp, qd, qdd)
-            assert relative_error(inverse_dynamics(arms, q, qd, qdd) - damping * qd, tau_pin) < ENGINE_RTOL, name
-            # grasp frame, its Jacobian and its classical acceleration at qdd = 0 (Pinocchio: linear rows first)
-            pin.forwardKinematics(model, data, qp, qd, np.zeros(arms.nq))
-            pin.updateFramePlacements(model, data)
-            frames, J, jdqd = grasp_terms(arms, q, qd)
-            assert relative_error(frames.p_WG[0], data.oMf[frame].translation) < ENGINE_RTOL, name
-            assert relative_error(frames.R_WG[0], data.oMf[frame].rotation) < ENGINE_RTOL, name
-            J_pin = pin.computeFrameJacobian(model, data, qp, frame, pin.LOCAL_WORLD_ALIGNED)
-            assert relative_error(J, np.vstack([J_pin[3:], J_pin[:3]])) < ENGINE_RTOL, name
-            acc = pin.getFrameClassicalAcceleration(model, data, frame, pin.LOCAL_WORLD_ALIGNED)
-            assert relative_error(jdqd, np.concatenate([acc.angular, acc.linear])) < ENGINE_RTOL, name
+        assert_arm_equals_pinocchio(pin, model, arms, gravity, "tool0" if name == "cc6" else "tip",
+                                    armarm_states(rng, arms), ENGINE_RTOL, name)
 
 
 # --- MuJoCo -------------------------------------------------------------------------------------------------------
@@ -294,7 +256,7 @@ def test_mass_matrix_bias_and_grasp_frame_equal_mujoco(tmp_path):
         data = mujoco.MjData(model)
         assert model.nv == arms.nq == model.nq, name
         tip = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "tool0" if name == "cc6" else "tip")
-        for q, qd, _ in _states(rng, arms):
+        for q, qd, _ in arm_states(rng, arms):
             data.qpos[:] = q
             data.qvel[:] = qd
             mujoco.mj_forward(model, data)
@@ -322,7 +284,7 @@ def test_an_arm_built_in_python_equals_its_urdf(tmp_path):
     direct = build_arms([spec], GRAVITY)
     loaded = build_arms([load_urdf(path, "ground", "tip")], GRAVITY)
     as_dicts = build_arms([asdict(spec)], GRAVITY)
-    for q, qd, qdd in _states(rng, direct, 3):
+    for q, qd, qdd in arm_states(rng, direct, 3):
         M, h = mass_and_bias(direct, q, qd)
         M_u, h_u = mass_and_bias(loaded, q, qd)
         # rpy written with 17 digits and read back: round-off of a few 1e-16
@@ -423,7 +385,7 @@ def test_kinetic_energy_changes_by_the_power_of_the_non_conservative_forces(name
 @pytest.mark.parametrize(("name", "arms"), _fd_arms())
 def test_mass_matrix_is_spd_and_newton_euler_equals_composite_bodies(name, arms):
     rng = np.random.default_rng(38)
-    for q, qd, qdd in _states(rng, arms, 3):
+    for q, qd, qdd in arm_states(rng, arms, 3):
         M, h = mass_and_bias(arms, q, qd)
         assert np.array_equal(M, M.T)  # written symmetric
         assert np.linalg.eigvalsh(M)[0] > 0.0
@@ -549,7 +511,7 @@ def test_a_fixed_joint_mid_chain_merges_like_the_whole_body(tmp_path):
     np.testing.assert_allclose(a_split.link_com, a_whole.link_com, atol=1e-16)
     np.testing.assert_allclose(a_split.link_inertia, a_whole.link_inertia, rtol=0, atol=1e-16)
     rng = np.random.default_rng(44)
-    for q, qd, _ in _states(rng, a_whole, 3):
+    for q, qd, _ in arm_states(rng, a_whole, 3):
         M_s, h_s = mass_and_bias(a_split, q, qd)
         M_w, h_w = mass_and_bias(a_whole, q, qd)
         # pi/2 turns and back: cos(pi/2) ~ 6e-17 left in the composed placements

@@ -327,6 +327,11 @@ def list_scenarios() -> None:
     for name in builtin_names("all"):
         data = raw_scenario(name)
         kind = " [dim](spatial)[/]" if data.get("kind") == "spatial" else ""
+        if kind:
+            from .spatial.scenario import missing_extra
+            extra = missing_extra(data)
+            hint = escape(f"(needs the {extra} extra: pip install 'closedchain[{extra}]')")
+            kind += f" [yellow]{hint}[/]" if extra else ""
         console.print(f"[bold]{name}[/]{kind}  {escape(data.get('description', ''))}", highlight=False)
 
 

@@ -4,7 +4,8 @@ A scenario with ``kind = "spatial"`` is validated by :class:`SpatialScenario` (l
 a planar one: :func:`closedchain.scenario.load_scenario`) and compiled by :func:`compile_spatial`:
 
 * each arm is a serial chain from ``base_link`` to ``tip_link`` of its ``urdf`` (a shipped robot's name, e.g.
-  ``"cc6"``, or a file; relative to the scenario file), or an inline joint-placement table ``joints`` (each row a
+  ``"cc6"``, a robot of the optional example-robot-data package, e.g. ``"example-robot-data:panda"``, or a file;
+  relative to the scenario file), or an inline joint-placement table ``joints`` (each row a
   joint, its placement in the link before it and the link it moves, with the grasp frame in the last link at
   ``grasp_position`` / ``grasp_rpy``), placed at ``base_position`` / ``base_rpy`` in the world and started at joint
   angles ``q0``;
@@ -34,7 +35,7 @@ from .chain import GraspSpec, ObjectSpec, SpatialChain, build_chain, pose_of, pr
 from .control import SpatialCTSettings, spatial_ct_settings
 from .dynamics import frames_at, grasp_terms
 from .trajectory import SpatialTrajectory, spatial_trajectory
-from .urdf import load_urdf, rpy_matrix
+from .urdf import ROBOT_DATA, ROBOT_DATA_EXTRA, load_urdf, robot_data_distribution, robot_data_path, rpy_matrix
 
 from ..scenario.schema import MAX_PLANT_STEPS, Angle, Count, Duration, Force, Gain, Inertia, Length, Mass, Position, _Strict, _quantity
 
@@ -82,8 +83,9 @@ class SpatialJoint(_Strict):
 class SpatialArm(_Strict):
     """One arm: a serial chain of a URDF or an inline joint-placement table, placed in the world."""
 
-    urdf: str | None = Field(None, description="a shipped robot (cc6) or a URDF file (relative to the scenario "
-                             "file); or give the arm inline as `joints`")
+    urdf: str | None = Field(None, description="a shipped robot (cc6), a robot of the robots extra "
+                             "(example-robot-data:panda, example-robot-data:ur5) or a URDF file (relative to the "
+                             "scenario file); or give the arm inline as `joints`")
     base_link: str | None = Field(None, description=f"URDF arms: the link fixed to the world; default "
                                   f"{DEFAULT_BASE_LINK}")
     tip_link: str | None = Field(None, description=f"URDF arms: the link whose frame holds the object; default "
@@ -278,16 +280,36 @@ def inline_arm(arm: SpatialArm, name: str, where: str) -> ArmSpec:
                                            dtype=float))
 
 
+ROBOT_DATA_PREFIX = f"{ROBOT_DATA}:"
+"""An arm's ``urdf`` that starts with this names a robot of the example-robot-data package."""
+
+
 def urdf_path(value: str) -> Path:
-    """The file of an arm's ``urdf``: a shipped robot's name, else the path itself."""
+    """The file of an arm's ``urdf``: a shipped robot's name, an installed example-robot-data robot
+    (``"example-robot-data:panda"``; :func:`closedchain.spatial.urdf.robot_data_path`), else the path itself."""
+    if value.startswith(ROBOT_DATA_PREFIX):
+        return robot_data_path(value[len(ROBOT_DATA_PREFIX):])
     return robots.path(value) if value in robots.names() else Path(value)
 
 
+def _named(value: str) -> bool:
+    """Whether an arm's ``urdf`` names a robot (shipped or of example-robot-data) rather than a file."""
+    return value in robots.names() or value.startswith(ROBOT_DATA_PREFIX)
+
+
+def missing_extra(data: dict[str, Any]) -> str | None:
+    """The optional extra of closedchain that a raw spatial scenario needs and that is not installed (``"robots"``
+    for arms of example-robot-data), or None."""
+    arms = data.get("arms") if isinstance(data.get("arms"), list) else []
+    named = any(isinstance(a, dict) and str(a.get("urdf", "")).startswith(ROBOT_DATA_PREFIX) for a in arms)
+    return ROBOT_DATA_EXTRA if named and robot_data_distribution() is None else None
+
+
 def resolve_urdf_paths(data: dict[str, Any], folder: Path) -> None:
-    """Make the arms' relative URDF files relative to the scenario file's folder (shipped names stay)."""
+    """Make the arms' relative URDF files relative to the scenario file's folder (robot names stay)."""
     for arm in data.get("arms", []) if isinstance(data.get("arms"), list) else []:
         value = arm.get("urdf") if isinstance(arm, dict) else None
-        if isinstance(value, str) and value not in robots.names() and not Path(value).is_absolute():
+        if isinstance(value, str) and not _named(value) and not Path(value).is_absolute():
             arm["urdf"] = str(folder / value)
 
 
@@ -318,7 +340,11 @@ def compile_spatial(scenario: SpatialScenario) -> SpatialSystem:
         where = f"arms[{i}]"
         if arm.urdf is not None:
             base_link, tip_link = arm.base_link or DEFAULT_BASE_LINK, arm.tip_link or DEFAULT_TIP_LINK
-            spec = load_urdf(urdf_path(arm.urdf), base_link, tip_link, name=f"arm{i + 1}")
+            try:
+                path = urdf_path(arm.urdf)
+            except ValueError as exc:  # an example-robot-data robot: not installed, or no such robot
+                raise ValueError(f"{where}.urdf: {exc}") from None
+            spec = load_urdf(path, base_link, tip_link, name=f"arm{i + 1}")
             what = f"the arm {arm.urdf!r} from {base_link} to {tip_link}"
         else:
             spec = inline_arm(arm, f"arm{i + 1}", where)

@@ -20,13 +20,21 @@ The arm is the chain of joints from a given base link down to a given grasp link
   Placements across fixed joints compose into the next joint's placement and into the grasp frame. A movable
   joint branching off a moving link is refused (its motion would be lost); everything hanging off the base side
   (the base link and what is fixed to it) is left out, since it does not move.
+* Beyond the tip: movable joints below the tip link (a gripper's fingers, ``<mimic>`` or not) are locked at their
+  zero position, which must lie within their limits, and what they carry is merged into the last arm link like
+  a fixed link. The arm holds its object welded to the grasp frame, so a gripper's own motion is not simulated.
 
-Visuals, collisions, transmissions and any other elements are ignored. Every refusal is a :class:`UrdfError`
-whose message names the file, the element (``link 'wrist_3'``, ``joint 'elbow'``) and what is allowed.
+Visuals, collisions (and the meshes they name, ``package://`` or not), transmissions and any other elements are
+ignored. Every refusal is a :class:`UrdfError` whose message names the file, the element (``link 'wrist_3'``,
+``joint 'elbow'``) and what is allowed.
+
+Robots of the ``example-robot-data`` package (an optional extra, ``pip install 'closedchain[robots]'``) are found by
+:func:`robot_data_path`, from the files the installed package lists in its metadata; nothing is downloaded.
 """
 
 from __future__ import annotations
 
+import importlib.metadata
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -42,6 +50,59 @@ ALLOWED_ON_CHAIN = "revolute, continuous, prismatic or fixed"
 
 class UrdfError(ValueError):
     """A URDF file that cannot be read as a supported serial arm; the message names the file and the element."""
+
+
+ROBOT_DATA = "example-robot-data"
+"""The distribution whose robot descriptions an arm's ``urdf = "example-robot-data:NAME"`` names."""
+ROBOT_DATA_EXTRA = "robots"
+"""closedchain's optional extra that installs it."""
+ROBOT_DATA_FOLDER = "share/example-robot-data/robots/"
+"""Where the package keeps its descriptions, under its install prefix."""
+ROBOT_DATA_FILES = {
+    "panda": "panda_description/urdf/panda.urdf",
+    "ur5": "ur_description/urdf/ur5_robot.urdf",
+}
+"""Short names of example-robot-data robots and their files in its robots folder. The Panda's arm runs from
+``panda_link0`` to ``panda_hand`` (its fingers, below the hand, are locked); the UR5's from ``base_link`` to
+``tool0``."""
+
+
+class RobotDataMissing(ValueError):
+    """An arm names a robot of example-robot-data, which is not installed."""
+
+
+def robot_data_distribution() -> importlib.metadata.Distribution | None:
+    """The installed example-robot-data distribution, or None where it is not installed."""
+    try:
+        return importlib.metadata.distribution(ROBOT_DATA)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def robot_data_path(name: str) -> Path:
+    """The URDF file of an example-robot-data robot: a short name of :data:`ROBOT_DATA_FILES` (``"panda"``,
+    ``"ur5"``) or a file of the package's robots folder (``"ur_description/urdf/ur10_robot.urdf"``).
+
+    The file is found among the files the installed distribution lists (``importlib.metadata``), so no
+    site-packages layout is assumed and nothing is downloaded.
+
+    Raises:
+        RobotDataMissing: the package is not installed (the message says which extra installs it).
+        ValueError: the package has no such robot (the message lists the short names).
+    """
+    dist = robot_data_distribution()
+    if dist is None:
+        raise RobotDataMissing(
+            f"{ROBOT_DATA}:{name} is a robot of the {ROBOT_DATA} package, which is not installed; install "
+            f"closedchain's optional extra {ROBOT_DATA_EXTRA!r}: pip install 'closedchain[{ROBOT_DATA_EXTRA}]' (or "
+            f"pip install {ROBOT_DATA})")
+    file = ROBOT_DATA_FOLDER + ROBOT_DATA_FILES.get(name, name)
+    for entry in dist.files or ():
+        if entry.as_posix().endswith(file) and file.endswith(".urdf"):
+            return Path(dist.locate_file(entry))
+    raise ValueError(f"{ROBOT_DATA}:{name}: {ROBOT_DATA} {dist.version} has no such robot; give one of "
+                     f"{sorted(ROBOT_DATA_FILES)} or a .urdf file of its robots folder, e.g. "
+                     f"{ROBOT_DATA_FILES['ur5']!r}")
 
 
 def rpy_matrix(rpy) -> np.ndarray:
@@ -186,6 +247,20 @@ class _Reader:
         return self._link_of(self.joints[name], "parent")
 
 
+def _check_locked(urdf: _Reader, joint: str, tip_link: str) -> None:
+    """A movable joint below the tip, locked at its zero position: that position must be within its limits."""
+    limit = urdf.joints[joint].find("limit")
+    if urdf.joint_type(joint) == "continuous" or limit is None:
+        return
+    where = f"joint {joint!r}"
+    lower = float(urdf.numbers(limit, "lower", 1, [-math.inf], where)[0])
+    upper = float(urdf.numbers(limit, "upper", 1, [math.inf], where)[0])
+    if not lower <= 0.0 <= upper:
+        raise urdf.fail(where, f"lies below the tip link {tip_link!r}, so it is locked at its zero position, but "
+                        f"<limit lower='{lower}' upper='{upper}'> excludes zero; a locked joint must allow its zero "
+                        "position")
+
+
 def _merge(parts) -> tuple[float, np.ndarray, np.ndarray]:
     """One body from (mass, com, inertia about the com), all in one frame, by the parallel-axis theorem."""
     mass = sum(m for m, _, _ in parts)
@@ -247,22 +322,28 @@ def load_urdf(path, base_link: str, tip_link: str, *, name: str | None = None) -
     joints: list[JointSpec] = []
     bodies: list[list] = []  # per arm link: its parts (mass, com, inertia about the com), in that link's frame
 
-    def carry(link: str, X_body_link: _Placement, skip: str | None, required: bool) -> None:
-        """Merge ``link`` and all that is fixed below it (but the chain joint ``skip``) into the last body."""
+    def carry(link: str, X_body_link: _Placement, skip: str | None, required: bool, beyond: bool = False) -> None:
+        """Merge ``link`` and all that is fixed below it (but the chain joint ``skip``) into the last body; below the
+        tip (``beyond``) movable joints are locked at zero and merged too."""
         part = urdf.inertial(link, required=required)
         if part is not None:
             m, c, I = part
             R = X_body_link.R
             bodies[-1].append((m, X_body_link.p + R @ c, R @ I @ R.T))
+        beyond = beyond or link == tip_link
         for joint in urdf.child_joints[link]:
             if joint == skip:
                 continue
             kind = urdf.joint_type(joint)
-            if kind != "fixed":
+            if beyond and kind in MOVABLE:
+                _check_locked(urdf, joint, tip_link)
+            elif kind != "fixed":
                 raise urdf.fail(f"joint {joint!r}", f"({kind}) branches off the arm at moving link {link!r}; only "
                                 f"fixed joints may branch off the chain from {base_link!r} to {tip_link!r} (their "
-                                "links are merged into it)")
-            carry(urdf.child(joint), X_body_link * urdf.origin(urdf.joints[joint], f"joint {joint!r}"), None, False)
+                                "links are merged into it); movable joints below the tip link are locked at zero: to "
+                                f"lock this one (a gripper's finger), choose {link!r} as the tip link")
+            carry(urdf.child(joint), X_body_link * urdf.origin(urdf.joints[joint], f"joint {joint!r}"), None, False,
+                  beyond)
 
     X = _Placement()  # the current chain link's frame in the last body's frame (the base frame at first)
     for i, joint in enumerate(chain):
