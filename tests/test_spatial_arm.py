@@ -240,7 +240,7 @@ def test_mass_matrix_bias_and_grasp_terms_equal_pinocchio(tmp_path):
     for name, path, arms, gravity in _cases(tmp_path):
         model = pin.buildModelFromUrdf(str(path))
         assert_arm_equals_pinocchio(pin, model, arms, gravity, "tool0" if name == "cc6" else "tip",
-                                    armarm_states(rng, arms), ENGINE_RTOL, name)
+                                    arm_states(rng, arms), ENGINE_RTOL, name)
 
 
 # --- MuJoCo -------------------------------------------------------------------------------------------------------
