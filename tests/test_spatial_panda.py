@@ -19,6 +19,7 @@ import csv
 import importlib.metadata
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -123,7 +124,7 @@ def test_the_pandas_fingers_are_locked_into_its_last_link():
 @installed
 @pytest.mark.parametrize(("tip", "words"), [
     # the fingers hang off the hand, which is on the chain to the tool centre point: not below the tip
-    ("panda_hand_tcp", ["joint 'panda_finger_joint1'", "branches off", "choose 'panda_hand' as the tip link"]),
+    ("panda_hand_tcp", ["joint 'panda_finger_joint1'", "branches off", "with tip link 'panda_hand', this one would be"]),
     # a chain into a finger: its mimic joint is on the chain
     ("panda_rightfinger", ["joint 'panda_finger_joint2'", "mimic"]),
 ], ids=["tcp", "mimic-on-chain"])
@@ -175,6 +176,15 @@ def test_spatial_panda_runs_from_the_command_line_and_holds(tmp_path):
         rows = list(csv.DictReader(fh))
     q = np.array([[float(r[f"q_{a}_{j}"]) for a in (1, 2) for j in range(1, 8)] for r in rows])
     assert np.all(q > lower) and np.all(q < upper)
+
+
+@installed
+def test_a_scenario_file_elsewhere_names_the_robot_not_a_file_beside_it(tmp_path):
+    text = (Path(__file__).parent.parent / "src/closedchain/scenarios/spatial-panda.toml").read_text()
+    (tmp_path / "mine.toml").write_text(text.replace('name = "spatial-panda"', 'name = "mine"'))
+    scenario = load_scenario(str(tmp_path / "mine.toml"))
+    assert [arm.urdf for arm in scenario.arms] == ["example-robot-data:panda"] * 2
+    assert compile_scenario(scenario).chain.nq == 14
 
 
 def test_without_the_package_an_arm_naming_it_is_refused_by_field(tmp_path, without_robot_data):

@@ -97,8 +97,9 @@ def robot_data_path(name: str) -> Path:
             f"closedchain's optional extra {ROBOT_DATA_EXTRA!r}: pip install 'closedchain[{ROBOT_DATA_EXTRA}]' (or "
             f"pip install {ROBOT_DATA})")
     file = ROBOT_DATA_FOLDER + ROBOT_DATA_FILES.get(name, name)
-    for entry in dist.files or ():
-        if entry.as_posix().endswith(file) and file.endswith(".urdf"):
+    entries = (dist.files or []) if file.endswith(".urdf") else []
+    for entry in entries:
+        if entry.as_posix().endswith(file):
             return Path(dist.locate_file(entry))
     raise ValueError(f"{ROBOT_DATA}:{name}: {ROBOT_DATA} {dist.version} has no such robot; give one of "
                      f"{sorted(ROBOT_DATA_FILES)} or a .urdf file of its robots folder, e.g. "
@@ -340,8 +341,8 @@ def load_urdf(path, base_link: str, tip_link: str, *, name: str | None = None) -
             elif kind != "fixed":
                 raise urdf.fail(f"joint {joint!r}", f"({kind}) branches off the arm at moving link {link!r}; only "
                                 f"fixed joints may branch off the chain from {base_link!r} to {tip_link!r} (their "
-                                "links are merged into it); movable joints below the tip link are locked at zero: to "
-                                f"lock this one (a gripper's finger), choose {link!r} as the tip link")
+                                "links are merged into it); movable joints below the tip link, such as a gripper's "
+                                f"fingers, are locked at zero instead (with tip link {link!r}, this one would be)")
             carry(urdf.child(joint), X_body_link * urdf.origin(urdf.joints[joint], f"joint {joint!r}"), None, False,
                   beyond)
 
