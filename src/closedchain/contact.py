@@ -288,7 +288,12 @@ def internal_force_map(model, z, A, C):
         A: (nc, nz) constraint Jacobian at z (its object columns give the grasp map G = A[:, nq:]^T).
         C: (n_int, nc) output.
     """
-    fw = force_workspace(model)
+    internal_force_map_into(model, z, A, force_workspace(model), C)
+
+
+@kernel
+def internal_force_map_into(model, z, A, fw, C):
+    """:func:`internal_force_map` with the work arrays fw (:func:`force_workspace` of the model); no allocation."""
     if model.int_mode == INT_LINKAGE:
         prepare_force_map(model, z, A, fw)
     internal_force_map_of(model, z, fw, C)

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import inner_kernel, kernel
-from ..contact import constraints, internal_force_map
+from ..contact import ForceWorkspace, constraints, force_workspace, internal_force_map_into
 from ..dynamics import solve_inplace
 from ..kinematics import mass_and_bias
 from ..loop import register_step
@@ -80,7 +80,7 @@ def torque_for_force(model, z, A, f_d, tau, lam, w):
     nc = model.nc
     nq = model.nq
     Cmap = w.Cmap
-    internal_force_map(model, z, A, Cmap)
+    internal_force_map_into(model, z, A, w.fw, Cmap)
     n2 = nq + nc
     K2 = w.K2
     for i in range(n2):
@@ -193,6 +193,7 @@ class CTWork(NamedTuple):
         linear part's velocity); lam_lin: (nc,), zdd_lin: (nz,) the linear part's discarded outputs.
         v, pd: (n_task,); e_f, f_meas: (n_int,): the training signal's (closedchain.control.neural).
         z_m, zd_m: (nz,) the predicted mid-interval state of the hold-aware form.
+        fw: the internal-force map's work arrays (:func:`closedchain.contact.force_workspace`).
     """
 
     g: np.ndarray
@@ -214,6 +215,7 @@ class CTWork(NamedTuple):
     f_meas: np.ndarray
     z_m: np.ndarray
     zd_m: np.ndarray
+    fw: ForceWorkspace
 
 
 def ct_work(model: Model) -> CTWork:
@@ -222,7 +224,7 @@ def ct_work(model: Model) -> CTWork:
     return CTWork(np.zeros(nc), np.zeros((nc, nz)), np.zeros(nc), np.zeros((nz, nz)), np.zeros((nz, nz)),
                   np.zeros(nz), np.zeros((n_int, nc)), np.zeros((nq + nc, nq + nc)), np.zeros(nq + nc),
                   np.zeros((3, n)), np.zeros(nz), np.zeros(nc), np.zeros(nz), np.zeros(n), np.zeros(n),
-                  np.zeros(n_int), np.zeros(n_int), np.zeros(nz), np.zeros(nz))
+                  np.zeros(n_int), np.zeros(n_int), np.zeros(nz), np.zeros(nz), force_workspace(model))
 
 
 class CTState(NamedTuple):
