@@ -16,9 +16,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import inner_kernel, kernel
-from ..contact import ForceWorkspace, constraints, force_workspace, internal_force_map_into
-from ..dynamics import solve_inplace
-from ..kinematics import mass_and_bias
+from ..contact import ForceWorkspace, force_workspace, internal_force_map_into
+from ..dynamics import KKTWorkspace, kkt_workspace, model_terms, solve_inplace
 from ..loop import register_step
 from ..model import Model
 from ..scenario.compile import System
@@ -36,10 +35,9 @@ def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd, w):
     """
     nz = model.nz
     nc = model.nc
-    g = w.g
+    model_terms(model, z, zd, w.terms)  # A, Adot zd, M and h, each arm's frames once (into w.A, w.adzd, w.M, w.hv)
     A = w.A
     adzd = w.adzd
-    constraints(model, z, zd, g, A, adzd)
     K1 = w.K1
     for r in range(nc):
         for j in range(nz):
@@ -52,7 +50,6 @@ def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd, w):
     piv1 = solve_inplace(K1, zdd)
     M = w.M
     hv = w.hv
-    mass_and_bias(model, z, zd, M, hv)
     rhs = w.rhs
     for i in range(nz):
         acc = hv[i] if with_bias else 0.0
@@ -194,6 +191,8 @@ class CTWork(NamedTuple):
         v, pd: (n_task,); e_f, f_meas: (n_int,): the training signal's (closedchain.control.neural).
         z_m, zd_m: (nz,) the predicted mid-interval state of the hold-aware form.
         fw: the internal-force map's work arrays (:func:`closedchain.contact.force_workspace`).
+        terms: the model's terms at the law's state (:func:`closedchain.dynamics.model_terms`); g, A, adzd, M and
+            hv are its arrays.
     """
 
     g: np.ndarray
@@ -216,15 +215,17 @@ class CTWork(NamedTuple):
     z_m: np.ndarray
     zd_m: np.ndarray
     fw: ForceWorkspace
+    terms: KKTWorkspace
 
 
 def ct_work(model: Model) -> CTWork:
     """Work arrays of the computed-torque law of ``model``."""
     nz, nc, nq, n_int, n = model.nz, model.nc, model.nq, model.n_int, model.n_task
-    return CTWork(np.zeros(nc), np.zeros((nc, nz)), np.zeros(nc), np.zeros((nz, nz)), np.zeros((nz, nz)),
-                  np.zeros(nz), np.zeros((n_int, nc)), np.zeros((nq + nc, nq + nc)), np.zeros(nq + nc),
-                  np.zeros((3, n)), np.zeros(nz), np.zeros(nc), np.zeros(nz), np.zeros(n), np.zeros(n),
-                  np.zeros(n_int), np.zeros(n_int), np.zeros(nz), np.zeros(nz), force_workspace(model))
+    terms = kkt_workspace(model)
+    return CTWork(terms.g, terms.A, terms.adzd, np.zeros((nz, nz)), terms.M, terms.hv, np.zeros((n_int, nc)),
+                  np.zeros((nq + nc, nq + nc)), np.zeros(nq + nc), np.zeros((3, n)), np.zeros(nz), np.zeros(nc),
+                  np.zeros(nz), np.zeros(n), np.zeros(n), np.zeros(n_int), np.zeros(n_int), np.zeros(nz), np.zeros(nz),
+                  force_workspace(model), terms)
 
 
 class CTState(NamedTuple):
