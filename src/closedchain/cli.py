@@ -166,7 +166,7 @@ def _nn_overrides(weights: Path | None, kind: str = "computed_torque_nn") -> lis
     return [f"controller.type={kind!r}", f"controller.nn.weights={json.dumps(str(weights))}"]
 
 
-SPATIAL_COMMANDS = ("run", "show", "list", "fields", "compare-plants", "export-mjcf", "animate")
+SPATIAL_COMMANDS = ("run", "train", "show", "list", "fields", "compare-plants", "export-mjcf", "animate")
 """The commands that take spatial scenarios (kind = "spatial") so far."""
 
 
@@ -199,16 +199,21 @@ def _is_spatial(system) -> bool:
 def _run_spatial(system, out: Path, quiet: bool, overwrite: bool) -> None:
     """`closedchain run` of a spatial scenario (a :class:`closedchain.spatial.scenario.SpatialSystem`): the
     compiled loop, then the run folder."""
+    from .spatial.neural import spatial_controller
     from .spatial.output import write_spatial_run
     from .spatial.run import simulate_spatial
 
     _check_out(out, overwrite)
+    try:
+        controller = spatial_controller(system)
+    except ScenarioError as exc:
+        _fail(str(exc))
     if not quiet:
         err_console.print(f"{system.scenario.name}: simulating {system.settings.duration:g} s", highlight=False)
-    result = simulate_spatial(system.chain, system.controller, system.x0, system.nu0, system.settings,
+    result = simulate_spatial(system.chain, controller, system.x0, system.nu0, system.settings,
                               stride=system.scenario.simulation.record_every)
     try:
-        metrics = write_spatial_run(result, system, out, overwrite=overwrite)
+        metrics = write_spatial_run(result, system, out, overwrite=overwrite, controller=controller)
     except OutputError as exc:
         _fail(str(exc))
     _finish_run(system.scenario.name, metrics, out, result.completed)
@@ -432,6 +437,61 @@ def table(
     console.print(f"run folders under {out}/", highlight=False)
 
 
+def _raw_kind(scenario: str) -> str:
+    """The ``kind`` of a scenario before it is validated ("planar" where it names none, or cannot be read: the
+    planar path then says why)."""
+    try:
+        return str(raw_scenario(scenario).get("kind", "planar"))
+    except ScenarioError:
+        return "planar"
+
+
+SPATIAL_NN = "spatial_computed_torque_nn"
+"""The spatial learning controller (`closedchain train` of a spatial scenario)."""
+
+
+def _train_spatial(scenario: str, trials: int, set_: list[str] | None, out: Path | None, nn_weights: Path | None,
+                   learner: str, overwrite: bool, quiet: bool) -> None:
+    """`closedchain train` of a spatial scenario: the spatial neural compensator over trials, one spatial run
+    folder per trial (with the weights it started and ended with) and learning_curve.csv."""
+    from .spatial.neural import build as build_spatial_nn
+    from .spatial.output import write_spatial_trials
+
+    if learner != "nn":
+        _fail(f"--learner {learner!r}: spatial scenarios have the neural compensator only (--learner nn)")
+    system = _system(scenario, [f"controller.type='{SPATIAL_NN}'"] + _nn_overrides(nn_weights, SPATIAL_NN)
+                     + (set_ or []), spatial=True)
+    if system.scenario.controller.type != SPATIAL_NN:
+        _fail(f"controller.type = {system.scenario.controller.type!r}: train needs a learning controller; for a "
+              f"spatial scenario that is {SPATIAL_NN!r}")
+    try:
+        controller = build_spatial_nn(system)
+    except ScenarioError as exc:
+        _fail(str(exc))
+    out = out or Path("results") / f"{system.scenario.name}-train"
+    _check_out(out, overwrite)
+    bar = _LazyProgress("training", quiet)
+    try:
+        learned = run_trials(system, controller, trials, progress=lambda k, f: bar((k - 1 + f) / trials))
+    finally:
+        bar.close()
+    try:
+        with staged_folder(out, overwrite=overwrite, what=f"training of {system.scenario.name}") as tmp:
+            write_spatial_trials(learned, system, tmp, prefix="trial-", figures="last")
+            shutil.copyfile(tmp / f"trial-{trials}" / controller.learned_file, tmp / controller.learned_file)
+    except OutputError as exc:
+        _fail(str(exc))
+    tab = Table(title=f"learning curve of {system.scenario.name} (maxima over each trial)", box=box.SIMPLE_HEAD)
+    for col in ("trial", "e_p mm", "e_R mrad", "y-y_d N, N m", "held"):
+        tab.add_column(col, justify="right", no_wrap=True)
+    for k, m in enumerate(learned.metrics, start=1):
+        force = m["max_abs_internal_force_error"]
+        tab.add_row(str(k), f"{m['max_position_error'] * 1e3:.3f}", f"{m['max_orientation_error'] * 1e3:.3f}",
+                    "-" if force is None else f"{force:.4f}", "yes" if m["contact_held"] else "no")
+    console.print(tab)
+    console.print(f"trained {controller.learned_what} -> {out / controller.learned_file}", highlight=False)
+
+
 @app.command()
 def train(
     scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
@@ -446,6 +506,9 @@ def train(
     quiet: QuietOption = False,
 ) -> None:
     """Train a learning controller over repeated trials of a scenario (what it learned kept between trials)."""
+    if _raw_kind(scenario) == "spatial":
+        _train_spatial(scenario, trials, set_, out, nn_weights, learner, overwrite, quiet)
+        return
     if learner not in LEARNERS:
         _fail(f"--learner {learner!r}: allowed are {', '.join(LEARNERS)}")
     kind = LEARNERS[learner]

@@ -1,5 +1,6 @@
 """Learning over trials: the same motion repeated from the same start, what the controller learned (a net's
-weights, an ILC table, adaptive estimates) kept between trials."""
+weights, an ILC table, adaptive estimates) kept between trials; planar scenarios and spatial ones (the spatial
+neural compensator)."""
 
 from __future__ import annotations
 
@@ -42,7 +43,8 @@ class TrialsResult:
 
     def learning_curve(self) -> dict[str, np.ndarray]:
         """Per trial (rows) the max and RMS error of every task coordinate: keys ``max_<name>``, ``rms_<name>``."""
-        names = self.results[0].task_names
+        # a spatial result has no task_names: its metrics name the coordinates (closedchain.spatial.run.TASK_NAMES)
+        names = getattr(self.results[0], "task_names", None) or list(self.metrics[0]["max_abs_error"])
         curve = {"trial": np.arange(1, len(self.results) + 1)}
         for kind, key in (("max", "max_abs_error"), ("rms", "rms_error")):
             for n in names:
@@ -61,23 +63,39 @@ def run_trials(
     """Run ``n_trials`` trials of the scenario, each from its initial state, carrying what was learned over.
 
     Args:
-        system: the compiled scenario (its duration is one trial).
+        system: the compiled scenario (its duration is one trial), planar or spatial (then the trials are
+            :class:`closedchain.spatial.run.SpatialResult` and their metrics ``SpatialResult.metrics``).
         controller: a learning controller (``learned(state)`` and ``starting_from(learned)``: the neural
             compensator, ILC, adaptive computed torque); its ``initial`` weights, table or estimates start trial 1.
         n_trials: number of trials (>= 1).
-        plant: the plant to drive (default the scenario's).
+        plant: the plant to drive (default the scenario's; for a spatial scenario our chain in the compiled loop).
         progress: called with (trial, fraction of that trial done).
     """
     if n_trials < 1:
         raise ValueError(f"--trials must be at least 1 (got {n_trials})")
+    spatial = getattr(system.scenario, "kind", "planar") == "spatial"
     results: list[SimResult] = []
     controllers: list[NNComputedTorque] = []
     ctrl = controller
     with planned_steps(n_trials * system.settings.n_steps):
         for k in range(1, n_trials + 1):
             report = (lambda f, k=k: progress(k, f)) if progress else None
-            result = run_system(system, controller=ctrl, plant=plant, progress=report)
+            result = _spatial_trial(system, ctrl, plant, report) if spatial else run_system(
+                system, controller=ctrl, plant=plant, progress=report)
             controllers.append(ctrl)
             results.append(result)
             ctrl = ctrl.starting_from(ctrl.learned(result.ctrl_state))
-    return TrialsResult(results, controllers, [compute_metrics(r) for r in results])
+    metrics = [r.metrics() for r in results] if spatial else [compute_metrics(r) for r in results]
+    return TrialsResult(results, controllers, metrics)
+
+
+def _spatial_trial(system, controller, plant, progress):
+    """One trial of a spatial scenario (a :class:`closedchain.spatial.scenario.SpatialSystem`): its run from the
+    start state, recorded as the scenario says (:func:`closedchain.spatial.run.simulate_spatial`)."""
+    from .spatial.run import simulate_spatial
+
+    result = simulate_spatial(system.chain, controller, system.x0, system.nu0, system.settings,
+                              stride=system.scenario.simulation.record_every, plant=plant)
+    if progress:
+        progress(1.0)
+    return result

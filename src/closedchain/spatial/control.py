@@ -459,6 +459,49 @@ def spatial_computed_torque(model, x, nu, u, y_d, kp_null, kd_null, q_rest, tau,
     return piv
 
 
+def without_gravity(model: SpatialChain) -> SpatialChain:
+    """The chain ``model`` with zero gravity: the model the law's linear part is taken on."""
+    return model._replace(arms=model.arms._replace(gravity=np.zeros(3)))
+
+
+class SpatialLinearWork(NamedTuple):
+    """Work arrays of :func:`spatial_computed_torque_linear` beside the law's (:func:`spatial_linear_work`)."""
+
+    rest: np.ndarray
+    """(nv,) zeros: the velocity the linear part is taken at [rad/s, m/s]."""
+    zero_q: np.ndarray
+    """(nq,) zeros: posture gains and rest posture of the linear part."""
+    lam: np.ndarray
+    """(nc,) the weld wrenches of the linear part [N m; N]."""
+    qdd: np.ndarray
+    """(nq,) the joint accelerations of the linear part [rad/s^2]."""
+
+
+def spatial_linear_work(model: SpatialChain) -> SpatialLinearWork:
+    """Allocate the linear part's work arrays for the law's model ``model`` (once per run)."""
+    return SpatialLinearWork(np.zeros(model.nv), np.zeros(model.nq), np.zeros(model.nc), np.zeros(model.nq))
+
+
+@kernel
+def spatial_computed_torque_linear(lin_model, x, v, e_y, lw, tau, w):
+    """tau (nq,) <- G^(x) [v; e_y], the linear part of the law at the configuration x; returns the smallest pivot.
+
+    The law is affine in (u, y_d) at a fixed (x, nu): every term that does not scale with them (gravity,
+    Coriolis and centripetal terms, Jdot qd, omega x I omega, joint damping, the posture task) is a bias. The
+    linear part is therefore the law itself on the model without gravity, at rest (nu = 0) and without a posture
+    task, for u = v and y_d = e_y: tau = M qdd_v + J^T (Gmap^+ [I_W dw_v; m dv_v] + C e_y), where qdd_v gives
+    each grasp frame the acceleration [dw_v; dv_v + dw_v x r_a] (docs/spatial.md, "The spatial compensator").
+
+    Args:
+        lin_model: the law's model without gravity (:func:`without_gravity`).
+        x: (nx,) configuration; v: (6,) task acceleration error [m/s^2; rad/s^2];
+        e_y: (nc - 6,) internal wrench error [N, N m]; lw: :class:`SpatialLinearWork` of the model;
+        tau: (nq,) output [N m or N]; w: a :class:`SpatialCTWork` of the model (scratch).
+    """
+    z = lw.zero_q
+    return spatial_computed_torque(lin_model, x, lw.rest, v, e_y, z, z, z, tau, lw.lam, lw.qdd, w)
+
+
 @kernel
 def step(settings, state, k, t, x, nu, lam_sensor, tau):
     """One control sample: tau (nq,) [N m] for the measured (x, nu) at time t [s] (the planar controllers' step
@@ -542,6 +585,16 @@ def torque_for_command(model: SpatialChain, x, nu, u, y_d=None, *, kp_null=0.0, 
                                   _gains(kd_null, nq, "kd_null", "torque_for_command"), rest, tau, lam, qdd,
                                   spatial_ct_workspace(model))
     return _checked_torque(tau, piv), lam, qdd
+
+
+def linear_torque(model: SpatialChain, x, v, e_y=None) -> np.ndarray:
+    """G^(x) [v; e_y] (nq,) of the law on ``model`` (allocates; see :func:`spatial_computed_torque_linear`)."""
+    n_int = model.nc - 6
+    e = np.zeros(n_int) if e_y is None else checked_array(e_y, (n_int,), "linear_torque", "e_y")
+    tau = np.empty(model.nq)
+    piv = spatial_computed_torque_linear(without_gravity(model), _f64(x), checked_array(v, (6,), "linear_torque", "v"),
+                                         e, spatial_linear_work(model), tau, spatial_ct_workspace(model))
+    return _checked_torque(tau, piv)
 
 
 def spatial_ct(model: SpatialChain, traj: SpatialTrajectory, x, nu, t: float, **gains) -> np.ndarray:

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..output import fill_run_folder, staged_folder
+from ..output import fill_run_folder, staged_folder, write_learning_curve
 from .chain import SpatialChain, pose_of
 from .control import rotation_error
 from .run import TASK_NAMES, SpatialResult
@@ -79,14 +79,37 @@ def desired_and_errors(result: SpatialResult) -> tuple[np.ndarray, np.ndarray]:
 
 
 def write_spatial_run(result: SpatialResult, system: SpatialSystem, out_dir: Path, *, figures: bool = True,
-                      overwrite: bool = False) -> dict[str, Any]:
-    """Write a spatial run folder; returns the metrics written (see :func:`closedchain.output.write_run`)."""
+                      overwrite: bool = False, controller: Any = None) -> dict[str, Any]:
+    """Write a spatial run folder; returns the metrics written (see :func:`closedchain.output.write_run`).
+
+    For a learning ``controller`` (one with ``save_learned``: the neural compensator) what it started from and
+    learned is saved as in a planar run folder (``nn_weights_initial.npz``, which the folder's scenario.toml names,
+    and ``nn_weights.npz``), so that the folder reruns its run exactly."""
     metrics = result.metrics()
     with staged_folder(out_dir, overwrite=overwrite, what=f"run of {system.scenario.name}") as tmp:
+        scenario = system.scenario
+        if controller is not None and hasattr(controller, "save_learned") and result.ctrl_state is not None:
+            scenario = controller.save_learned(tmp, result.ctrl_state, scenario)
         names, table = trajectory_columns(result)
         draw = (lambda folder: _save_figures(result, system, folder, table, names)) if figures else None
-        fill_run_folder(tmp, names, table, metrics, system.scenario, draw)
+        fill_run_folder(tmp, names, table, metrics, scenario, draw)
     return metrics
+
+
+def write_spatial_trials(trials, system: SpatialSystem, folder: Path, *, prefix: str = "trial-",
+                         figures: str = "none") -> None:
+    """Write each trial of a :class:`closedchain.learning.TrialsResult` of a spatial scenario as a spatial run
+    folder ``<prefix><k>/`` in ``folder`` (with its start and end weights), and ``learning_curve.csv`` (the planar
+    :func:`closedchain.output.write_trials` for spatial runs).
+
+    Args:
+        figures: which trials get the run figures: "none", "last" or "all".
+    """
+    n = len(trials.results)
+    for k, (result, ctrl) in enumerate(zip(trials.results, trials.controllers, strict=True), start=1):
+        draw = figures == "all" or (figures == "last" and k == n)
+        write_spatial_run(result, system, Path(folder) / f"{prefix}{k}", figures=draw, controller=ctrl)
+    write_learning_curve(trials, Path(folder) / "learning_curve.csv")
 
 
 def _save_figures(result: SpatialResult, system: SpatialSystem, folder: Path, table: np.ndarray,

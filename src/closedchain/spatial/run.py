@@ -305,8 +305,10 @@ def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0
 
     Args:
         chain: the plant (with ``plant``: the chain the records' residuals and internal wrenches are taken on).
-        controller: the law's settings (:func:`closedchain.spatial.control.spatial_ct_settings`); its ``y_d`` is the
-            desired internal wrench the force errors are measured against, its ``traj`` the desired motion.
+        controller: the law's settings (:func:`closedchain.spatial.control.spatial_ct_settings`), or a compiled
+            controller built on the law (``settings.ct``: the neural compensator of
+            :func:`closedchain.spatial.neural.build`); the law's ``y_d`` is the desired internal wrench the force
+            errors are measured against, its ``traj`` the desired motion.
         x0, nu0: (nx,), (nv,) start state (on the welds: see :func:`closedchain.spatial.chain.projected`).
         settings: duration, steps, projection, events (:meth:`closedchain.loop.RunSettings.make`).
         stride: keep every ``stride``-th plant step (0: running metrics only).
@@ -319,11 +321,14 @@ def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0
         ValueError: for a start state of the wrong size or not finite, a controller for other arms, a negative
             stride, or a torque history of the wrong shape or without a plant.
     """
-    if not isinstance(controller, SpatialCTSettings):
-        raise ValueError(f"simulate_spatial: controller must be SpatialCTSettings, got {type(controller).__name__}")
-    if controller.model.nq != chain.nq or controller.model.n_arms != chain.n_arms:
-        raise ValueError(f"simulate_spatial: the controller's model has {controller.model.n_arms} arms and "
-                         f"{controller.model.nq} joints, the plant {chain.n_arms} and {chain.nq}")
+    law = controller if isinstance(controller, SpatialCTSettings) else getattr(
+        getattr(controller, "settings", None), "ct", None)
+    if not isinstance(law, SpatialCTSettings):
+        raise ValueError(f"simulate_spatial: controller must be SpatialCTSettings or a controller on the spatial law, "
+                         f"got {type(controller).__name__}")
+    if law.model.nq != chain.nq or law.model.n_arms != chain.n_arms:
+        raise ValueError(f"simulate_spatial: the controller's model has {law.model.n_arms} arms and "
+                         f"{law.model.nq} joints, the plant {chain.n_arms} and {chain.nq}")
     x0 = np.ascontiguousarray(x0, dtype=float)
     nu0 = np.ascontiguousarray(nu0, dtype=float)
     for name, v, n in (("x0", x0, chain.nx), ("nu0", nu0, chain.nv)):
@@ -337,20 +342,21 @@ def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0
             raise ValueError(f"simulate_spatial: torques must come with a plant and have shape ({settings.n_ctrl}, "
                              f"{chain.nq}) (n_ctrl, nq), got {torques.shape}{'' if plant is not None else ' and no plant'}")
     model = spatial_plant(chain)
-    y_d = np.ascontiguousarray(controller.y_d, dtype=float)
-    problem = Problem(model, settings, controller.traj, y_d, int(stride), spatial_sensing(model))
+    y_d = np.ascontiguousarray(law.y_d, dtype=float)
+    problem = Problem(model, settings, law.traj, y_d, int(stride), spatial_sensing(model))
     run = new_spatial_run(problem, x0, nu0)
     start = time.perf_counter()
+    compiled = SpatialCT(law) if controller is law else controller
     if plant is None:
-        state = spatial_ct_state(controller)
-        run_intervals(problem, controller, state, run, 0, settings.n_ctrl)
+        state = compiled.init()
+        run_intervals(problem, compiled.settings, state, run, 0, settings.n_ctrl)
     else:
         from ..control.torque_replay import TorqueReplay
         from ..sim import python_loop  # the Python-level loop imports the planar plants: only runs that use it
 
-        law = SpatialCT(controller) if torques is None else TorqueReplay.of(torques)
-        state = law.init()
-        python_loop(problem, law, state, run, plant, None, stages=STAGES)
+        replay = compiled if torques is None else TorqueReplay.of(torques)
+        state = replay.init()
+        python_loop(problem, replay, state, run, plant, None, stages=STAGES)
     wall = time.perf_counter() - start
     end = run.summary.end
     rec = run.records
@@ -360,5 +366,5 @@ def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0
         t = np.arange(S) * stride * settings.h
     else:
         t = np.zeros(0)
-    return SpatialResult(model, settings, controller.traj, y_d, int(stride), t, rec, run.summary, events_of(run.summary, settings.h),
+    return SpatialResult(model, settings, law.traj, y_d, int(stride), t, rec, run.summary, events_of(run.summary, settings.h),
                          completed(run.summary, settings.n_steps), wall, state)

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from ..loop import RunSettings
 from . import robots
@@ -34,10 +34,12 @@ from .arm import ArmSpec, JointSpec, LinkSpec, build_arms, check_inertia
 from .chain import GraspSpec, ObjectSpec, SpatialChain, build_chain, pose_of, projected, quaternion_of
 from .control import SpatialCTSettings, spatial_ct_settings
 from .dynamics import frames_at, grasp_terms
+from .run import TASK_NAMES
 from .trajectory import SpatialTrajectory, spatial_trajectory
 from .urdf import ROBOT_DATA, ROBOT_DATA_EXTRA, load_urdf, robot_data_distribution, robot_data_path, rpy_matrix
 
-from ..scenario.schema import MAX_PLANT_STEPS, Angle, Count, Duration, Force, Gain, Inertia, Length, Mass, Position, _Strict, _quantity
+from ..scenario.schema import (MAX_PLANT_STEPS, Angle, Count, Duration, Force, Gain, Inertia, Length, Mass,
+                               NeuralNet, Position, Scale, _Strict, _quantity)
 
 Vec3 = tuple[Position, Position, Position]
 Rpy = tuple[Angle, Angle, Angle]
@@ -161,10 +163,44 @@ class SpatialMotion(_Strict):
         return self
 
 
-class SpatialControllerSpec(_Strict):
-    """The spatial object-space computed torque."""
+class SpatialNeuralNet(NeuralNet):
+    """The paper's online back-propagation compensator on the spatial law (docs/spatial.md, "The spatial
+    compensator"): the planar net's settings, with spatial inputs. For every coordinate in ``inputs`` its desired
+    offset from the start pose (position, or the rotation vector log(R_d R_d(0)^T)), its velocity and its
+    acceleration, each over its scale times ``input_gain``; with ``force_input`` the desired internal wrenches
+    y_d over ``force_scale``. One output per joint torque."""
 
-    type: Literal["spatial_computed_torque"] = Field("spatial_computed_torque", description="the law")
+    inputs: list[str] = Field(
+        default_factory=lambda: list(TASK_NAMES),
+        description="task coordinates (x, y, z [m]; rx, ry, rz [rad]) whose desired offset, velocity and "
+        "acceleration feed the net",
+    )
+    input_scale: tuple[Scale, Scale, Scale] | None = Field(
+        None,
+        description="scales of offset, velocity and acceleration inputs, one triple for every coordinate [m or rad, "
+        "/s, /s^2]; default per coordinate the largest value along the desired motion (1 for one that stays)",
+    )
+    force_scale: Scale | None = Field(
+        None, description="scale of the internal-wrench inputs [N, N m]; default the largest |y_d|"
+    )
+
+    @field_validator("inputs")
+    @classmethod
+    def _known(cls, value: list[str]) -> list[str]:
+        unknown = [n for n in value if n not in TASK_NAMES]
+        if unknown:
+            raise ValueError(f"unknown task coordinate(s) {unknown}; allowed: {', '.join(TASK_NAMES)}")
+        if len(set(value)) != len(value):
+            raise ValueError(f"a task coordinate is named twice in {value}")
+        return value
+
+
+class SpatialControllerSpec(_Strict):
+    """The spatial object-space computed torque, alone or with the neural compensator."""
+
+    type: Literal["spatial_computed_torque", "spatial_computed_torque_nn"] = Field(
+        "spatial_computed_torque", description="spatial_computed_torque (the law), or spatial_computed_torque_nn "
+        "(the law plus the paper's neural compensator, trained online)")
     kp_pos: Gain = Field(400.0, description="position gain [1/s^2]")
     kd_pos: Gain = Field(40.0, description="velocity gain [1/s]")
     kp_rot: Gain = Field(400.0, description="orientation gain [1/s^2]")
@@ -174,6 +210,8 @@ class SpatialControllerSpec(_Strict):
     y_d: list[Force] | None = Field(None, description="desired internal wrenches, 6 per arm beyond the first [N, N m]")
     kp_null: NonNegative = Field(0.0, description="posture gain of redundant arms [1/s^2]")
     kd_null: NonNegative = Field(0.0, description="posture damping of redundant arms [1/s]")
+    nn: SpatialNeuralNet = Field(default_factory=SpatialNeuralNet,
+                                 description="the net of type spatial_computed_torque_nn")
 
 
 class SpatialSimulation(_Strict):
@@ -306,11 +344,16 @@ def missing_extra(data: dict[str, Any]) -> str | None:
 
 
 def resolve_urdf_paths(data: dict[str, Any], folder: Path) -> None:
-    """Make the arms' relative URDF files relative to the scenario file's folder (robot names stay)."""
+    """Make the arms' relative URDF files, and the net's weights file (``controller.nn.weights``), relative to the
+    scenario file's folder (robot names stay)."""
     for arm in data.get("arms", []) if isinstance(data.get("arms"), list) else []:
         value = arm.get("urdf") if isinstance(arm, dict) else None
         if isinstance(value, str) and not _named(value) and not Path(value).is_absolute():
             arm["urdf"] = str(folder / value)
+    ctrl = data.get("controller")
+    nn = ctrl.get("nn") if isinstance(ctrl, dict) else None
+    if isinstance(nn, dict) and isinstance(nn.get("weights"), str) and not Path(nn["weights"]).is_absolute():
+        nn["weights"] = str(folder / nn["weights"])
 
 
 def _box_inertia(mass: float, size) -> np.ndarray:
