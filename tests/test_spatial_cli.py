@@ -114,7 +114,6 @@ def test_bad_fields_are_refused_by_name(tmp_path, override, words):
 
 @pytest.mark.parametrize("command", [
     ["sweep", "spatial-two-arm", "--vary", "object.mass=uniform(1,2)", "--n", "2"],
-    ["train", "spatial-two-arm"],
     ["compare-plants", "spatial-two-arm", "--study"],  # the study's contact settings are planar (export-mjcf and
 ])                                                     # compare-plants itself take spatial scenarios)
 def test_commands_for_planar_scenarios_refuse_a_spatial_one_by_name(tmp_path, command):

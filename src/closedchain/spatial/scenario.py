@@ -177,11 +177,17 @@ class SpatialNeuralNet(NeuralNet):
     )
     input_scale: tuple[Scale, Scale, Scale] | None = Field(
         None,
-        description="scales of offset, velocity and acceleration inputs, one triple for every coordinate [m or rad, "
-        "/s, /s^2]; default per coordinate the largest value along the desired motion (1 for one that stays)",
+        description="scales of offset, velocity and acceleration inputs, one triple for every coordinate [m or rad; "
+        "per s; per s^2]; default per coordinate the largest value along the desired motion (1 for one that stays)",
     )
+    force_input: bool = Field(True, description="feed the desired internal wrenches y_d to the net")
     force_scale: Scale | None = Field(
         None, description="scale of the internal-wrench inputs [N, N m]; default the largest |y_d|"
+    )
+    training_error: Literal["feedback", "motion", "force"] = Field(
+        "feedback",
+        description="what trains the net: feedback = the object's acceleration error v and the internal-wrench error "
+        "e_y (docs/spatial.md), motion = v only, force = e_y only",
     )
 
     @field_validator("inputs")
