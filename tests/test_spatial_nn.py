@@ -24,6 +24,7 @@ from closedchain.spatial.control import linear_torque, torque_for_command
 from closedchain.spatial.dynamics import grasp_terms, mass_and_bias
 from closedchain.spatial.neural import SpatialNNComputedTorque, spatial_controller
 from closedchain.spatial.run import simulate_spatial
+from test_spatial_control import _seven_chain
 
 runner = CliRunner()
 NN = "controller.type='spatial_computed_torque_nn'"
@@ -38,23 +39,30 @@ def _system(*overrides: str):
     return compile_scenario(load_scenario("spatial-two-arm", list(overrides)))
 
 
-def _random_state(system, seed: int):
-    """A general state near the start: joints moved, a random twist (the law does not need the welds closed)."""
+def _random_state(model, x0, seed: int):
+    """A general state near x0: joints moved, a random twist (the law does not need the welds closed)."""
     rng = np.random.default_rng(seed)
-    nq = system.chain.nq
-    x = system.x0.copy()
-    x[:nq] += rng.uniform(-0.1, 0.1, nq)
-    nu = rng.uniform(-0.8, 0.8, system.chain.nv)
+    x = x0.copy()
+    x[: model.nq] += rng.uniform(-0.1, 0.1, model.nq)
+    nu = rng.uniform(-0.8, 0.8, model.nv)
     return x, nu, rng
+
+
+def _chain(kind: str):
+    """(model, x0): the half model of spatial-two-arm (two 6-joint arms), or two redundant 7-joint arms."""
+    if kind == "square":
+        system = _system(HALF)
+        return system.controller.model, system.x0
+    return _seven_chain()
 
 
 # --- the linear part of the law -------------------------------------------------------------------------------------
 
 
-def test_the_linear_part_is_the_laws_derivative_in_the_command_and_the_internal_wrenches():
-    system = _system(HALF)
-    model = system.controller.model
-    x, nu, rng = _random_state(system, 11)
+@pytest.mark.parametrize("kind", ["square", "redundant"])
+def test_the_linear_part_is_the_laws_derivative_in_the_command_and_the_internal_wrenches(kind):
+    model, x0 = _chain(kind)
+    x, nu, rng = _random_state(model, x0, 11)
     u, y = rng.normal(size=6), rng.normal(scale=5.0, size=6)
     posture = {"kp_null": 3.0, "kd_null": 1.5, "q_rest": x[: model.nq] + 0.2}  # bias terms: they must drop out
     s = 1e-3
@@ -67,17 +75,19 @@ def test_the_linear_part_is_the_laws_derivative_in_the_command_and_the_internal_
         # the law is affine in (u, y_d): the central difference is exact but for rounding of ~40 N m torques
         # (1e-16 * 40 / 1e-3 ~ 1e-11)
         assert np.allclose((plus - minus) / (2 * s), column, rtol=0.0, atol=1e-8), j
+        assert np.max(np.abs(column)) > 1e-3  # every direction moves some joint
     v, e = rng.normal(size=6), rng.normal(size=6)
     assert np.allclose(linear_torque(model, x, 2.0 * v, -e), 2.0 * linear_torque(model, x, v) -
                        linear_torque(model, x, np.zeros(6), e), rtol=0.0, atol=1e-10)
 
 
-def test_the_linear_part_is_mass_times_acceleration_plus_the_weld_wrenches_it_needs():
-    """A second computation: qdd_v from J qdd_v = [dw; dv + dw x r_a] (two square arms), the object's wrench
-    [I_W dw; m dv] spread by the grasp map's pseudo-inverse, the internal part C e_y; tau = M qdd_v + J^T lam."""
-    system = _system(HALF)
-    model = system.controller.model
-    x, _, rng = _random_state(system, 5)
+@pytest.mark.parametrize("kind", ["square", "redundant"])
+def test_the_linear_part_is_mass_times_acceleration_plus_the_weld_wrenches_it_needs(kind):
+    """A second computation: qdd_v, the smallest joint accelerations with J qdd_v = [dw; dv + dw x r_a] (numpy's
+    least squares), the object's wrench [I_W dw; m dv] spread by the grasp map's pseudo-inverse, the internal part
+    C e_y; tau = M qdd_v + J^T lam."""
+    model, x0 = _chain(kind)
+    x, _, rng = _random_state(model, x0, 5)
     v, e = rng.normal(size=6), rng.normal(scale=3.0, size=6)
     nq = model.nq
     q = x[:nq]
@@ -86,12 +96,12 @@ def test_the_linear_part_is_mass_times_acceleration_plus_the_weld_wrenches_it_ne
     _, R = pose_of(model, x)
     dv, dw = v[:3], v[3:]
     a_G = np.concatenate([np.r_[dw, dv + np.cross(dw, R @ model.grasp_p[a])] for a in range(model.n_arms)])
-    qdd = np.linalg.solve(J, a_G)
+    qdd = np.linalg.lstsq(J, a_G, rcond=None)[0]
     w = np.r_[R @ model.obj_inertia @ R.T @ dw, model.obj_mass * dv]
     G = grasp_map(model, x)
     lam = G.T @ np.linalg.solve(G @ G.T, w) + internal_wrench_basis(model, x) @ e
     expected = M @ qdd + J.T @ lam
-    # two solves of 6 x 6 systems and a 6 x 6 Gram matrix: agreement to ~1e-12 of the ~10 N m torques
+    # LU or Cholesky solves of 6 x 6 systems against numpy's SVD: agreement to ~1e-12 of the ~10 N m torques
     assert np.allclose(linear_torque(model, x, v, e), expected, rtol=0.0, atol=1e-9)
 
 

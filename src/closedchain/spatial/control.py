@@ -51,6 +51,10 @@ from .dynamics import (
 )
 from .trajectory import SpatialTrajectory, desired_pose
 
+TASK_NAMES = ("x", "y", "z", "rx", "ry", "rz")
+"""The spatial task coordinates: object position [m] and the rotation vector of its orientation error [rad] (the
+error's order, [p_d - p; log(R_d R^T)])."""
+
 SQUARE_ARM_JOINTS = 6
 """Joints of an arm whose grasp Jacobian is square; an arm with more is redundant and follows the posture task."""
 

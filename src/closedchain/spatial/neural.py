@@ -29,6 +29,7 @@ from ..nn import Weights, backprop_at, forward, initial_weights, load_weights
 from ..scenario.load import ScenarioError
 from .chain import SpatialChain, quaternion_matrix
 from .control import (
+    TASK_NAMES,
     SpatialCTSettings,
     SpatialCTState,
     SpatialLinearWork,
@@ -40,7 +41,7 @@ from .control import (
     without_gravity,
 )
 from .control import step as ct_step
-from .run import STAGES, TASK_NAMES
+from .run import STAGES
 from .scenario import SpatialSystem
 
 

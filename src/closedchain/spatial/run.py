@@ -45,11 +45,8 @@ from ..monitor import (
     note_event,
 )
 from .chain import ChainWork, SpatialChain, chain_terms, chain_workspace, kkt_accel, project_state, quaternion_matrix, rk4_step_kept
-from .control import SpatialCTSettings, internal_basis_of, rotation_error, spatial_ct_state, step
+from .control import TASK_NAMES, SpatialCTSettings, internal_basis_of, rotation_error, spatial_ct_state, step
 from .trajectory import SpatialTrajectory, desired_pose
-
-TASK_NAMES = ("x", "y", "z", "rx", "ry", "rz")
-"""The spatial task coordinates: object position [m] and the rotation vector of its orientation error [rad]."""
 
 
 class SpatialPlant(NamedTuple):

@@ -32,9 +32,8 @@ from ..loop import RunSettings
 from . import robots
 from .arm import ArmSpec, JointSpec, LinkSpec, build_arms, check_inertia
 from .chain import GraspSpec, ObjectSpec, SpatialChain, build_chain, pose_of, projected, quaternion_of
-from .control import SpatialCTSettings, spatial_ct_settings
+from .control import TASK_NAMES, SpatialCTSettings, spatial_ct_settings
 from .dynamics import frames_at, grasp_terms
-from .run import TASK_NAMES
 from .trajectory import SpatialTrajectory, spatial_trajectory
 from .urdf import ROBOT_DATA, ROBOT_DATA_EXTRA, load_urdf, robot_data_distribution, robot_data_path, rpy_matrix
 
