@@ -153,6 +153,7 @@ def test_with_half_the_model_the_error_falls_over_five_trials():
 # --- the command line ------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_train_writes_trial_folders_that_rerun_their_trials_to_the_last_bit(tmp_path):
     out = tmp_path / "train"
     done = _invoke("train", "spatial-two-arm", "--set", HALF, "--set", "simulation.duration=0.5", "--trials", "3",
