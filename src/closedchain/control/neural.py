@@ -317,8 +317,12 @@ def nn_meta(system: System, inputs: NetInputs, n_out: int) -> dict:
 def initial_net(system: System, inputs: NetInputs, n_out: int, weights: Weights | None = None) -> Weights:
     """The weights a net of ``n_out`` outputs starts from: ``weights``, else the file ``controller.nn.weights``
     names, else drawn (:func:`closedchain.nn.initial_weights`); checked against the net's shapes."""
-    cfg = system.scenario.controller.nn
-    n_in = inputs.size(system.model.n_int)
+    return net_weights(system.scenario.controller.nn, inputs.size(system.model.n_int), n_out, weights)
+
+
+def net_weights(cfg, n_in: int, n_out: int, weights: Weights | None = None) -> Weights:
+    """:func:`initial_net` for the net settings ``cfg`` (a scenario's ``controller.nn``) of a net with n_in inputs
+    and n_out outputs; also the spatial compensator's."""
     shapes = ((cfg.hidden, n_in + 1), (n_out, cfg.hidden + 1))
     if weights is None and cfg.weights:
         try:

@@ -23,10 +23,9 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import inner_kernel
-from ..control.neural import TRAINING_ERRORS, NNComputedTorque
+from ..control.neural import TRAINING_ERRORS, NNComputedTorque, net_weights
 from ..loop import register_step
-from ..nn import Weights, backprop_at, forward, initial_weights, load_weights
-from ..scenario.load import ScenarioError
+from ..nn import Weights, backprop_at, forward
 from .chain import SpatialChain, quaternion_matrix
 from .control import (
     TASK_NAMES,
@@ -288,25 +287,6 @@ def spatial_nn_meta(system: SpatialSystem, inputs: SpatialNetInputs) -> dict:
             "force_input": inputs.force_input, "scenario": system.scenario.name}
 
 
-def _initial_weights(system: SpatialSystem, n_in: int, weights: Weights | None) -> Weights:
-    """``weights``, else the file ``controller.nn.weights`` names, else drawn; checked against the net's shapes."""
-    cfg = system.scenario.controller.nn
-    n_out = system.controller.model.nq
-    shapes = ((cfg.hidden, n_in + 1), (n_out, cfg.hidden + 1))
-    if weights is None and cfg.weights:
-        try:
-            weights, _ = load_weights(cfg.weights)
-        except ValueError as exc:
-            raise ScenarioError(str(exc)) from None
-    if weights is None:
-        return initial_weights(n_in, cfg.hidden, n_out, seed=cfg.seed, init_range=cfg.init_range)
-    if (weights.W1.shape, weights.W2.shape) != shapes:
-        raise ScenarioError(
-            f"controller.nn.weights: the weights have shapes {weights.W1.shape} and {weights.W2.shape}; this "
-            f"scenario's net needs {shapes[0]} and {shapes[1]} ({n_in} inputs, {cfg.hidden} hidden, {n_out} outputs)")
-    return Weights(np.array(weights.W1, float), np.array(weights.W2, float))
-
-
 def build(system: SpatialSystem, *, weights: Weights | None = None) -> SpatialNNComputedTorque:
     """The scenario's spatial compensator; ``weights`` overrides its initial weights.
 
@@ -316,7 +296,7 @@ def build(system: SpatialSystem, *, weights: Weights | None = None) -> SpatialNN
     cfg = system.scenario.controller.nn
     law = system.controller
     inputs = spatial_net_inputs(system)
-    initial = _initial_weights(system, inputs.size(law.model.nc - 6), weights)
+    initial = net_weights(cfg, inputs.size(law.model.nc - 6), law.model.nq, weights)
     mode = TRAINING_ERRORS[cfg.training_error]
     settings = SpatialNNSettings(law, without_gravity(law.model), inputs, float(system.settings.dt_ctrl),
                                  float(cfg.eta), float(cfg.tau_scale), bool(cfg.train), mode,
