@@ -113,7 +113,6 @@ def test_bad_fields_are_refused_by_name(tmp_path, override, words):
 
 
 @pytest.mark.parametrize("command", [
-    ["sweep", "spatial-two-arm", "--vary", "object.mass=uniform(1,2)", "--n", "2"],
     ["train", "spatial-two-arm"],
     ["export-mjcf", "spatial-two-arm"],
 ])

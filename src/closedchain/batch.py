@@ -6,14 +6,17 @@ keeps running metrics only (recording stride 0), so memory stays flat in the num
 independent, so each is bit for bit the same as the run alone, on any number of threads. (A ``prange`` kernel
 around the same loop measured the same speed but took 16 s more to compile on its first use; see
 docs/performance.md.) Runs of one batch share our rigid plant; their controllers, sizes, parameters and run
-settings may all differ.
+settings may all differ. Spatial scenarios (:class:`closedchain.spatial.scenario.SpatialSystem`) go through the
+same loop (its compiled copy for the spatial computed torque, :mod:`closedchain.spatial.run`), set up as
+:func:`closedchain.spatial.run.simulate_spatial` sets up a run; planar and spatial runs may share a batch.
 """
 
 from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, NamedTuple
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numba
 import numpy as np
@@ -21,14 +24,19 @@ import numpy as np
 from ._jit import planned_steps
 from .control.base import CompiledController
 from .control.registry import CONTROLLERS, build_controller
-from .loop import new_run, run_intervals
+from .loop import Problem, RunState, new_run, run_intervals
 from .metrics import summary_metrics
+from .monitor import Summary
 from .scenario.compile import System
 from .sim import RECORD_NONE, make_problem
 
+if TYPE_CHECKING:
+    from .spatial.scenario import SpatialSystem
+
 
 class BatchRun(NamedTuple):
-    """One run of a batch: its metrics, final state (z, zd (nz,)) and the controller's final state."""
+    """One run of a batch: its metrics, final state (z, zd (nz,); a spatial run's x (nx,), nu (nv,)) and the
+    controller's final state."""
 
     metrics: dict[str, Any]
     z: np.ndarray
@@ -36,14 +44,21 @@ class BatchRun(NamedTuple):
     ctrl_state: Any
 
 
-def batchable(system: System) -> bool:
-    """Whether the batch can run this scenario: our rigid plant (every registered controller is compiled)."""
+def _is_spatial(system) -> bool:
+    return getattr(system.scenario, "kind", "planar") == "spatial"
+
+
+def batchable(system: System | SpatialSystem) -> bool:
+    """Whether the batch can run this scenario: our rigid plant (every registered controller is compiled), or a
+    spatial scenario (its plant and controller are compiled)."""
+    if _is_spatial(system):
+        return True
     return system.scenario.simulation.plant == "rigid" and system.scenario.controller.type in CONTROLLERS
 
 
-def batch_key(system: System) -> tuple:
-    """Scenarios with equal keys can share one batch (today: all on our rigid plant)."""
-    return (system.scenario.simulation.plant,)
+def batch_key(system: System | SpatialSystem) -> tuple:
+    """Scenarios with equal keys can share one batch (today: all on our rigid plant, and all spatial ones)."""
+    return ("spatial",) if _is_spatial(system) else (system.scenario.simulation.plant,)
 
 
 def default_threads() -> int:
@@ -51,46 +66,76 @@ def default_threads() -> int:
     return max(1, int(numba.config.NUMBA_NUM_THREADS or os.cpu_count() or 1))
 
 
-def run_batch_full(systems: list[System], *, threads: int | None = None) -> list[BatchRun]:
-    """Run many scenarios through the compiled loop on ``threads`` threads (default :func:`default_threads`);
-    each :class:`BatchRun` is what the run gives alone."""
+class _Job(NamedTuple):
+    """One run of a batch, ready for the loop: its problem, the controller's settings and state, the run state,
+    and how its metrics are taken from the summary."""
+
+    problem: Problem
+    ctrl_settings: Any
+    ctrl_state: Any
+    run: RunState
+    metrics_fn: Callable[[Problem, Summary], dict[str, Any]]
+
+
+def _planar_job(system: System) -> _Job:
+    if system.scenario.simulation.plant != "rigid":
+        raise ValueError(f"scenario {system.scenario.name!r}: the batch loop runs our rigid plant "
+                         f"(got {system.scenario.simulation.plant!r})")
+    controller = build_controller(system)
+    if not isinstance(controller, CompiledController):
+        raise ValueError(f"scenario {system.scenario.name!r}: controller {system.scenario.controller.type!r} is not "
+                         "compiled; run it with run_system")
+    s = system
+    problem = make_problem(s.model, s.settings, s.trajectory, s.f_d, RECORD_NONE, s.sensing)
+    return _Job(problem, controller.settings, controller.init(), new_run(problem, s.z0, s.zd0),
+                lambda p, summary: summary_metrics(p.model, p.settings, p.f_d, summary))
+
+
+def _spatial_job(system: SpatialSystem) -> _Job:
+    from .spatial.run import spatial_metrics, start_spatial_run
+
+    problem, run, state = start_spatial_run(system.chain, system.controller, system.x0, system.nu0, system.settings,
+                                            stride=RECORD_NONE)
+    return _Job(problem, system.controller, state, run,
+                lambda p, summary: spatial_metrics(p.model, p.settings, p.f_d, summary))
+
+
+def run_batch_full(systems: list[System | SpatialSystem], *, threads: int | None = None) -> list[BatchRun]:
+    """Run many scenarios (planar, spatial or both) through the compiled loop on ``threads`` threads (default
+    :func:`default_threads`); each :class:`BatchRun` is what the run gives alone."""
     if not systems:
         return []
     for s in systems:
-        if s.scenario.simulation.plant != "rigid":
+        if not _is_spatial(s) and s.scenario.simulation.plant != "rigid":
             raise ValueError(
                 f"scenario {s.scenario.name!r}: the batch loop runs our rigid plant (got {s.scenario.simulation.plant!r})"
             )
-    controllers = [build_controller(s) for s in systems]
-    for s, c in zip(systems, controllers, strict=True):
-        if not isinstance(c, CompiledController):
-            raise ValueError(f"scenario {s.scenario.name!r}: controller {s.scenario.controller.type!r} is not compiled; "
-                             "run it with run_system")
-    problems = [make_problem(s.model, s.settings, s.trajectory, s.f_d, RECORD_NONE, s.sensing) for s in systems]
-    runs = [new_run(p, s.z0, s.zd0) for p, s in zip(problems, systems, strict=True)]
-    states = [c.init() for c in controllers]
+    jobs = [_spatial_job(s) if _is_spatial(s) else _planar_job(s) for s in systems]
 
     def one(i: int) -> None:
-        run_intervals(problems[i], controllers[i].settings, states[i], runs[i], 0, problems[i].settings.n_ctrl)
+        j = jobs[i]
+        run_intervals(j.problem, j.ctrl_settings, j.ctrl_state, j.run, 0, j.problem.settings.n_ctrl)
 
     n_threads = min(len(systems), threads or default_threads())
-    with planned_steps(sum(p.settings.n_steps for p in problems)):
+    with planned_steps(sum(j.problem.settings.n_steps for j in jobs)):
         if n_threads == 1:
             for i in range(len(systems)):
                 one(i)
         else:
-            one(0)  # compiles (or loads) the loop once, before the threads start
+            # the first run of each kind of loop compiles (or loads) it, before the threads start
+            first = list({type(j.ctrl_settings): i for i, j in reversed(list(enumerate(jobs)))}.values())
+            for i in sorted(first):
+                one(i)
+            rest = [i for i in range(len(systems)) if i not in set(first)]
             with ThreadPoolExecutor(max_workers=n_threads) as pool:
-                list(pool.map(one, range(1, len(systems))))
-    return [
-        BatchRun(summary_metrics(p.model, p.settings, p.f_d, r.summary), r.z, r.zd, st)
-        for p, r, st in zip(problems, runs, states, strict=True)
-    ]
+                list(pool.map(one, rest))
+    return [BatchRun(j.metrics_fn(j.problem, j.run.summary), j.run.z, j.run.zd, j.ctrl_state) for j in jobs]
 
 
-def run_batch(systems: list[System], *, threads: int | None = None) -> list[dict]:
+def run_batch(systems: list[System | SpatialSystem], *, threads: int | None = None) -> list[dict]:
     """The metrics of many runs, in parallel (see :func:`run_batch_full`).
 
-    Each dict has the keys of :func:`closedchain.metrics.compute_metrics` except the wall time.
+    Each dict has the keys of :func:`closedchain.metrics.compute_metrics` (a spatial run's: of
+    :func:`closedchain.spatial.run.spatial_metrics`) except the wall time.
     """
     return [r.metrics for r in run_batch_full(systems, threads=threads)]

@@ -166,7 +166,7 @@ def _nn_overrides(weights: Path | None, kind: str = "computed_torque_nn") -> lis
     return [f"controller.type={kind!r}", f"controller.nn.weights={json.dumps(str(weights))}"]
 
 
-SPATIAL_COMMANDS = ("run", "show", "list", "fields")
+SPATIAL_COMMANDS = ("run", "sweep", "show", "list", "fields")
 """The commands that take spatial scenarios (kind = "spatial") so far."""
 
 
@@ -688,10 +688,7 @@ def sweep(
         varies = [parse_vary(v) for v in vary or []]
         if not varies:
             _fail("sweep: give at least one --vary KEY=SPEC")
-        loaded = load_scenario(scenario, set_ or [])
-        name = loaded.name
-        if getattr(loaded, "kind", "planar") == "spatial":
-            _refuse_spatial(name)
+        name = load_scenario(scenario, set_ or []).name  # planar or spatial: both sweep
         keep = [int(x) for x in keep_trajectories.split(",")] if keep_trajectories else []
     except ScenarioError as exc:
         _fail(str(exc))

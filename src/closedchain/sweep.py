@@ -10,6 +10,8 @@ values come from ``numpy.random.default_rng(seed)`` in run order, key order. Run
 local backend runs a chunk as one compiled batch over all cores (``closedchain.batch``), the Ray backend
 sends chunks to Ray tasks. Finished chunks are appended to ``partial.csv``, so an interrupted sweep resumes
 where it stopped; the final table is sorted by run number and does not depend on the backend or the chunking.
+Spatial scenarios (``kind = "spatial"``) sweep the same way: their runs go through the same batch, and their rows
+hold the spatial metrics (task errors x ... rz, the orientation error) under the same flattening.
 """
 
 from __future__ import annotations
@@ -134,15 +136,21 @@ def _overrides(values: dict[str, Any]) -> list[str]:
 
 
 def flatten_metrics(metrics: dict) -> dict[str, Any]:
-    """One table row from a metrics dict: nested keys joined with '_'; events as count, first kind and time."""
+    """One table row from a metrics dict, planar (:func:`closedchain.metrics.summary_metrics`) or spatial
+    (:func:`closedchain.spatial.run.spatial_metrics`): nested keys joined with '_' (``max_abs_error_x``,
+    ``rms_error_rz``, ``contact_range_1_min``); events as count, first kind and time. A key only one kind of run
+    has (the friction margins of rolling palms, the orientation error of a spatial run) is a column of that
+    kind's rows only."""
     row: dict[str, Any] = {}
     for key in ("max_abs_error", "rms_error"):
         for name, value in metrics[key].items():
             row[f"{key}_{name}"] = value
-    for key in ("max_position_error", "max_abs_internal_force_error", "min_normal_force", "min_friction_margin", "max_tangential_ratio",
-                "max_constraint_residual", "max_velocity_residual", "contact_held", "completed", "t_end"):
-        row[key] = metrics[key]
-    for arm, (lo, hi) in metrics["contact_range"].items():
+    for key in ("max_position_error", "max_orientation_error", "max_abs_internal_force_error", "min_normal_force",
+                "min_friction_margin", "max_tangential_ratio", "max_constraint_residual", "max_velocity_residual",
+                "contact_held", "completed", "t_end"):
+        if key in metrics:
+            row[key] = metrics[key]
+    for arm, (lo, hi) in metrics.get("contact_range", {}).items():
         row[f"contact_range_{arm}_min"] = lo
         row[f"contact_range_{arm}_max"] = hi
     events = metrics["events"]
@@ -371,7 +379,7 @@ def finish_sweep(out_dir: Path, scenario: str, base: dict, varies: list[Vary], t
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from .output import csv_cell, staged_folder, write_run
+    from .output import csv_cell, staged_folder
     from .sweep_figures import save_sweep_figures
 
     keys = [v.key for v in varies]
@@ -401,8 +409,23 @@ def finish_sweep(out_dir: Path, scenario: str, base: dict, varies: list[Vary], t
             if not 0 <= i < len(table):
                 raise SweepError(f"--keep-trajectories: run {i} does not exist (0 ... {len(table) - 1})")
             system = compile_scenario(validate(apply_overrides(base, _overrides(table[i])), scenario))
-            write_run(run_system(system), system, tmp / "runs" / str(i))
+            _write_kept_run(system, tmp / "runs" / str(i))
     return summary
+
+
+def _write_kept_run(system, folder: Path) -> None:
+    """The full run folder of one run of a sweep, written as ``closedchain run`` writes it (its record_every)."""
+    if getattr(system.scenario, "kind", "planar") == "spatial":
+        from .spatial.output import write_spatial_run
+        from .spatial.run import simulate_spatial
+
+        result = simulate_spatial(system.chain, system.controller, system.x0, system.nu0, system.settings,
+                                  stride=system.scenario.simulation.record_every)
+        write_spatial_run(result, system, folder)
+    else:
+        from .output import write_run
+
+        write_run(run_system(system), system, folder)
 
 
 def diverged(row: dict) -> bool:
@@ -426,7 +449,8 @@ def summarize(records: list[dict], keys: list[str]) -> dict[str, Any]:
     out["diverged_runs"] = sum(diverged(r) for r in ok)
     steady = [r for r in ok if not diverged(r)]
     out["non_finite_values"] = {}
-    for key in ("max_position_error", "max_abs_internal_force_error", "min_friction_margin", "max_constraint_residual"):
+    for key in ("max_position_error", "max_orientation_error", "max_abs_internal_force_error", "min_friction_margin",
+                "max_constraint_residual"):
         vals = np.array([r[key] for r in steady if r.get(key) is not None], dtype=float)
         finite = vals[np.isfinite(vals)]
         if vals.size - finite.size:

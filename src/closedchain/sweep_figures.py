@@ -28,6 +28,20 @@ OUTCOMES = (
     ("max internal-force error [N]", lambda r: r.get("max_abs_internal_force_error")),
     ("min friction margin [N]", lambda r: r.get("min_friction_margin")),
 )
+"""The outcomes drawn for planar runs: (axis label, value of a row)."""
+SPATIAL_OUTCOMES = (
+    ("max position error [mm]", lambda r: 1e3 * r["max_position_error"]),
+    ("max orientation error [mrad]", lambda r: 1e3 * r["max_orientation_error"]),
+    ("max internal-wrench error [N, N m]", lambda r: r.get("max_abs_internal_force_error")),
+)
+"""The outcomes drawn for spatial runs (welds: no friction margin; the orientation error instead)."""
+
+
+def _outcomes(records: list[dict]):
+    """The outcomes to draw for these rows: the spatial ones when the runs are spatial (their rows have the
+    orientation error)."""
+    spatial = any("max_orientation_error" in r for r in records if r["status"] == "ok")
+    return SPATIAL_OUTCOMES if spatial else OUTCOMES
 
 
 def _values(records: list[dict], fn) -> np.ndarray:
@@ -57,10 +71,11 @@ def _bins(values: np.ndarray) -> np.ndarray:
 def plot_histograms(records: list[dict]) -> Figure:
     """Histogram of each outcome over the valid runs that did not end in NaN; runs that lost the grasp in red."""
     ok, n_diverged = _shown(records)
+    outcomes = _outcomes(records)
     fig = Figure(figsize=(12, 3.6), layout="constrained")
-    axes = fig.subplots(1, len(OUTCOMES))
+    axes = fig.subplots(1, len(outcomes))
     held = np.array([bool(r["contact_held"]) for r in ok], dtype=bool)
-    for ax, (label, fn) in zip(axes, OUTCOMES, strict=True):
+    for ax, (label, fn) in zip(axes, outcomes, strict=True):
         vals = _values(ok, fn)
         finite = np.isfinite(vals)
         if not finite.any():
@@ -84,12 +99,14 @@ def plot_histograms(records: list[dict]) -> Figure:
 
 @functools.cache
 def _units() -> dict[str, str]:
-    """Scenario field key (list items as [i]) -> the unit its description gives."""
+    """Scenario field key (list items as [i]) -> the unit its description gives (planar fields, then the spatial
+    fields that planar scenarios do not have)."""
     out = {}
-    for row in field_rows():
-        found = _UNIT.search(row.description)
-        if found:
-            out[row.key] = found.group(1)
+    for kind in ("planar", "spatial"):
+        for row in field_rows(kind=kind):
+            found = _UNIT.search(row.description)
+            if found:
+                out.setdefault(row.key, found.group(1))
     return out
 
 
@@ -108,11 +125,12 @@ def plot_against(records: list[dict], key: str, *, color_by: str | None = None) 
     ok, n_diverged = _shown(records)
     x = np.array([float(r[key]) for r in ok], dtype=float)
     held = np.array([bool(r["contact_held"]) for r in ok], dtype=bool)
+    outcomes = _outcomes(records)
     fig = Figure(figsize=(13 if color_by else 12, 3.6), layout="constrained")
-    axes = fig.subplots(1, len(OUTCOMES), sharex=True)
+    axes = fig.subplots(1, len(outcomes), sharex=True)
     c = None if color_by is None else np.array([float(r[color_by]) for r in ok], dtype=float)
     shade = {} if c is None or not c.size else {"cmap": _CMAP, "vmin": float(np.min(c)), "vmax": float(np.max(c))}
-    for ax, (label, fn) in zip(axes, OUTCOMES, strict=True):
+    for ax, (label, fn) in zip(axes, outcomes, strict=True):
         y = _values(ok, fn)
         if c is None:
             ax.scatter(x[held], y[held], s=10, color="tab:blue", label="grasp kept")

@@ -280,18 +280,19 @@ def spatial_metrics(plant: SpatialPlant, settings: RunSettings, y_d: np.ndarray,
     return out
 
 
-def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0, settings: RunSettings, *,
-                     stride: int = 1) -> SpatialResult:
-    """Run the spatial chain ``chain`` (the plant) under the spatial computed torque ``controller`` (its own model
-    and desired motion) from (x0, nu0) through the compiled closed loop.
+class SpatialRunStart(NamedTuple):
+    """What the compiled loop needs to start one spatial run: the problem, the fresh run state and the
+    controller's state (see :func:`start_spatial_run`)."""
 
-    Args:
-        chain: the plant.
-        controller: the law's settings (:func:`closedchain.spatial.control.spatial_ct_settings`); its ``y_d`` is the
-            desired internal wrench the force errors are measured against.
-        x0, nu0: (nx,), (nv,) start state (on the welds: see :func:`closedchain.spatial.chain.projected`).
-        settings: duration, steps, projection, events (:meth:`closedchain.loop.RunSettings.make`).
-        stride: keep every ``stride``-th plant step (0: running metrics only).
+    problem: Problem
+    run: RunState
+    ctrl_state: Any
+
+
+def start_spatial_run(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0, settings: RunSettings, *,
+                      stride: int = 1) -> SpatialRunStart:
+    """Check a spatial run's inputs and build its problem, run state and controller state; the one set-up of
+    :func:`simulate_spatial` and of the batch (:func:`closedchain.batch.run_batch_full`, stride 0).
 
     Raises:
         ValueError: for a start state of the wrong size or not finite, a controller for other arms, or a
@@ -312,8 +313,27 @@ def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0
     plant = spatial_plant(chain)
     y_d = np.ascontiguousarray(controller.y_d, dtype=float)
     problem = Problem(plant, settings, controller.traj, y_d, int(stride), spatial_sensing(plant))
-    run = new_spatial_run(problem, x0, nu0)
-    state = spatial_ct_state(controller)
+    return SpatialRunStart(problem, new_spatial_run(problem, x0, nu0), spatial_ct_state(controller))
+
+
+def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0, settings: RunSettings, *,
+                     stride: int = 1) -> SpatialResult:
+    """Run the spatial chain ``chain`` (the plant) under the spatial computed torque ``controller`` (its own model
+    and desired motion) from (x0, nu0) through the compiled closed loop.
+
+    Args:
+        chain: the plant.
+        controller: the law's settings (:func:`closedchain.spatial.control.spatial_ct_settings`); its ``y_d`` is the
+            desired internal wrench the force errors are measured against.
+        x0, nu0: (nx,), (nv,) start state (on the welds: see :func:`closedchain.spatial.chain.projected`).
+        settings: duration, steps, projection, events (:meth:`closedchain.loop.RunSettings.make`).
+        stride: keep every ``stride``-th plant step (0: running metrics only).
+
+    Raises:
+        ValueError: for a start state of the wrong size or not finite, a controller for other arms, or a
+            negative stride.
+    """
+    problem, run, state = start_spatial_run(chain, controller, x0, nu0, settings, stride=stride)
     start = time.perf_counter()
     run_intervals(problem, controller, state, run, 0, settings.n_ctrl)
     wall = time.perf_counter() - start
@@ -325,5 +345,5 @@ def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0
         t = np.arange(S) * stride * settings.h
     else:
         t = np.zeros(0)
-    return SpatialResult(plant, settings, controller.traj, y_d, int(stride), t, rec, run.summary, events_of(run.summary, settings.h),
-                         completed(run.summary, settings.n_steps), wall, state)
+    return SpatialResult(problem.model, settings, controller.traj, problem.f_d, int(stride), t, rec, run.summary,
+                         events_of(run.summary, settings.h), completed(run.summary, settings.n_steps), wall, state)
