@@ -1,5 +1,5 @@
 """closedchain benchmarks: cold start as users meet it, where the compile time goes, the closed loop against
-MuJoCo, plant step rates, batch throughput.
+MuJoCo, plant step rates, batch throughput, a sweep of spatial runs.
 
 Run with `make bench`. Writes benchmarks/results.json and prints a table. Nothing here is asserted: the
 numbers describe this machine (see "machine" in the JSON). Cold numbers run the installed `closedchain` command
@@ -559,6 +559,41 @@ def spatial_step_against_mujoco(n: int = 20000) -> dict:
     }
 
 
+def spatial_sweep(runs: int = 1000, duration: float = 2.0, threads: int = 2) -> dict:
+    """A sweep of ``runs`` spatial-two-arm runs of ``duration`` s (object.mass uniform(1, 2), controller.est_scale
+    uniform(0.5, 1)), after compilation: the batch alone on ``threads`` threads (the compiled loop, running metrics
+    only), and the whole sweep as `closedchain sweep` runs it (compiling each run's scenario, the batch on the
+    default threads, runs.csv, summary and figures), on the same values."""
+    from closedchain.sweep import parse_vary, run_sweep, run_table
+
+    def scenario(values: dict) -> list[str]:
+        return base + [f"{key}={json.dumps(value)}" for key, value in values.items()]
+
+    varies = [parse_vary("object.mass=uniform(1, 2)"), parse_vary("controller.est_scale=uniform(0.5, 1)")]
+    base = [f"simulation.duration={duration}"]
+    table = run_table(varies, runs, seed=0)
+    warm = [compile_scenario(load_scenario("spatial-two-arm", scenario(v))) for v in table[:2]]
+    run_batch(warm, threads=threads)  # compile / load the loop
+    t0 = time.perf_counter()
+    systems = [compile_scenario(load_scenario("spatial-two-arm", scenario(v))) for v in table]
+    t1 = time.perf_counter()
+    metrics = run_batch(systems, threads=threads)
+    t2 = time.perf_counter()
+    steps = runs * systems[0].settings.n_steps
+    with tempfile.TemporaryDirectory() as folder:
+        t3 = time.perf_counter()
+        summary = run_sweep("spatial-two-arm", varies, Path(folder) / "sweep", n=runs, seed=0, overrides=base)
+        t4 = time.perf_counter()
+    return {"runs": runs, "duration_s": duration, "steps_per_run": systems[0].settings.n_steps, "cores": os.cpu_count(),
+            "batch_threads": threads, "sweep_threads": default_threads(),
+            "compile_scenarios_s": t1 - t0, "batch_s": t2 - t1, "batch_steps_per_s": steps / (t2 - t1),
+            "batch_runs_per_s": runs / (t2 - t1), "sweep_s": t4 - t3, "sweep_runs_per_s": runs / (t4 - t3),
+            "target_s": 60.0, "target_met": bool(t4 - t3 < 60.0),
+            "grasp_kept_rate": summary.get("grasp_kept_rate"),
+            "max_position_error_p50_m": summary.get("max_position_error_percentiles", {}).get("p50"),
+            "max_position_error_max_m": max(m["max_position_error"] for m in metrics)}
+
+
 def main() -> None:
     results = {
         "machine": {"date": time.strftime("%Y-%m-%d"), "cpus": os.cpu_count(), "python": platform.python_version(),
@@ -574,6 +609,7 @@ def main() -> None:
         "controllers": controllers_against_the_paper(),
         "controller_steps": controller_steps(),
         "spatial_step_against_mujoco": spatial_step_against_mujoco(),
+        "spatial_sweep": spatial_sweep(),
     }
     if "--no-tests" not in sys.argv:
         results["cold_make_test"] = cold_make_test()
@@ -627,6 +663,11 @@ def table(r: dict) -> str:
                      f"{res['ours']:.1e} m), projected {sp['ours_projected_steps_per_s']:,.0f} ({res['ours_projected']:.1e} m), "
                      f"MuJoCo {sp['mujoco_steps_per_s']:,.0f} ({res['mujoco']:.1e} m): "
                      f"{sp['ratio_ours_over_mujoco']:.2f} x, projected {sp['ratio_ours_projected_over_mujoco']:.2f} x")
+    if "spatial_sweep" in r:
+        ss = r["spatial_sweep"]
+        lines.append(f"spatial sweep, {ss['runs']} runs of {ss['duration_s']:g} s spatial-two-arm: batch on "
+                     f"{ss['batch_threads']} threads {ss['batch_s']:.1f} s ({ss['batch_steps_per_s']:,.0f} steps/s), "
+                     f"whole sweep {ss['sweep_s']:.1f} s on {ss['sweep_threads']} (target {ss['target_s']:.0f} s)")
     if "cold_make_test" in r:
         mt = r["cold_make_test"]
         lines.append(f"test suite, empty numba cache: {mt['pytest_cold_s']:.0f} s ({mt['summary']})")
