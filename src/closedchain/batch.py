@@ -14,8 +14,8 @@ same loop (its compiled copy for the spatial computed torque, :mod:`closedchain.
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numba
@@ -77,15 +77,11 @@ class _Job(NamedTuple):
     metrics_fn: Callable[[Problem, Summary], dict[str, Any]]
 
 
-def _planar_job(system: System) -> _Job:
-    if system.scenario.simulation.plant != "rigid":
-        raise ValueError(f"scenario {system.scenario.name!r}: the batch loop runs our rigid plant "
-                         f"(got {system.scenario.simulation.plant!r})")
-    controller = build_controller(system)
+def _planar_job(s: System) -> _Job:
+    controller = build_controller(s)
     if not isinstance(controller, CompiledController):
-        raise ValueError(f"scenario {system.scenario.name!r}: controller {system.scenario.controller.type!r} is not "
-                         "compiled; run it with run_system")
-    s = system
+        raise ValueError(f"scenario {s.scenario.name!r}: controller {s.scenario.controller.type!r} is not compiled; "
+                         "run it with run_system")
     problem = make_problem(s.model, s.settings, s.trajectory, s.f_d, RECORD_NONE, s.sensing)
     return _Job(problem, controller.settings, controller.init(), new_run(problem, s.z0, s.zd0),
                 lambda p, summary: summary_metrics(p.model, p.settings, p.f_d, summary))
@@ -122,13 +118,16 @@ def run_batch_full(systems: list[System | SpatialSystem], *, threads: int | None
             for i in range(len(systems)):
                 one(i)
         else:
-            # the first run of each kind of loop compiles (or loads) it, before the threads start
-            first = list({type(j.ctrl_settings): i for i, j in reversed(list(enumerate(jobs)))}.values())
-            for i in sorted(first):
+            # each controller has its own compiled copy of the loop: the first run of each compiles (or loads) it,
+            # before the threads start
+            first: dict[type, int] = {}
+            for i, j in enumerate(jobs):
+                first.setdefault(type(j.ctrl_settings), i)
+            for i in first.values():
                 one(i)
-            rest = [i for i in range(len(systems)) if i not in set(first)]
+            started = set(first.values())
             with ThreadPoolExecutor(max_workers=n_threads) as pool:
-                list(pool.map(one, rest))
+                list(pool.map(one, [i for i in range(len(systems)) if i not in started]))
     return [BatchRun(j.metrics_fn(j.problem, j.run.summary), j.run.z, j.run.zd, j.ctrl_state) for j in jobs]
 
 
