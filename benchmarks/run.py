@@ -574,20 +574,30 @@ def spatial_sweep(runs: int = 1000, duration: float = 2.0, threads: int = 2) -> 
     table = run_table(varies, runs, seed=0)
     warm = [compile_scenario(load_scenario("spatial-two-arm", scenario(v))) for v in table[:2]]
     run_batch(warm, threads=threads)  # compile / load the loop
+    load = os.getloadavg()[0]  # other work on the machine takes cores from the threads
     t0 = time.perf_counter()
     systems = [compile_scenario(load_scenario("spatial-two-arm", scenario(v))) for v in table]
     t1 = time.perf_counter()
     metrics = run_batch(systems, threads=threads)
     t2 = time.perf_counter()
     steps = runs * systems[0].settings.n_steps
+    ran = [0.0]
+
+    def progress(done: int, total: int, rate: float) -> None:
+        ran[0] = time.perf_counter()  # when the last chunk of runs is on disk; then the tables and figures
+
     with tempfile.TemporaryDirectory() as folder:
         t3 = time.perf_counter()
-        summary = run_sweep("spatial-two-arm", varies, Path(folder) / "sweep", n=runs, seed=0, overrides=base)
+        summary = run_sweep("spatial-two-arm", varies, Path(folder) / "sweep", n=runs, seed=0, overrides=base,
+                            progress=progress)
         t4 = time.perf_counter()
+    load_after = os.getloadavg()[0]
     return {"runs": runs, "duration_s": duration, "steps_per_run": systems[0].settings.n_steps, "cores": os.cpu_count(),
-            "batch_threads": threads, "sweep_threads": default_threads(),
+            "batch_threads": threads, "sweep_threads": default_threads(), "load_average_1min_before": load,
             "compile_scenarios_s": t1 - t0, "batch_s": t2 - t1, "batch_steps_per_s": steps / (t2 - t1),
             "batch_runs_per_s": runs / (t2 - t1), "sweep_s": t4 - t3, "sweep_runs_per_s": runs / (t4 - t3),
+            "sweep_running_s": ran[0] - t3, "sweep_tables_and_figures_s": t4 - ran[0],
+            "load_average_1min_after": load_after,
             "target_s": 60.0, "target_met": bool(t4 - t3 < 60.0),
             "grasp_kept_rate": summary.get("grasp_kept_rate"),
             "max_position_error_p50_m": summary.get("max_position_error_percentiles", {}).get("p50"),
