@@ -166,7 +166,7 @@ def _nn_overrides(weights: Path | None, kind: str = "computed_torque_nn") -> lis
     return [f"controller.type={kind!r}", f"controller.nn.weights={json.dumps(str(weights))}"]
 
 
-SPATIAL_COMMANDS = ("run", "train", "show", "list", "fields", "compare-plants", "export-mjcf", "animate")
+SPATIAL_COMMANDS = ("run", "train", "sweep", "show", "list", "fields", "compare-plants", "export-mjcf", "animate")
 """The commands that take spatial scenarios (kind = "spatial") so far."""
 
 
@@ -199,19 +199,17 @@ def _is_spatial(system) -> bool:
 def _run_spatial(system, out: Path, quiet: bool, overwrite: bool) -> None:
     """`closedchain run` of a spatial scenario (a :class:`closedchain.spatial.scenario.SpatialSystem`): the
     compiled loop, then the run folder."""
-    from .spatial.neural import spatial_controller
+    from .spatial.neural import simulate_system, spatial_controller
     from .spatial.output import write_spatial_run
-    from .spatial.run import simulate_spatial
 
     _check_out(out, overwrite)
     try:
-        controller = spatial_controller(system)
+        spatial_controller(system)  # a net's weights that cannot be used are refused before anything runs
     except ScenarioError as exc:
         _fail(str(exc))
     if not quiet:
         err_console.print(f"{system.scenario.name}: simulating {system.settings.duration:g} s", highlight=False)
-    result = simulate_spatial(system.chain, controller, system.x0, system.nu0, system.settings,
-                              stride=system.scenario.simulation.record_every)
+    result, controller = simulate_system(system)
     try:
         metrics = write_spatial_run(result, system, out, overwrite=overwrite, controller=controller)
     except OutputError as exc:
@@ -792,10 +790,7 @@ def sweep(
         varies = [parse_vary(v) for v in vary or []]
         if not varies:
             _fail("sweep: give at least one --vary KEY=SPEC")
-        loaded = load_scenario(scenario, set_ or [])
-        name = loaded.name
-        if getattr(loaded, "kind", "planar") == "spatial":
-            _refuse_spatial(name)
+        name = load_scenario(scenario, set_ or []).name  # planar or spatial: both sweep
         keep = [int(x) for x in keep_trajectories.split(",")] if keep_trajectories else []
     except ScenarioError as exc:
         _fail(str(exc))

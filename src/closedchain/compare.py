@@ -73,10 +73,9 @@ def spatial_mujoco_plant(system: SpatialSystem, chain: SpatialChain | None = Non
 def run_spatial(system: SpatialSystem, plant: SpatialMujocoPlant | None = None, torques=None) -> SpatialResult:
     """A spatial scenario's run on our chain (``plant`` None, compiled loop) or on ``plant``, closed loop or with
     ``torques`` replayed (see :func:`closedchain.spatial.run.simulate_spatial`)."""
-    from .spatial.run import simulate_spatial
+    from .spatial.neural import simulate_system
 
-    return simulate_spatial(system.chain, system.controller, system.x0, system.nu0, system.settings,
-                            stride=system.scenario.simulation.record_every, plant=plant, torques=torques)
+    return simulate_system(system, plant=plant, torques=torques)[0]
 
 
 def _impulse_l1(kp: float, kd: float) -> float:

@@ -279,8 +279,8 @@ def spatial_metrics(plant: SpatialPlant, settings: RunSettings, y_d: np.ndarray,
 
 
 class SpatialCT(CompiledController):
-    """The spatial computed torque as a controller of the Python-level loop (:func:`closedchain.sim.python_loop`):
-    its compiled :func:`closedchain.spatial.control.step`, called once per sample."""
+    """The spatial computed torque as a compiled controller (for the Python-level loop,
+    :func:`closedchain.sim.python_loop`, and the batch): its compiled :func:`closedchain.spatial.control.step`."""
 
     step_kernel = staticmethod(step)
     name = "spatial_computed_torque"
@@ -293,7 +293,62 @@ class SpatialCT(CompiledController):
         return spatial_ct_state(self.settings)
 
 
-def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0, settings: RunSettings, *,
+def compiled_spatial(controller) -> CompiledController:
+    """The compiled controller of a spatial run: :class:`SpatialCT` of the law's settings, or the controller itself
+    (one built on the law, such as the neural compensator of :func:`closedchain.spatial.neural.build`)."""
+    return SpatialCT(controller) if isinstance(controller, SpatialCTSettings) else controller
+
+
+def _law_of(controller) -> SpatialCTSettings:
+    """The spatial law's settings of ``controller`` (the settings themselves, or a controller whose settings are, or
+    hold them as ``ct``)."""
+    for law in (controller, getattr(controller, "settings", None), getattr(getattr(controller, "settings", None),
+                                                                         "ct", None)):
+        if isinstance(law, SpatialCTSettings):
+            return law
+    raise ValueError(f"simulate_spatial: controller must be SpatialCTSettings or a controller on the spatial law, "
+                     f"got {type(controller).__name__}")
+
+
+class SpatialRunStart(NamedTuple):
+    """What the loop needs to start one spatial run: the problem, the fresh run state and the law's settings (see
+    :func:`start_spatial_run`)."""
+
+    problem: Problem
+    run: RunState
+    law: SpatialCTSettings
+
+
+def start_spatial_run(chain: SpatialChain, controller, x0, nu0, settings: RunSettings, *,
+                      stride: int = 1) -> SpatialRunStart:
+    """Check a spatial run's inputs and build its problem and run state; the one set-up of :func:`simulate_spatial`
+    and of the batch (:func:`closedchain.batch.run_batch_full`, stride 0).
+
+    Args:
+        controller: the law's settings, or a compiled controller built on the law (see :func:`simulate_spatial`).
+
+    Raises:
+        ValueError: for a start state of the wrong size or not finite, a controller for other arms, or a negative
+            stride.
+    """
+    law = _law_of(controller)
+    if law.model.nq != chain.nq or law.model.n_arms != chain.n_arms:
+        raise ValueError(f"simulate_spatial: the controller's model has {law.model.n_arms} arms and "
+                         f"{law.model.nq} joints, the plant {chain.n_arms} and {chain.nq}")
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    nu0 = np.ascontiguousarray(nu0, dtype=float)
+    for name, v, n in (("x0", x0, chain.nx), ("nu0", nu0, chain.nv)):
+        if v.shape != (n,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"simulate_spatial: {name} must be {n} finite numbers, got shape {v.shape}")
+    if stride < 0:
+        raise ValueError(f"simulate_spatial: stride must be >= 0 (got {stride})")
+    model = spatial_plant(chain)
+    y_d = np.ascontiguousarray(law.y_d, dtype=float)
+    problem = Problem(model, settings, law.traj, y_d, int(stride), spatial_sensing(model))
+    return SpatialRunStart(problem, new_spatial_run(problem, x0, nu0), law)
+
+
+def simulate_spatial(chain: SpatialChain, controller, x0, nu0, settings: RunSettings, *,
                      stride: int = 1, plant=None, torques=None) -> SpatialResult:
     """Run the spatial chain ``chain`` (the plant) under the spatial computed torque ``controller`` (its own model
     and desired motion) from (x0, nu0) through the compiled closed loop; or, with ``plant``, drive that plant (e.g.
@@ -318,32 +373,14 @@ def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0
         ValueError: for a start state of the wrong size or not finite, a controller for other arms, a negative
             stride, or a torque history of the wrong shape or without a plant.
     """
-    law = controller if isinstance(controller, SpatialCTSettings) else getattr(
-        getattr(controller, "settings", None), "ct", None)
-    if not isinstance(law, SpatialCTSettings):
-        raise ValueError(f"simulate_spatial: controller must be SpatialCTSettings or a controller on the spatial law, "
-                         f"got {type(controller).__name__}")
-    if law.model.nq != chain.nq or law.model.n_arms != chain.n_arms:
-        raise ValueError(f"simulate_spatial: the controller's model has {law.model.n_arms} arms and "
-                         f"{law.model.nq} joints, the plant {chain.n_arms} and {chain.nq}")
-    x0 = np.ascontiguousarray(x0, dtype=float)
-    nu0 = np.ascontiguousarray(nu0, dtype=float)
-    for name, v, n in (("x0", x0, chain.nx), ("nu0", nu0, chain.nv)):
-        if v.shape != (n,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"simulate_spatial: {name} must be {n} finite numbers, got shape {v.shape}")
-    if stride < 0:
-        raise ValueError(f"simulate_spatial: stride must be >= 0 (got {stride})")
     if torques is not None:
         torques = np.ascontiguousarray(torques, dtype=float)
         if plant is None or torques.shape != (settings.n_ctrl, chain.nq):
             raise ValueError(f"simulate_spatial: torques must come with a plant and have shape ({settings.n_ctrl}, "
                              f"{chain.nq}) (n_ctrl, nq), got {torques.shape}{'' if plant is not None else ' and no plant'}")
-    model = spatial_plant(chain)
-    y_d = np.ascontiguousarray(law.y_d, dtype=float)
-    problem = Problem(model, settings, law.traj, y_d, int(stride), spatial_sensing(model))
-    run = new_spatial_run(problem, x0, nu0)
+    problem, run, law = start_spatial_run(chain, controller, x0, nu0, settings, stride=stride)
     start = time.perf_counter()
-    compiled = SpatialCT(law) if controller is law else controller
+    compiled = compiled_spatial(controller)
     if plant is None:
         state = compiled.init()
         run_intervals(problem, compiled.settings, state, run, 0, settings.n_ctrl)
@@ -363,5 +400,5 @@ def simulate_spatial(chain: SpatialChain, controller: SpatialCTSettings, x0, nu0
         t = np.arange(S) * stride * settings.h
     else:
         t = np.zeros(0)
-    return SpatialResult(model, settings, law.traj, y_d, int(stride), t, rec, run.summary, events_of(run.summary, settings.h),
-                         completed(run.summary, settings.n_steps), wall, state)
+    return SpatialResult(problem.model, settings, law.traj, problem.f_d, int(stride), t, rec, run.summary,
+                         events_of(run.summary, settings.h), completed(run.summary, settings.n_steps), wall, state)
