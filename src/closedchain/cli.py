@@ -444,6 +444,30 @@ def _raw_kind(scenario: str) -> str:
         return "planar"
 
 
+def _train_trials(system, controller, trials: int, out: Path | None, overwrite: bool, quiet: bool, write,
+                  extra=None):
+    """The trials of `closedchain train` and their folder: ``write(learned, system, folder, ...)`` writes the trial
+    folders, the learned file of the last trial goes beside them, and ``extra(learned, folder)`` adds what else the
+    family draws; returns (the trials, the folder)."""
+    out = out or Path("results") / f"{system.scenario.name}-train"
+    _check_out(out, overwrite)
+    bar = _LazyProgress("training", quiet)
+    try:
+        learned = run_trials(system, controller, trials, progress=lambda k, f: bar((k - 1 + f) / trials))
+    finally:
+        bar.close()
+    try:
+        with staged_folder(out, overwrite=overwrite, what=f"training of {system.scenario.name}") as tmp:
+            write(learned, system, tmp, prefix="trial-", figures="last")
+            # what the last trial ended with, beside the trial folders (the same file as in trial-<N>/)
+            shutil.copyfile(tmp / f"trial-{trials}" / controller.learned_file, tmp / controller.learned_file)
+            if extra is not None:
+                extra(learned, tmp)
+    except OutputError as exc:
+        _fail(str(exc))
+    return learned, out
+
+
 SPATIAL_NN = "spatial_computed_torque_nn"
 """The spatial learning controller (`closedchain train` of a spatial scenario)."""
 
@@ -466,19 +490,7 @@ def _train_spatial(scenario: str, trials: int, set_: list[str] | None, out: Path
         controller = build_spatial_nn(system)
     except ScenarioError as exc:
         _fail(str(exc))
-    out = out or Path("results") / f"{system.scenario.name}-train"
-    _check_out(out, overwrite)
-    bar = _LazyProgress("training", quiet)
-    try:
-        learned = run_trials(system, controller, trials, progress=lambda k, f: bar((k - 1 + f) / trials))
-    finally:
-        bar.close()
-    try:
-        with staged_folder(out, overwrite=overwrite, what=f"training of {system.scenario.name}") as tmp:
-            write_spatial_trials(learned, system, tmp, prefix="trial-", figures="last")
-            shutil.copyfile(tmp / f"trial-{trials}" / controller.learned_file, tmp / controller.learned_file)
-    except OutputError as exc:
-        _fail(str(exc))
+    learned, out = _train_trials(system, controller, trials, out, overwrite, quiet, write_spatial_trials)
     tab = Table(title=f"learning curve of {system.scenario.name} (maxima over each trial)", box=box.SIMPLE_HEAD)
     for col in ("trial", "e_p mm", "e_R mrad", "y-y_d N, N m", "held"):
         tab.add_column(col, justify="right", no_wrap=True)
@@ -514,22 +526,10 @@ def train(
         _fail(f"--nn-weights starts a net: it needs a --learner with one ({', '.join(k for k, v in LEARNERS.items() if v in NETS)})")
     system = _system(scenario, [f"controller.type='{kind}'"] + _nn_overrides(nn_weights, kind) + (set_ or []))
     controller = _controller(system)
-    out = out or Path("results") / f"{system.scenario.name}-train"
-    _check_out(out, overwrite)
-    bar = _LazyProgress("training", quiet)
-    try:
-        learned = run_trials(system, controller, trials, progress=lambda k, f: bar((k - 1 + f) / trials))
-    finally:
-        bar.close()
-    try:
-        with staged_folder(out, overwrite=overwrite, what=f"training of {system.scenario.name}") as tmp:
-            write_trials(learned, system, tmp, prefix="trial-", figures="last")
-            # what the last trial ended with, beside the trial folders (the same file as in trial-<N>/)
-            shutil.copyfile(tmp / f"trial-{trials}" / controller.learned_file, tmp / controller.learned_file)
-            plot_learning_curve(learned.learning_curve(), plant=system.scenario.simulation.plant).savefig(
-                tmp / "learning_curve.png", dpi=120)
-    except OutputError as exc:
-        _fail(str(exc))
+    learned, out = _train_trials(
+        system, controller, trials, out, overwrite, quiet, write_trials,
+        lambda learned, tmp: plot_learning_curve(learned.learning_curve(), plant=system.scenario.simulation.plant)
+        .savefig(tmp / "learning_curve.png", dpi=120))
     rows = [(str(k), m) for k, m in enumerate(learned.metrics, start=1)]
     console.print(_metrics_table(f"learning curve of {system.scenario.name} (maxima over each trial)", "trial", rows))
     console.print(f"trained {controller.learned_what} -> {out / controller.learned_file}", highlight=False)
