@@ -4,6 +4,7 @@ failing job's error reaches the caller, and a figure job writes its file."""
 from __future__ import annotations
 
 import os
+import threading
 
 import numpy as np
 import pytest
@@ -39,3 +40,17 @@ def test_a_figure_job_writes_its_png(tmp_path):
     assert out == {"a": tmp_path / "a.png", "b": tmp_path / "b.png"}
     for path in out.values():
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_jobs_run_here_while_another_thread_runs():
+    # a fork would copy the other thread's locks as they are, held or not
+    release = threading.Event()
+    other = threading.Thread(target=release.wait)
+    other.start()
+    try:
+        assert workers_for(4) == 1
+        out = draw_all({f"job{i}": os.getpid for i in range(4)})
+    finally:
+        release.set()
+        other.join()
+    assert set(out.values()) == {os.getpid()}

@@ -130,11 +130,13 @@ class _LazyProgress:
         if self.bar is None:
             if time.perf_counter() - self.start < 1.0:
                 return
+            # drawn at each update, not from a refresh thread: the figures are drawn in forked processes, which a
+            # running thread would rule out (closedchain.drawing)
             self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                                TimeRemainingColumn(), console=err_console, transient=True)
+                                TimeRemainingColumn(), console=err_console, transient=True, auto_refresh=False)
             self.bar.start()
             self.task = self.bar.add_task(self.label, total=1.0)
-        self.bar.update(self.task, completed=fraction)
+        self.bar.update(self.task, completed=fraction, refresh=True)
 
     def close(self) -> None:
         if self.bar is not None:

@@ -4,7 +4,8 @@ Matplotlib draws in one thread at a time, and most of a figure's cost is its tex
 so the jobs of a command (a run folder's three figures, the reproduction's eleven and its animation) are spread
 over worker processes, one per core. The workers are forked, so a job is any function of no arguments: it sees
 the finished runs of the process that forked it, and nothing but its return value (a path) travels back. Where
-forking is not available, or one core is, the jobs run one after another in this process.
+forking is not available, one core is, or the process runs other threads (forking those is not safe), the jobs
+run one after another in this process.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
+import threading
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TypeVar
@@ -36,8 +38,13 @@ def _own_stdio() -> None:
 
 
 def workers_for(n_jobs: int) -> int:
-    """How many worker processes :func:`draw_all` uses for n_jobs jobs (1: none, the jobs run here)."""
-    if "fork" not in multiprocessing.get_all_start_methods():
+    """How many worker processes :func:`draw_all` uses for n_jobs jobs (1: none, the jobs run here).
+
+    None while this process runs other threads: a forked child inherits every lock as it was at the fork, and one
+    that another thread held then is never released in the child (seen: a drawing worker forked inside a test
+    runner's worker, which talks to its parent from a thread, waited for ever).
+    """
+    if "fork" not in multiprocessing.get_all_start_methods() or threading.active_count() > 1:
         return 1
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(cores, n_jobs))
