@@ -9,6 +9,9 @@ import pytest
 
 # the suite tests the compiled kernels; tests/test_tiers.py checks that the Python tier gives the same answers
 os.environ.setdefault("CLOSEDCHAIN_EXECUTION", "compiled")
+# figures are drawn here, not in forked workers: a test runner's worker runs threads (its messaging, Ray's), and a
+# fork copies their locks as they are (tests/test_drawing.py lifts this)
+os.environ.setdefault("CLOSEDCHAIN_DRAW_WORKERS", "1")
 
 from closedchain import compile_scenario, load_scenario
 

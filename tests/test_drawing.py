@@ -13,6 +13,11 @@ from matplotlib.figure import Figure
 from closedchain.drawing import draw_all, figure_job, workers_for
 
 
+@pytest.fixture(autouse=True)
+def _workers_allowed(monkeypatch):
+    monkeypatch.delenv("CLOSEDCHAIN_DRAW_WORKERS", raising=False)  # the suite's conftest draws here otherwise
+
+
 def test_every_job_runs_once_and_its_result_comes_back_by_name_in_order():
     values = np.arange(7.0)  # a job sees the caller's data as it was at the call
     out = draw_all({f"job{i}": (lambda i=i: (float(values[i]) ** 2, os.getpid())) for i in range(7)})
@@ -54,3 +59,11 @@ def test_jobs_run_here_while_another_thread_runs():
         release.set()
         other.join()
     assert set(out.values()) == {os.getpid()}
+
+
+def test_the_workers_variable_caps_them_and_a_bad_value_is_refused(monkeypatch):
+    monkeypatch.setenv("CLOSEDCHAIN_DRAW_WORKERS", "1")
+    assert workers_for(5) == 1
+    monkeypatch.setenv("CLOSEDCHAIN_DRAW_WORKERS", "two")
+    with pytest.raises(ValueError, match="CLOSEDCHAIN_DRAW_WORKERS"):
+        workers_for(2)

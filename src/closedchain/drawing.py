@@ -4,8 +4,8 @@ Matplotlib draws in one thread at a time, and most of a figure's cost is its tex
 so the jobs of a command (a run folder's three figures, the reproduction's eleven and its animation) are spread
 over worker processes, one per core. The workers are forked, so a job is any function of no arguments: it sees
 the finished runs of the process that forked it, and nothing but its return value (a path) travels back. Where
-forking is not available, one core is, or the process runs other threads (forking those is not safe), the jobs
-run one after another in this process.
+forking is not available, one core is, or the process runs other threads or Ray (forking those is not safe), the
+jobs run one after another in this process.
 """
 
 from __future__ import annotations
@@ -21,6 +21,9 @@ from typing import TypeVar
 from matplotlib.figure import Figure
 
 T = TypeVar("T")
+
+WORKERS_VARIABLE = "CLOSEDCHAIN_DRAW_WORKERS"
+"""The environment variable that caps the drawing workers (1: every job here; the test suite sets it)."""
 
 _JOBS: list[Callable[[], object]] = []
 """The jobs of the current :func:`draw_all`, read by the forked workers by index."""
@@ -40,11 +43,18 @@ def _own_stdio() -> None:
 def workers_for(n_jobs: int) -> int:
     """How many worker processes :func:`draw_all` uses for n_jobs jobs (1: none, the jobs run here).
 
-    None while this process runs other threads: a forked child inherits every lock as it was at the fork, and one
-    that another thread held then is never released in the child (seen: a drawing worker forked inside a test
-    runner's worker, which talks to its parent from a thread, waited for ever).
+    None while this process runs other threads, and none once it has started Ray: a forked child inherits every
+    lock as it was at the fork, and one that another thread held then is never released in the child (seen twice
+    in a test runner's worker: after its own messaging thread, and after Ray's native threads, a drawing worker
+    waited for ever).
     """
-    if "fork" not in multiprocessing.get_all_start_methods() or threading.active_count() > 1:
+    limit = os.environ.get(WORKERS_VARIABLE, "").strip()
+    if limit:
+        if not limit.isdigit() or int(limit) < 1:
+            raise ValueError(f"{WORKERS_VARIABLE}={limit!r}: allowed is a whole number >= 1 (1: draw here)")
+        n_jobs = min(n_jobs, int(limit))
+    if ("fork" not in multiprocessing.get_all_start_methods() or threading.active_count() > 1
+            or "ray" in sys.modules):
         return 1
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(cores, n_jobs))
