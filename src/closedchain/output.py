@@ -332,17 +332,21 @@ def write_learning_curve(trials, path: Path) -> None:
             writer.writerow([int(row[0])] + [f"{v:.17g}" for v in row[1:]])
 
 
-def write_trials(trials, system: System, folder: Path, *, prefix: str = "trial-", figures: str = "none") -> None:
+def write_trials(trials, system: System, folder: Path, *, prefix: str = "trial-", figures: str = "none",
+                 writer=None) -> None:
     """Write each trial of a :class:`closedchain.learning.TrialsResult` as a run folder ``<prefix><k>/`` in
     ``folder`` (with its start and end weights), and ``learning_curve.csv``.
 
     Args:
         figures: which trials get the run figures: "none", "last" or "all".
+        writer: the run folder writer, ``writer(result, system, folder, figures=, controller=)`` (default
+            :func:`write_run`; spatial trials: :func:`closedchain.spatial.output.write_spatial_run`).
     """
+    writer = write_run if writer is None else writer
     n = len(trials.results)
     for k, (result, ctrl) in enumerate(zip(trials.results, trials.controllers, strict=True), start=1):
         draw = figures == "all" or (figures == "last" and k == n)
-        write_run(result, system, Path(folder) / f"{prefix}{k}", figures=draw, controller=ctrl)
+        writer(result, system, Path(folder) / f"{prefix}{k}", figures=draw, controller=ctrl)
     write_learning_curve(trials, Path(folder) / "learning_curve.csv")
 
 

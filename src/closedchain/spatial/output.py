@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..output import fill_run_folder, staged_folder, write_learning_curve
+from ..output import fill_run_folder, staged_folder, write_trials
 from .chain import SpatialChain, pose_of
 from .control import rotation_error
 from .run import TASK_NAMES, SpatialResult
@@ -105,11 +105,7 @@ def write_spatial_trials(trials, system: SpatialSystem, folder: Path, *, prefix:
     Args:
         figures: which trials get the run figures: "none", "last" or "all".
     """
-    n = len(trials.results)
-    for k, (result, ctrl) in enumerate(zip(trials.results, trials.controllers, strict=True), start=1):
-        draw = figures == "all" or (figures == "last" and k == n)
-        write_spatial_run(result, system, Path(folder) / f"{prefix}{k}", figures=draw, controller=ctrl)
-    write_learning_curve(trials, Path(folder) / "learning_curve.csv")
+    write_trials(trials, system, folder, prefix=prefix, figures=figures, writer=write_spatial_run)
 
 
 def _save_figures(result: SpatialResult, system: SpatialSystem, folder: Path, table: np.ndarray,
