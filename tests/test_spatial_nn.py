@@ -22,7 +22,8 @@ from closedchain.nn import load_weights
 from closedchain.spatial.chain import grasp_map, internal_wrench_basis, pose_of
 from closedchain.spatial.control import linear_torque, torque_for_command
 from closedchain.spatial.dynamics import grasp_terms, mass_and_bias
-from closedchain.spatial.neural import SpatialNNComputedTorque, spatial_controller
+from closedchain.spatial.controllers import spatial_controller
+from closedchain.spatial.neural import SpatialNNComputedTorque
 from closedchain.spatial.run import simulate_spatial
 from test_spatial_control import _seven_chain
 
@@ -186,7 +187,7 @@ def test_train_writes_trial_folders_that_rerun_their_trials_to_the_last_bit(tmp_
 
 @pytest.mark.parametrize("args, words", [
     (["run", "spatial-two-arm", "--set", NN, "--set", "controller.nn.inputs=['x', 'q']"], "controller.nn.inputs"),
-    (["train", "spatial-two-arm", "--learner", "ilc"], "neural compensator only"),
+    (["train", "spatial-two-arm", "--learner", "bogus"], "allowed are nn"),
     (["train", "spatial-two-arm", "--set", "controller.type='spatial_computed_torque'"], "spatial_computed_torque_nn"),
     (["train", "spatial-two-arm", "--set", "controller.nn.hidden=0"], "controller.nn.hidden"),
 ])

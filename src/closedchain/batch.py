@@ -88,7 +88,7 @@ def _planar_job(s: System) -> _Job:
 
 
 def _spatial_job(system: SpatialSystem) -> _Job:
-    from .spatial.neural import spatial_controller
+    from .spatial.controllers import spatial_controller
     from .spatial.run import compiled_spatial, spatial_metrics, start_spatial_run
 
     controller = compiled_spatial(spatial_controller(system))  # the scenario's: the law, or the compensator on it

@@ -201,7 +201,7 @@ def _is_spatial(system) -> bool:
 def _run_spatial(system, out: Path, quiet: bool, overwrite: bool) -> None:
     """`closedchain run` of a spatial scenario (a :class:`closedchain.spatial.scenario.SpatialSystem`): the
     compiled loop, then the run folder."""
-    from .spatial.neural import simulate_system, spatial_controller
+    from .spatial.controllers import simulate_system, spatial_controller
     from .spatial.output import write_spatial_run
 
     _check_out(out, overwrite)
@@ -470,26 +470,25 @@ def _train_trials(system, controller, trials: int, out: Path | None, overwrite: 
     return learned, out
 
 
-SPATIAL_NN = "spatial_computed_torque_nn"
-"""The spatial learning controller (`closedchain train` of a spatial scenario)."""
-
-
 def _train_spatial(scenario: str, trials: int, set_: list[str] | None, out: Path | None, nn_weights: Path | None,
                    learner: str, overwrite: bool, quiet: bool) -> None:
-    """`closedchain train` of a spatial scenario: the spatial neural compensator over trials, one spatial run
-    folder per trial (with the weights it started and ended with) and learning_curve.csv."""
-    from .spatial.neural import build as build_spatial_nn
+    """`closedchain train` of a spatial scenario: a spatial learning controller over trials, one spatial run
+    folder per trial (with what it started and ended with) and learning_curve.csv."""
+    from .spatial.controllers import SPATIAL_LEARNERS, SPATIAL_NETS, spatial_controller
     from .spatial.output import write_spatial_trials
 
-    if learner != "nn":
-        _fail(f"--learner {learner!r}: spatial scenarios have the neural compensator only (--learner nn)")
-    system = _system(scenario, [f"controller.type='{SPATIAL_NN}'"] + _nn_overrides(nn_weights, SPATIAL_NN)
-                     + (set_ or []), spatial=True)
-    if system.scenario.controller.type != SPATIAL_NN:
-        _fail(f"controller.type = {system.scenario.controller.type!r}: train needs a learning controller; for a "
-              f"spatial scenario that is {SPATIAL_NN!r}")
+    if learner not in SPATIAL_LEARNERS:
+        _fail(f"--learner {learner!r}: for a spatial scenario allowed are {', '.join(SPATIAL_LEARNERS)}")
+    kind = SPATIAL_LEARNERS[learner]
+    if nn_weights is not None and kind not in SPATIAL_NETS:
+        _fail(f"--nn-weights starts a net: it needs a --learner with one "
+              f"({', '.join(k for k, v in SPATIAL_LEARNERS.items() if v in SPATIAL_NETS)})")
+    system = _system(scenario, [f"controller.type='{kind}'"] + _nn_overrides(nn_weights, kind) + (set_ or []),
+                     spatial=True)
+    if system.scenario.controller.type != kind:
+        _fail(f"controller.type = {system.scenario.controller.type!r}: --learner {learner} trains {kind!r}")
     try:
-        controller = build_spatial_nn(system)
+        controller = spatial_controller(system)
     except ScenarioError as exc:
         _fail(str(exc))
     learned, out = _train_trials(system, controller, trials, out, overwrite, quiet, write_spatial_trials)

@@ -73,7 +73,7 @@ def spatial_mujoco_plant(system: SpatialSystem, chain: SpatialChain | None = Non
 def run_spatial(system: SpatialSystem, plant: SpatialMujocoPlant | None = None, torques=None) -> SpatialResult:
     """A spatial scenario's run on our chain (``plant`` None, compiled loop) or on ``plant``, closed loop or with
     ``torques`` replayed (see :func:`closedchain.spatial.run.simulate_spatial`)."""
-    from .spatial.neural import simulate_system
+    from .spatial.controllers import simulate_system
 
     return simulate_system(system, plant=plant, torques=torques)[0]
 

@@ -416,7 +416,7 @@ def finish_sweep(out_dir: Path, scenario: str, base: dict, varies: list[Vary], t
 def _write_kept_run(system, folder: Path) -> None:
     """The full run folder of one run of a sweep, written as ``closedchain run`` writes it (its record_every)."""
     if getattr(system.scenario, "kind", "planar") == "spatial":
-        from .spatial.neural import simulate_system
+        from .spatial.controllers import simulate_system
         from .spatial.output import write_spatial_run
 
         result, controller = simulate_system(system)

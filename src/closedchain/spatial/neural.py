@@ -40,7 +40,7 @@ from .control import (
     without_gravity,
 )
 from .control import step as ct_step
-from .run import STAGES, simulate_spatial
+from .run import STAGES
 from .scenario import SpatialSystem
 
 
@@ -302,25 +302,3 @@ def build(system: SpatialSystem, *, weights: Weights | None = None) -> SpatialNN
                                  float(cfg.eta), float(cfg.tau_scale), bool(cfg.train), mode,
                                  bool(cfg.train and cfg.training_error != "motion"))
     return SpatialNNComputedTorque(settings, initial, spatial_nn_meta(system, inputs))
-
-
-def simulate_system(system: SpatialSystem, *, plant=None, torques=None, stride: int | None = None):
-    """A spatial scenario's run with its own controller (:func:`spatial_controller`), at its ``record_every``
-    unless ``stride`` is given, on our chain or on ``plant`` (see :func:`closedchain.spatial.run.simulate_spatial`);
-    returns (result, controller). The one way `run`, a sweep's kept runs and `compare-plants` run a spatial
-    scenario."""
-    controller = spatial_controller(system)
-    stride = system.scenario.simulation.record_every if stride is None else stride
-    result = simulate_spatial(system.chain, controller, system.x0, system.nu0, system.settings, stride=stride,
-                              plant=plant, torques=torques)
-    return result, controller
-
-
-def spatial_controller(system: SpatialSystem, *, weights: Weights | None = None):
-    """The controller ``controller.type`` names: the law's settings (spatial_computed_torque) or the compensator
-    (spatial_computed_torque_nn), for :func:`closedchain.spatial.run.simulate_spatial`."""
-    if system.scenario.controller.type == "spatial_computed_torque_nn":
-        return build(system, weights=weights)
-    if weights is not None:
-        raise ValueError(f"weights were given, but controller.type {system.scenario.controller.type!r} has no net")
-    return system.controller
