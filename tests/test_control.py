@@ -227,3 +227,59 @@ def test_the_force_loop_reads_the_sensor_inside_every_controller_built_on_comput
     system = system_of("paper-nn", *sets)
     assert build_controller(system).settings.force_sensor and build_controller(system).frozen().settings.force_sensor
     assert compute_metrics(run_system(system))["max_abs_internal_force_error"] < 1.0
+
+
+@pytest.mark.parametrize("iterations", [1, 2, 3])
+def test_hold_aware_step_is_the_law_solved_at_its_predicted_states(system_of, iterations):
+    """The hold-aware step solves only the accelerations of every pass but the last; that gives the bits of the
+    full law solved at the sample and at each predicted mid-interval state (composed here from the law itself)."""
+    from closedchain.control import build_controller
+    from closedchain.control.computed_torque import task_command
+    from closedchain.control.hold_aware import predict_midpoint
+
+    system = system_of("paper-half-model", "controller.hold='midpoint'", f"controller.hold_iterations={iterations}")
+    ctrl = build_controller(system)
+    st, est, dt = ctrl.settings, ctrl.settings.est, ctrl.settings.dt
+    rng = np.random.default_rng(7)
+    z, zd = consistent_random_state(system, rng)
+    lam = np.zeros(est.nc)
+    k, t = 3, 3 * dt
+    state = ctrl.init()
+    tau = np.zeros(est.nq)
+    ctrl.step_kernel(st, state, k, t, z, zd, lam, tau)
+
+    tr, w = st.traj, ct_work(est)
+    u, desired = np.zeros(est.n_task), np.zeros((3, est.n_task))
+    tau_ref, lam_ref, zdd = np.zeros(est.nq), np.zeros(est.nc), np.zeros(est.nz)
+    task_command(est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, st.kp, st.kd, t, z, zd, u, desired)
+    computed_torque(est, z, zd, u, st.f_d, tau_ref, lam_ref, zdd, w)
+    z_m, zd_m = np.zeros(est.nz), np.zeros(est.nz)
+    for _ in range(iterations):
+        predict_midpoint(z, zd, zdd, dt, z_m, zd_m)
+        task_command(est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, st.kp, st.kd, t + 0.5 * dt, z_m, zd_m, u,
+                     desired)
+        computed_torque(est, z_m, zd_m, u, st.f_d, tau_ref, lam_ref, zdd, w)
+    np.testing.assert_array_equal(tau, tau_ref)
+    np.testing.assert_array_equal(state.lam, lam_ref)
+
+
+@pytest.mark.parametrize("hold", ["sample", "midpoint"])
+def test_the_training_signals_linear_part_is_the_law_at_the_last_sample(system_of, hold):
+    """A learner's linear part G^(z_{k-1}) [v; e] comes from the factors the law kept at z_{k-1}: the bits of
+    computed_torque_linear solved afresh there."""
+    from closedchain.control import build_controller, computed_torque_linear
+    from closedchain.control.computed_torque import linear_at_last_sample
+
+    system = system_of("paper-half-model", "controller.type='computed_torque_nn'", f"controller.hold={hold!r}")
+    ctrl = build_controller(system)
+    est = ctrl.settings.ct.est
+    rng = np.random.default_rng(11)
+    z, zd = consistent_random_state(system, rng)
+    state = ctrl.init()
+    ctrl.step_kernel(ctrl.settings, state, 0, 0.0, z, zd, np.zeros(est.nc), np.zeros(est.nq))
+    v, e = rng.normal(size=est.n_task), rng.normal(size=est.n_int)
+    kept = np.zeros(est.nq)
+    linear_at_last_sample(est, v, e, kept, state.ct.work)
+    fresh = np.zeros(est.nq)
+    computed_torque_linear(est, z, v, e, fresh, ct_work(est))
+    np.testing.assert_array_equal(kept, fresh)

@@ -13,7 +13,16 @@ import pytest
 from physics_models import assert_close, constraint_terms, random_general_model, random_state
 
 from closedchain.contact import force_workspace, internal_force_map, internal_forces, prepare_force_map
-from closedchain.dynamics import contact_forces, forward_dynamics, kkt_workspace, model_terms
+from closedchain.dynamics import (
+    constraint_terms as kinematic_terms,
+    contact_forces,
+    factor_inplace,
+    forward_dynamics,
+    kkt_workspace,
+    model_terms,
+    solve_factored,
+    solve_inplace,
+)
 from closedchain.integrator import project_state, rk4_hold, rk4_steps, rk4_workspace
 from closedchain.kinematics import cholesky_inplace, cholesky_solve, mass_and_bias
 from closedchain.model import INT_LINKAGE
@@ -70,6 +79,46 @@ def test_model_terms_match_mass_and_bias_and_constraints(seed):
     np.testing.assert_array_equal(ws.A, A)
     np.testing.assert_array_equal(ws.adzd, adzd)
     assert_close(ws.vel, A @ zd, 1e-15)  # a dot product: summation order only
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_kinematic_terms_are_those_of_the_model_terms(seed):
+    rng = np.random.default_rng(150 + seed)
+    model = random_general_model(rng)
+    z, zd = random_state(rng, model)
+    full, kin = kkt_workspace(model), kkt_workspace(model)
+    model_terms(model, z, zd, full)
+    kinematic_terms(model, z, zd, kin)
+    for name in ("g", "A", "adzd"):
+        np.testing.assert_array_equal(getattr(kin, name), getattr(full, name))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_a_kept_factor_solves_each_right_hand_side_as_a_fresh_elimination(seed):
+    rng = np.random.default_rng(170 + seed)
+    n = int(rng.integers(3, 12))
+    K = rng.normal(size=(n, n))
+    K[rng.integers(n), :] *= 1e-3  # a small row: the pivoting matters
+    factor = K.copy()
+    perm = np.zeros(n, dtype=np.int64)
+    piv = factor_inplace(factor, perm)
+    for _ in range(3):
+        b = rng.normal(size=n)
+        fresh, fresh_b, fresh_perm = K.copy(), b.copy(), np.zeros(n, dtype=np.int64)
+        assert solve_inplace(fresh, fresh_b, fresh_perm) == piv
+        kept_b = b.copy()
+        solve_factored(factor, perm, kept_b)
+        np.testing.assert_array_equal(kept_b, fresh_b)
+        assert_close(kept_b, np.linalg.solve(K, b), 1e-14 * np.linalg.cond(K))
+
+
+def test_a_singular_system_gives_a_zero_pivot_and_nan():
+    K = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]])
+    K[:, 2] = K[:, 0] + K[:, 1]  # rank 2
+    K[1] = 2.0 * K[0]
+    b = np.ones(3)
+    assert solve_inplace(K, b, np.zeros(3, dtype=np.int64)) == 0.0
+    assert np.all(np.isnan(b))
 
 
 @pytest.mark.parametrize("seed", SEEDS)

@@ -87,11 +87,12 @@ def kkt_workspace(model):
 
 
 @kernel
-def solve_inplace(K, b):
-    """Solve K x = b by Gaussian elimination with partial pivoting; K and b are overwritten, x is in b.
+def factor_inplace(K, perm):
+    """K = L U by Gaussian elimination with partial pivoting, in place, for the controller's general
+    (non-symmetric) systems: U on and above the diagonal, the multipliers of column ``col`` below it (in the row
+    order of step ``col``), and the row swapped into place at step ``col`` in ``perm[col]`` ((n,) int64).
 
-    For the controller's general (non-symmetric) systems. Returns the smallest absolute pivot met
-    (0 means singular), so callers can flag near-singular systems.
+    Returns the smallest absolute pivot met (0 means singular; the factor is then incomplete).
     """
     n = K.shape[0]
     min_pivot = np.inf
@@ -105,6 +106,7 @@ def solve_inplace(K, b):
                 piv = row
         if best < min_pivot:
             min_pivot = best
+        perm[col] = piv
         if best == 0.0:
             return 0.0
         if piv != col:
@@ -112,22 +114,50 @@ def solve_inplace(K, b):
                 tmp = K[col, j]
                 K[col, j] = K[piv, j]
                 K[piv, j] = tmp
-            tmp = b[col]
-            b[col] = b[piv]
-            b[piv] = tmp
         inv = 1.0 / K[col, col]
         for row in range(col + 1, n):
             f = K[row, col] * inv
+            K[row, col] = f
             if f != 0.0:
                 for j in range(col + 1, n):
                     K[row, j] -= f * K[col, j]
+    return min_pivot
+
+
+@kernel
+def solve_factored(K, perm, b):
+    """Solve K x = b with the factor of :func:`factor_inplace`; x is in b. The same operations on b, in the same
+    order, as the elimination would have done, so factoring once and solving several right-hand sides gives each
+    the bits of a fresh :func:`solve_inplace`."""
+    n = K.shape[0]
+    for col in range(n):
+        piv = perm[col]
+        if piv != col:
+            tmp = b[col]
+            b[col] = b[piv]
+            b[piv] = tmp
+        for row in range(col + 1, n):
+            f = K[row, col]
+            if f != 0.0:
                 b[row] -= f * b[col]
     for row in range(n - 1, -1, -1):
         acc = b[row]
         for j in range(row + 1, n):
             acc -= K[row, j] * b[j]
         b[row] = acc / K[row, row]
-    return min_pivot
+
+
+@kernel
+def solve_inplace(K, b, perm):
+    """Solve K x = b (:func:`factor_inplace`, then :func:`solve_factored`); K holds the factor afterwards, x is in
+    b, ``perm`` ((n,) int64) the row swaps. Returns the smallest absolute pivot (0: singular, and b is NaN)."""
+    piv = factor_inplace(K, perm)
+    if piv == 0.0:
+        for i in range(b.shape[0]):
+            b[i] = np.nan
+        return 0.0
+    solve_factored(K, perm, b)
+    return piv
 
 
 @kernel
@@ -149,6 +179,19 @@ def model_terms(model, z, zd, ws):
         for j in range(model.nz):
             acc += ws.A[r, j] * zd[j]
         ws.vel[r] = acc
+
+
+@kernel
+def constraint_terms(model, z, zd, ws):
+    """g, A and Adot zd at (z, zd) into ws (a :class:`KKTWorkspace`): the kinematic part of :func:`model_terms`,
+    without M, h and A zd."""
+    ws.A[:, :] = 0.0
+    for a in range(model.n_arms):
+        arm_frames(model, z, zd, a, ws.theta[a], ws.omega[a], ws.P[a])
+        if model.grasp_type[a] == ROLLING:
+            rolling_terms_of_frames(model, z, zd, a, ws.theta[a], ws.omega[a], ws.P[a], ws.g, ws.A, ws.adzd)
+        else:
+            weld_terms_of_frames(model, z, zd, a, ws.theta[a], ws.omega[a], ws.P[a], ws.g, ws.A, ws.adzd)
 
 
 @kernel

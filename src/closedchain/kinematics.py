@@ -135,25 +135,33 @@ def arm_mass_and_bias_of_frames(model, zd, a, omega, P, M, hv):
     """
     q0 = model.arm_q0[a]
     nl = model.arm_nl[a]
-    gx = model.gravity[0]
-    gy = model.gravity[1]
     for k in range(nl):
-        m = model.link_mass[q0 + k]
-        inertia = model.link_inertia[q0 + k]
-        rx, ry = link_point_xy(model, a, k, model.link_com[q0 + k, 0], model.link_com[q0 + k, 1], P)
-        ax, ay = point_bias_acc_xy(k, rx, ry, omega, P)
-        # Jacobian column i of the centre of mass is perp(r - P_i) = (-dy_i, dx_i); the block is symmetric
-        for i in range(k + 1):
-            dxi = rx - P[i, 0]
-            dyi = ry - P[i, 1]
-            for j in range(i + 1):
-                mij = m * (dyi * (ry - P[j, 1]) + dxi * (rx - P[j, 0])) + inertia
-                M[q0 + i, q0 + j] += mij
-                if j != i:
-                    M[q0 + j, q0 + i] += mij
-            hv[q0 + i] += m * (-dyi * (ax - gx) + dxi * (ay - gy))
+        link_mass_and_bias_of_frames(model, a, k, model.link_mass[q0 + k], model.link_inertia[q0 + k], omega, P, M,
+                                     hv)
     for i in range(nl):
         hv[q0 + i] += model.joint_damping[q0 + i] * zd[q0 + i]
+
+
+@kernel
+def link_mass_and_bias_of_frames(model, a, k, m, inertia, omega, P, M, hv):
+    """Add link k of arm a, given its mass m [kg] and rotational inertia [kg m^2], to arm a's block of M (rows
+    and columns up to k) and of hv (without joint friction), from the arm's frames (see
+    :func:`arm_mass_and_bias_of_frames`, the sum over the links)."""
+    q0 = model.arm_q0[a]
+    gx = model.gravity[0]
+    gy = model.gravity[1]
+    rx, ry = link_point_xy(model, a, k, model.link_com[q0 + k, 0], model.link_com[q0 + k, 1], P)
+    ax, ay = point_bias_acc_xy(k, rx, ry, omega, P)
+    # Jacobian column i of the centre of mass is perp(r - P_i) = (-dy_i, dx_i); the block is symmetric
+    for i in range(k + 1):
+        dxi = rx - P[i, 0]
+        dyi = ry - P[i, 1]
+        for j in range(i + 1):
+            mij = m * (dyi * (ry - P[j, 1]) + dxi * (rx - P[j, 0])) + inertia
+            M[q0 + i, q0 + j] += mij
+            if j != i:
+                M[q0 + j, q0 + i] += mij
+        hv[q0 + i] += m * (-dyi * (ax - gx) + dxi * (ay - gy))
 
 
 @kernel

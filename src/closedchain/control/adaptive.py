@@ -15,7 +15,7 @@ M_p, h_p are the mass matrix and bias of a "unit model": the estimated model wit
 0 but theta_p = theta_p,est (and no joint friction; D, the estimated model's joint friction, is known and not
 adapted). The Christoffel term is exact by polarisation, since C_p(zd) w is symmetric and bilinear in (zd, w):
 C_p(zd) w = [h_p(z, zd + w) - h_p(z, zd - w)] / 4, and g_p = h_p(z, 0); so is Adot(zd) zd_r, from Adot(v) v of
-:func:`closedchain.contact.constraints` (holonomic grasps: Adot(v) w is the Hessian of g on (v, w)).
+:func:`closedchain.dynamics.constraint_terms` (holonomic grasps: Adot(v) w is the Hessian of g on (v, w)).
 
 Lambda and K are the roots of s^2 + kd s + kp (the scenario's gains): with phi fixed at a perfect model the law
 gives Mx (sd + K s) + Cx s = 0 in the task space, the error dynamics of computed torque but for the Coriolis
@@ -36,9 +36,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import inner_kernel
-from ..contact import constraints
-from ..dynamics import solve_inplace
-from ..kinematics import arm_frames, arm_mass_and_bias_of_frames, object_mass_and_bias
+from ..dynamics import constraint_terms, factor_inplace, solve_factored
+from ..kinematics import arm_frames, link_mass_and_bias_of_frames, object_mass_and_bias
 from ..loop import register_step
 from ..model import Model
 from ..scenario.compile import System
@@ -193,22 +192,25 @@ class AdaptiveState(NamedTuple):
 
 @inner_kernel
 def task_velocity_map(model, A, w):
-    """J (nz, n_task) = [A; P]^-1 [0; I] into w.J, one solve per column: zd = J xd on the constraint manifold."""
+    """J (nz, n_task) = [A; P]^-1 [0; I] into w.J, one factor and a substitution per column: zd = J xd on the
+    constraint manifold. Leaves the factor of [A; P] in w.ct.K1 (row swaps in w.ct.perm1)."""
     nz = model.nz
     nc = model.nc
     K1 = w.ct.K1
     col = w.vel
+    for r in range(nc):
+        for j in range(nz):
+            K1[r, j] = A[r, j]
+    for r in range(model.n_task):
+        for j in range(nz):
+            K1[nc + r, j] = model.task_P[r, j]
+    piv = factor_inplace(K1, w.ct.perm1)
     for c in range(model.n_task):
-        for r in range(nc):
-            for j in range(nz):
-                K1[r, j] = A[r, j]
-        for r in range(model.n_task):
-            for j in range(nz):
-                K1[nc + r, j] = model.task_P[r, j]
         for i in range(nz):
-            col[i] = 0.0
+            col[i] = 0.0 if piv > 0.0 else np.nan
         col[nc + c] = 1.0
-        solve_inplace(K1, col)
+        if piv > 0.0:
+            solve_factored(K1, w.ct.perm1, col)
         for i in range(nz):
             w.J[i, c] = col[i]
 
@@ -217,15 +219,19 @@ def task_velocity_map(model, A, w):
 def adot_times(model, z, v, u, out, w):
     """Adot(z, v) u (nc,) by polarisation: [Adot(v + u)(v + u) - Adot(v - u)(v - u)] / 4 (exact: symmetric bilinear).
 
-    Leaves A at z in w.ct.A; ``out`` (nc,) must not be one of w's arrays.
+    Leaves A at z in w.ct.A; ``out`` (nc,) may be w.ct.adzd (written last), not another of w's arrays.
     """
     vel = w.vel
     for i in range(model.nz):
         vel[i] = v[i] + u[i]
-    constraints(model, z, vel, w.ct.g, w.ct.A, w.ad_plus)
+    constraint_terms(model, z, vel, w.ct.terms)
+    for r in range(model.nc):
+        w.ad_plus[r] = w.ct.adzd[r]
     for i in range(model.nz):
         vel[i] = v[i] - u[i]
-    constraints(model, z, vel, w.ct.g, w.ct.A, w.ad_minus)
+    constraint_terms(model, z, vel, w.ct.terms)
+    for r in range(model.nc):
+        w.ad_minus[r] = w.ct.adzd[r]
     for r in range(model.nc):
         out[r] = 0.25 * (w.ad_plus[r] - w.ad_minus[r])
 
@@ -251,7 +257,7 @@ def reference(model, traj, lam_gain, t, z, zd, w):
         w.xdd_r[r] = pdd_d[r] + lam_gain[r] * (pd_d[r] - xd)
         w.s[r] = xd - w.xd_r[r]
     A = w.ct.A
-    constraints(model, z, zd, w.ct.g, A, w.ct.adzd)
+    constraint_terms(model, z, zd, w.ct.terms)
     task_velocity_map(model, A, w)
     for i in range(nz):
         acc = 0.0
@@ -259,33 +265,30 @@ def reference(model, traj, lam_gain, t, z, zd, w):
             acc += w.J[i, c] * w.xd_r[c]
         w.zd_r[i] = acc
     adot_times(model, z, zd, w.zd_r, w.ct.adzd, w)
-    K1 = w.ct.K1
     for r in range(nc):
-        for j in range(nz):
-            K1[r, j] = A[r, j]
         w.zdd_r[r] = -w.ct.adzd[r]
     for r in range(n):
-        for j in range(nz):
-            K1[nc + r, j] = model.task_P[r, j]
         w.zdd_r[nc + r] = w.xdd_r[r]
-    solve_inplace(K1, w.zdd_r)
+    solve_factored(w.ct.K1, w.ct.perm1, w.zdd_r)  # [A; P] at z, factored by task_velocity_map
 
 
 @inner_kernel
-def _clear(Mp, hp):
-    for i in range(hp.shape[0]):
+def _clear(Mp, hp, o, n):
+    """Zero rows and columns o ... o + n - 1 of Mp and those entries of hp."""
+    for i in range(o, o + n):
         hp[i] = 0.0
-        for j in range(hp.shape[0]):
+        for j in range(o, o + n):
             Mp[i, j] = 0.0
 
 
 @inner_kernel
-def _add_column(Y, p, coef, hp, Mp, zdd_r, with_mass, phi_p, Mhat):
-    """Y[:, p] += coef hp (+ Mp zdd_r, and Mhat += phi_p Mp, when ``with_mass``)."""
-    for i in range(hp.shape[0]):
+def _add_column(Y, p, coef, hp, Mp, zdd_r, with_mass, phi_p, Mhat, o, n):
+    """Y[:, p] += coef hp (+ Mp zdd_r, and Mhat += phi_p Mp, when ``with_mass``), for hp and Mp nonzero only in
+    rows and columns o ... o + n - 1 (the other rows of Y and Mhat would get exact zeros)."""
+    for i in range(o, o + n):
         acc = coef * hp[i]
         if with_mass:
-            for j in range(hp.shape[0]):
+            for j in range(o, o + n):
                 acc += Mp[i, j] * zdd_r[j]
                 Mhat[i, j] += phi_p * Mp[i, j]
         Y[i, p] += acc
@@ -295,8 +298,11 @@ def _add_column(Y, p, coef, hp, Mp, zdd_r, with_mass, phi_p, Mhat):
 def regressor(est, phi, z, zd, zd_r, zdd_r, w):
     """Y (nz, n_p) with Y_p = M_p zdd_r + C_p(zd) zd_r + g_p, and M^ = sum_p phi_p M_p, into w.Y and w.Mhat.
 
-    Three passes over the unit models: h_p at zd + zd_r (weight 1/4), at zd - zd_r (weight -1/4), and at 0 (weight
-    1, with M_p): the polarised Christoffel term plus gravity. The object's parameters have no velocity terms.
+    Three passes over the parameters: h_p at zd + zd_r (weight 1/4), at zd - zd_r (weight -1/4), and at 0 (weight
+    1, with M_p): the polarised Christoffel term plus gravity. A link's mass and inertia parameters touch only
+    its arm's block, and only through that link (:func:`closedchain.kinematics.link_mass_and_bias_of_frames`); a
+    link inertia has no velocity or gravity terms, so it enters the last pass only. The object's parameters have
+    no velocity terms either.
     """
     nz = est.nz
     nq = est.nq
@@ -311,6 +317,8 @@ def regressor(est, phi, z, zd, zd_r, zdd_r, w):
             Y[i, p] = 0.0
         for j in range(nz):
             Mhat[i, j] = 0.0
+            Mp[i, j] = 0.0
+        hp[i] = 0.0
     for stage in range(3):
         coef = 0.25 if stage == 0 else (-0.25 if stage == 1 else 1.0)
         for i in range(nz):
@@ -323,25 +331,25 @@ def regressor(est, phi, z, zd, zd_r, zdd_r, w):
         for a in range(est.n_arms):
             arm_frames(unit, z, vel, a, w.theta, w.omega, w.P)
             q0 = est.arm_q0[a]
-            for j in range(est.arm_nl[a]):
+            nl = est.arm_nl[a]
+            for j in range(nl):
                 i = q0 + j
                 for kind in range(2):
-                    if kind == 0:
-                        unit.link_mass[i] = est.link_mass[i]
-                    else:
-                        unit.link_inertia[i] = est.link_inertia[i]
+                    if kind == 1 and stage < 2:
+                        continue
                     p = i + kind * nq
-                    _clear(Mp, hp)
-                    arm_mass_and_bias_of_frames(unit, vel, a, w.omega, w.P, Mp, hp)
-                    unit.link_mass[i] = 0.0
-                    unit.link_inertia[i] = 0.0
-                    _add_column(Y, p, coef, hp, Mp, zdd_r, stage == 2, phi[p], Mhat)
-    _clear(Mp, hp)
+                    _clear(Mp, hp, q0, nl)
+                    if kind == 0:
+                        link_mass_and_bias_of_frames(unit, a, j, est.link_mass[i], 0.0, w.omega, w.P, Mp, hp)
+                    else:
+                        link_mass_and_bias_of_frames(unit, a, j, 0.0, est.link_inertia[i], w.omega, w.P, Mp, hp)
+                    _add_column(Y, p, coef, hp, Mp, zdd_r, stage == 2, phi[p], Mhat, q0, nl)
+    _clear(Mp, hp, 0, nz)
     object_mass_and_bias(w.unit_obj_mass, Mp, hp)
-    _add_column(Y, 2 * nq, 1.0, hp, Mp, zdd_r, True, phi[2 * nq], Mhat)
-    _clear(Mp, hp)
+    _add_column(Y, 2 * nq, 1.0, hp, Mp, zdd_r, True, phi[2 * nq], Mhat, 0, nz)
+    _clear(Mp, hp, 0, nz)
     object_mass_and_bias(w.unit_obj_inertia, Mp, hp)
-    _add_column(Y, 2 * nq + 1, 1.0, hp, Mp, zdd_r, True, phi[2 * nq + 1], Mhat)
+    _add_column(Y, 2 * nq + 1, 1.0, hp, Mp, zdd_r, True, phi[2 * nq + 1], Mhat, 0, nz)
 
 
 @inner_kernel

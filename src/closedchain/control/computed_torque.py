@@ -17,7 +17,14 @@ import numpy as np
 
 from .._jit import inner_kernel, kernel
 from ..contact import ForceWorkspace, force_workspace, internal_force_map_into
-from ..dynamics import KKTWorkspace, kkt_workspace, model_terms, solve_inplace
+from ..dynamics import (
+    KKTWorkspace,
+    constraint_terms,
+    kkt_workspace,
+    model_terms,
+    solve_factored,
+    solve_inplace,
+)
 from ..loop import register_step
 from ..model import Model
 from ..scenario.compile import System
@@ -28,17 +35,11 @@ from .hold_aware import HOLD_FORMS, MIDPOINT, predict_midpoint
 
 
 @inner_kernel
-def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd, w):
-    """The two solves of the computed-torque law; without bias terms (Adot zd, h) when ``with_bias`` is False.
-
-    ``w``: the :class:`CTWork` of ``model``.
-    """
+def task_accelerations(model, A, adzd, u, with_bias, zdd, K1, perm1):
+    """The law's first solve, [A; P] zdd = [-Adot zd; u] (without Adot zd when ``with_bias`` is False): zdd (nz,)
+    output; K1 (nz, nz) is left holding the factor, perm1 (nz,) its row swaps. Returns the smallest pivot."""
     nz = model.nz
     nc = model.nc
-    model_terms(model, z, zd, w.terms)  # A, Adot zd, M and h, each arm's frames once (into w.A, w.adzd, w.M, w.hv)
-    A = w.A
-    adzd = w.adzd
-    K1 = w.K1
     for r in range(nc):
         for j in range(nz):
             K1[r, j] = A[r, j]
@@ -47,16 +48,49 @@ def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd, w):
         for j in range(nz):
             K1[nc + r, j] = model.task_P[r, j]
         zdd[nc + r] = u[r]
-    piv1 = solve_inplace(K1, zdd)
-    M = w.M
-    hv = w.hv
-    rhs = w.rhs
+    return solve_inplace(K1, zdd, perm1)
+
+
+@inner_kernel
+def _generalised_force(model, M, hv, zdd, with_bias, rhs):
+    """rhs[:nz] = M zdd + h (without h when ``with_bias`` is False)."""
+    nz = model.nz
     for i in range(nz):
         acc = hv[i] if with_bias else 0.0
         for j in range(nz):
             acc += M[i, j] * zdd[j]
         rhs[i] = acc
-    piv2 = torque_for_force(model, z, A, f_d, tau, lam, w)
+
+
+@inner_kernel
+def _ct_solve(model, z, zd, u, f_d, with_bias, tau, lam, zdd, w):
+    """The two solves of the computed-torque law; without bias terms (Adot zd, h) when ``with_bias`` is False.
+
+    ``w``: the :class:`CTWork` of ``model``.
+    """
+    model_terms(model, z, zd, w.terms)  # A, Adot zd, M and h, each arm's frames once (into w.A, w.adzd, w.M, w.hv)
+    piv1 = task_accelerations(model, w.A, w.adzd, u, with_bias, zdd, w.K1, w.perm1)
+    _generalised_force(model, w.M, w.hv, zdd, with_bias, w.rhs)
+    piv2 = torque_for_force(model, z, w.A, f_d, tau, lam, w)
+    return min(piv1, piv2)
+
+
+@inner_kernel
+def _sample_solve(model, z, zd, u, f_d, keep, tau, lam, zdd, w):
+    """The law at the sample state (z, zd), its factors kept for the next sample's linear part
+    (:func:`linear_at_last_sample`): the first solve's in w.S1, M in w.SM, and the second solve's in w.S2.
+    Without ``keep`` (hold-aware law, nothing learning from it) only the first solve is made: its accelerations
+    are all the prediction of the mid-interval state needs, and tau, lam are left as they were."""
+    if not keep:
+        constraint_terms(model, z, zd, w.terms)
+        return task_accelerations(model, w.A, w.adzd, u, True, zdd, w.S1, w.sp1)
+    model_terms(model, z, zd, w.terms)
+    piv1 = task_accelerations(model, w.A, w.adzd, u, True, zdd, w.S1, w.sp1)
+    _generalised_force(model, w.M, w.hv, zdd, True, w.rhs)
+    for i in range(model.nz):
+        for j in range(model.nz):
+            w.SM[i, j] = w.M[i, j]
+    piv2 = _force_solve(model, z, w.A, f_d, tau, lam, w, w.S2, w.sp2)
     return min(piv1, piv2)
 
 
@@ -73,13 +107,19 @@ def torque_for_force(model, z, A, f_d, tau, lam, w):
     Returns:
         the smallest pivot of the solve (0 = singular).
     """
+    return _force_solve(model, z, A, f_d, tau, lam, w, w.K2, w.perm2)
+
+
+@inner_kernel
+def _force_solve(model, z, A, f_d, tau, lam, w, K2, perm2):
+    """:func:`torque_for_force` with the matrix K2 (nq + nc, nq + nc), left holding its factor (row swaps in
+    perm2)."""
     nz = model.nz
     nc = model.nc
     nq = model.nq
     Cmap = w.Cmap
     internal_force_map_into(model, z, A, w.fw, Cmap)
     n2 = nq + nc
-    K2 = w.K2
     for i in range(n2):
         for j in range(n2):
             K2[i, j] = 0.0
@@ -93,12 +133,34 @@ def torque_for_force(model, z, A, f_d, tau, lam, w):
         for r in range(nc):
             K2[nz + m, nq + r] = Cmap[m, r]
         rhs[nz + m] = f_d[m]
-    piv = solve_inplace(K2, rhs)
+    piv = solve_inplace(K2, rhs, perm2)
     for i in range(nq):
         tau[i] = rhs[i]
     for r in range(nc):
         lam[r] = rhs[nq + r]
     return piv
+
+
+@inner_kernel
+def linear_at_last_sample(model, v, e_f, tau, w):
+    """:func:`computed_torque_linear` at the state of the last sample whose law kept its factors
+    (:func:`_sample_solve` with ``keep``), from those factors: two substitutions instead of two eliminations,
+    with the bits of a fresh evaluation there. tau: (nq,) output [N m]."""
+    nz = model.nz
+    nc = model.nc
+    zdd = w.zdd_lin
+    for r in range(nc):
+        zdd[r] = 0.0
+    for r in range(model.n_task):
+        zdd[nc + r] = v[r]
+    solve_factored(w.S1, w.sp1, zdd)
+    rhs = w.rhs
+    _generalised_force(model, w.SM, w.hv, zdd, False, rhs)
+    for m in range(model.n_int):
+        rhs[nz + m] = e_f[m]
+    solve_factored(w.S2, w.sp2, rhs)
+    for i in range(model.nq):
+        tau[i] = rhs[i]
 
 
 @inner_kernel
@@ -165,6 +227,8 @@ class CTSettings(NamedTuple):
             hold_iterations: how often the midpoint form predicts the mid-interval state and solves again.
         force_kp [-], force_ki [1/s]: gains of the internal-force PI loop (closedchain.control.force_feedback).
         force_sensor: whether the law reads the force sensor (only with internal-force feedback).
+        keep_factors: the hold-aware form keeps the factors of the law at the sample state too, for a learner's
+            linear part at the next sample (:func:`linear_at_last_sample`); the sample form always keeps them.
     """
 
     est: Model
@@ -178,6 +242,7 @@ class CTSettings(NamedTuple):
     force_kp: float = 0.0
     force_ki: float = 0.0
     force_sensor: bool = False
+    keep_factors: bool = False
 
 
 class CTWork(NamedTuple):
@@ -193,6 +258,10 @@ class CTWork(NamedTuple):
         fw: the internal-force map's work arrays (:func:`closedchain.contact.force_workspace`).
         terms: the model's terms at the law's state (:func:`closedchain.dynamics.model_terms`); g, A, adzd, M and
             hv are its arrays.
+        perm1: (nz,), perm2: (nq + nc,) int64: the row swaps of K1's and K2's factors.
+        S1: (nz, nz), sp1: (nz,), S2: (nq + nc, nq + nc), sp2: (nq + nc,), SM: (nz, nz): the first and second
+            solves' factors and M of the law at the last sample state whose factors were kept
+            (:func:`linear_at_last_sample`).
     """
 
     g: np.ndarray
@@ -216,6 +285,13 @@ class CTWork(NamedTuple):
     zd_m: np.ndarray
     fw: ForceWorkspace
     terms: KKTWorkspace
+    perm1: np.ndarray
+    perm2: np.ndarray
+    S1: np.ndarray
+    sp1: np.ndarray
+    S2: np.ndarray
+    sp2: np.ndarray
+    SM: np.ndarray
 
 
 def ct_work(model: Model) -> CTWork:
@@ -225,7 +301,9 @@ def ct_work(model: Model) -> CTWork:
     return CTWork(terms.g, terms.A, terms.adzd, np.zeros((nz, nz)), terms.M, terms.hv, np.zeros((n_int, nc)),
                   np.zeros((nq + nc, nq + nc)), np.zeros(nq + nc), np.zeros((3, n)), np.zeros(nz), np.zeros(nc),
                   np.zeros(nz), np.zeros(n), np.zeros(n), np.zeros(n_int), np.zeros(n_int), np.zeros(nz), np.zeros(nz),
-                  force_workspace(model), terms)
+                  force_workspace(model), terms, np.zeros(nz, dtype=np.int64), np.zeros(nq + nc, dtype=np.int64),
+                  np.zeros((nz, nz)), np.zeros(nz, dtype=np.int64), np.zeros((nq + nc, nq + nc)),
+                  np.zeros(nq + nc, dtype=np.int64), np.zeros((nz, nz)))
 
 
 class CTState(NamedTuple):
@@ -271,14 +349,20 @@ def ct_law(settings, state, k, t, z, zd, lam_sensor, tau, corrected, du, df, u_n
                  state.u, w.desired)
     if corrected and not midpoint:
         _move_command(state.u, du, u_nom)
-    computed_torque(settings.est, z, zd, state.u, state.f_c, tau, state.lam, state.zdd, w)
+    _sample_solve(settings.est, z, zd, state.u, state.f_c, settings.keep_factors or not midpoint, tau, state.lam,
+                  state.zdd, w)
     if midpoint:
         t_m = t + 0.5 * settings.dt
+        last = settings.hold_iterations - 1
         for it in range(settings.hold_iterations):
             predict_midpoint(z, zd, state.zdd, settings.dt, w.z_m, w.zd_m)
             task_command(settings.est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, settings.kp, settings.kd, t_m,
                          w.z_m, w.zd_m, state.u, w.desired)
-            if corrected and it == settings.hold_iterations - 1:
+            if it < last:  # only its accelerations are needed, for the next prediction
+                constraint_terms(settings.est, w.z_m, w.zd_m, w.terms)
+                task_accelerations(settings.est, w.A, w.adzd, state.u, True, state.zdd, w.K1, w.perm1)
+                continue
+            if corrected:
                 _move_command(state.u, du, u_nom)
             computed_torque(settings.est, w.z_m, w.zd_m, state.u, state.f_c, tau, state.lam, state.zdd, w)
 

@@ -62,7 +62,7 @@ class ILCState(NamedTuple):
 
     Attributes:
         ct: the computed-torque part's state; ff: (K, nq) feed-forward torque per sample [N m];
-        pend_u (n_task,), pend_pd (n_task,), pend_z (nz,): command, task rate and state of the previous sample;
+        pend_u (n_task,), pend_pd (n_task,): command and task rate of the previous sample;
         delta: (nq,) the last update [N m]; counts: (2,) has a previous sample (0 / 1), updates so far.
     """
 
@@ -70,7 +70,6 @@ class ILCState(NamedTuple):
     ff: np.ndarray
     pend_u: np.ndarray
     pend_pd: np.ndarray
-    pend_z: np.ndarray
     delta: np.ndarray
     counts: np.ndarray
 
@@ -85,20 +84,20 @@ TRAINING_FEEDBACK = TRAINING_ERRORS["feedback"]
 
 @inner_kernel
 def step(settings, state, k, t, z, zd, lam_sensor, tau):
-    """Computed torque plus tau_ff[k]; first adds the update for the interval that just ended to tau_ff[k-1]."""
+    """Adds the update for the interval that just ended to tau_ff[k-1]; then computed torque plus tau_ff[k]."""
     ct = settings.ct
-    ct_step(ct, state.ct, k, t, z, zd, lam_sensor, tau)
     K = state.ff.shape[0]
     if settings.train and state.counts[0] == 1 and 0 < k <= K:
-        training_signal(ct.est, ct.f_d, TRAINING_FEEDBACK, settings.dt, state.pend_u, state.pend_pd, state.pend_z,
-                        z, zd, lam_sensor, state.delta, state.ct.work)
+        training_signal(ct.est, ct.f_d, TRAINING_FEEDBACK, settings.dt, state.pend_u, state.pend_pd, z, zd,
+                        lam_sensor, state.delta, state.ct.work)
         for i in range(tau.shape[0]):
             state.ff[k - 1, i] += settings.gain * state.delta[i]
         state.counts[1] += 1
+    ct_step(ct, state.ct, k, t, z, zd, lam_sensor, tau)
     if k < K:
         for i in range(tau.shape[0]):
             tau[i] += state.ff[k, i]
-    remember_sample(ct.est, state.ct.u, z, zd, state.pend_u, state.pend_pd, state.pend_z, state.counts)
+    remember_sample(ct.est, state.ct.u, zd, state.pend_u, state.pend_pd, state.counts)
 
 
 register_step(ILCSettings, step, learns_last_interval=True)
@@ -152,7 +151,7 @@ class ILCComputedTorque(CompiledController):
     def init(self) -> ILCState:
         est = self.settings.ct.est
         return ILCState(ct_state(est), np.array(self.initial, dtype=float), np.zeros(est.n_task),
-                        np.zeros(est.n_task), np.zeros(est.nz), np.zeros(est.nq), np.zeros(2, dtype=np.int64))
+                        np.zeros(est.n_task), np.zeros(est.nq), np.zeros(2, dtype=np.int64))
 
     @staticmethod
     def learned(state: ILCState) -> np.ndarray:
@@ -176,6 +175,6 @@ def build(system: System) -> ILCComputedTorque:
     cfg = system.scenario.controller.ilc
     shape = (system.settings.n_ctrl, system.model.nq)
     initial = load_feedforward(Path(cfg.feedforward), shape) if cfg.feedforward else np.zeros(shape)
-    settings = ILCSettings(ct_settings(system), float(system.settings.dt_ctrl), float(cfg.gain), bool(cfg.train), True)
+    settings = ILCSettings(ct_settings(system)._replace(keep_factors=bool(cfg.train)), float(system.settings.dt_ctrl), float(cfg.gain), bool(cfg.train), True)
     meta = {"n_ctrl": shape[0], "nq": shape[1], "scenario": system.scenario.name}
     return ILCComputedTorque(settings, initial, meta)

@@ -28,7 +28,7 @@ from ..scenario.compile import System
 from ..scenario.load import ScenarioError
 from ..trajectory import desired_at
 from .base import CompiledController
-from .computed_torque import CTSettings, CTState, computed_torque_linear, ct_settings, ct_state
+from .computed_torque import CTSettings, CTState, ct_settings, ct_state, linear_at_last_sample
 from .computed_torque import step as ct_step
 
 
@@ -91,14 +91,13 @@ def task_rates(model, zd, out):
 
 
 @inner_kernel
-def remember_sample(model, u, z, zd, pend_u, pend_pd, pend_z, counts):
-    """Keep what the next sample's training signal needs of this one: the command u, the task rate P zd and the
-    state z (into pend_u, pend_pd, pend_z); counts[0] = 1 says that there is a previous sample."""
+def remember_sample(model, u, zd, pend_u, pend_pd, counts):
+    """Keep what the next sample's training signal needs of this one: the command u and the task rate P zd (into
+    pend_u, pend_pd; the law keeps its factors at this sample's state); counts[0] = 1 says that there is a
+    previous sample."""
     for i in range(u.shape[0]):
         pend_u[i] = u[i]
     task_rates(model, zd, pend_pd)
-    for i in range(z.shape[0]):
-        pend_z[i] = z[i]
     counts[0] = 1
 
 
@@ -106,11 +105,13 @@ TRAINING_ERRORS = {"feedback": 0, "motion": 1, "force": 2}
 
 
 @inner_kernel
-def training_signal(model, f_d, error_mode, dt, pend_u, pend_pd, pend_z, z, zd, lam_prev, delta, w):
+def training_signal(model, f_d, error_mode, dt, pend_u, pend_pd, z, zd, lam_prev, delta, w):
     """delta_tau = G^(z_{k-1}) [v_k; e_F] (docs/model.md §7); delta: (nq,) output [N m].
 
     v_k = u_{k-1} - (P zd_k - P zd_{k-1}) / dt and e_F = f_d - C(z_k)^T lam(t_k^-); error_mode 1 drops e_F,
-    2 drops v. ``w``: the :class:`closedchain.control.computed_torque.CTWork` of ``model``.
+    2 drops v. ``w``: the :class:`closedchain.control.computed_torque.CTWork` of ``model``, holding the factors
+    the law kept at z_{k-1} (:func:`closedchain.control.computed_torque.linear_at_last_sample`): call this
+    before the law of sample k.
     """
     n = model.n_task
     pd = w.pd
@@ -126,7 +127,7 @@ def training_signal(model, f_d, error_mode, dt, pend_u, pend_pd, pend_z, z, zd, 
         internal_forces(model, z, lam_prev, f_meas)
         for m in range(model.n_int):
             e_f[m] = f_d[m] - f_meas[m]
-    computed_torque_linear(model, pend_z, v, e_f, delta, w)
+    linear_at_last_sample(model, v, e_f, delta, w)
 
 
 class NNSettings(NamedTuple):
@@ -157,8 +158,8 @@ class NNState(NamedTuple):
     Attributes:
         ct: the computed-torque part's work arrays.
         W1: (n_hidden, n_in + 1), W2: (nq, n_hidden + 1) current weights.
-        X: (n_in,) this sample's inputs; pend_X, pend_u (n_task,), pend_pd (n_task,), pend_z (nz,): inputs,
-            command, task rate and state of the previous sample (what the next update trains on).
+        X: (n_in,) this sample's inputs; pend_X, pend_u (n_task,), pend_pd (n_task,): inputs, command and task
+            rate of the previous sample (what the next update trains on).
         a, S: (n_hidden,) hidden pre-activation and output; back: (n_hidden,) work; y: (nq,) net output;
         delta: (nq,) training signal.
         counts: (2,) has a previous sample (0 / 1), back-propagation steps so far.
@@ -171,7 +172,6 @@ class NNState(NamedTuple):
     pend_X: np.ndarray
     pend_u: np.ndarray
     pend_pd: np.ndarray
-    pend_z: np.ndarray
     a: np.ndarray
     S: np.ndarray
     back: np.ndarray
@@ -192,23 +192,23 @@ class NNState(NamedTuple):
 @inner_kernel
 def step(settings, state, k, t, z, zd, lam_sensor, tau):
     """Computed torque plus tau_NN; trains first on the interval that just ended (feedback-error learning)."""
-    ct_step(settings.ct, state.ct, k, t, z, zd, lam_sensor, tau)
     ct = settings.ct
-    net_features(ct, settings.inputs, t, state.X, state.ct.work.desired)
     if settings.train and state.counts[0] == 1:
-        training_signal(ct.est, ct.f_d, settings.error_mode, settings.dt, state.pend_u, state.pend_pd, state.pend_z,
-                        z, zd, lam_sensor, state.delta, state.ct.work)
+        training_signal(ct.est, ct.f_d, settings.error_mode, settings.dt, state.pend_u, state.pend_pd, z, zd,
+                        lam_sensor, state.delta, state.ct.work)
         for i in range(state.delta.shape[0]):
             state.delta[i] = state.delta[i] / settings.tau_scale
         # a, S: the hidden layer at pend_X, left by the last forward (the weights have not changed since)
         backprop_at(state.W1, state.W2, state.pend_X, state.a, state.S, state.delta, settings.eta, state.back)
         state.counts[1] += 1
+    ct_step(ct, state.ct, k, t, z, zd, lam_sensor, tau)
+    net_features(ct, settings.inputs, t, state.X, state.ct.work.desired)
     forward(state.W1, state.W2, state.X, state.a, state.S, state.y)
     for i in range(tau.shape[0]):
         tau[i] = tau[i] + settings.tau_scale * state.y[i]
     for i in range(state.X.shape[0]):
         state.pend_X[i] = state.X[i]
-    remember_sample(ct.est, state.ct.u, z, zd, state.pend_u, state.pend_pd, state.pend_z, state.counts)
+    remember_sample(ct.est, state.ct.u, zd, state.pend_u, state.pend_pd, state.counts)
 
 
 register_step(NNSettings, step)
@@ -243,7 +243,7 @@ class NNComputedTorque(CompiledController):
         n_h, n_in1 = self.initial.W1.shape
         return NNState(ct_state(est), np.array(self.initial.W1, dtype=float), np.array(self.initial.W2, dtype=float),
                        np.zeros(n_in1 - 1), np.zeros(n_in1 - 1), np.zeros(est.n_task), np.zeros(est.n_task),
-                       np.zeros(est.nz), np.zeros(n_h), np.zeros(n_h), np.zeros(n_h), np.zeros(est.nq),
+                       np.zeros(n_h), np.zeros(n_h), np.zeros(n_h), np.zeros(est.nq),
                        np.zeros(est.nq), np.zeros(2, dtype=np.int64))
 
     @staticmethod
@@ -346,7 +346,7 @@ def build(system: System, *, weights: Weights | None = None) -> NNComputedTorque
     inputs = net_inputs(system)
     initial = initial_net(system, inputs, system.model.nq, weights)
     error_mode = TRAINING_ERRORS[cfg.training_error]
-    ct = ct_settings(system)
+    ct = ct_settings(system)._replace(keep_factors=bool(cfg.train))  # the training's linear part reuses them
     # the sensor is read for the training's force error, and by the computed-torque part's own force loop
     settings = NNSettings(ct, inputs, float(system.settings.dt_ctrl), float(cfg.eta),
                           float(cfg.tau_scale), bool(cfg.train), error_mode,

@@ -123,6 +123,8 @@ class SpatialCTWork(NamedTuple):
     """(6,) net wrench the object needs, [moment about the centre of mass (N m); force (N)], world axes."""
     C: np.ndarray
     """(nc, nc - 6) orthonormal internal-wrench basis at the measured pose."""
+    perm: np.ndarray
+    """(6,) int64: the row swaps of a square arm's factored J."""
 
 
 def spatial_ct_workspace(model: SpatialChain) -> SpatialCTWork:
@@ -131,7 +133,8 @@ def spatial_ct_workspace(model: SpatialChain) -> SpatialCTWork:
     return SpatialCTWork(frames_workspace(model.arms), dynamics_workspace(model.arms), np.zeros((3, 3)),
                          np.zeros((3, 3)), np.zeros((5, 3)), np.zeros(6), np.zeros((nc, nq)), np.zeros(nc),
                          np.zeros(nc), np.zeros((6, 6)), np.zeros(6), np.zeros(nq), np.zeros((6, nc)),
-                         np.zeros((6, 6)), np.zeros((3, 3)), np.zeros(6), np.zeros((nc, nc - 6)))
+                         np.zeros((6, 6)), np.zeros((3, 3)), np.zeros(6), np.zeros((nc, nc - 6)),
+                         np.zeros(6, dtype=np.int64))
 
 
 class SpatialCTState(NamedTuple):
@@ -393,7 +396,7 @@ def joint_accelerations(chain, q, qd, kp_null, kd_null, q_rest, w, qdd):
                 mu[r] = w.b[o + r]
                 for j in range(6):
                     K[r, j] = J[o + r, q0 + j]
-            p = solve_inplace(K, mu)
+            p = solve_inplace(K, mu, w.perm)
             for j in range(6):
                 qdd[q0 + j] = mu[j] if p > 0.0 else np.nan
         else:
