@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import json
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -469,6 +469,11 @@ class AdaptiveComputedTorque(CompiledController):
     def nq(self) -> int:
         return self.settings.ct.est.nq
 
+    @property
+    def dt(self) -> float:
+        """The control interval [s]: the estimates' time step."""
+        return float(self.settings.ct.dt)
+
     def init(self) -> AdaptiveState:
         est = self.settings.ct.est
         phi = np.array(self.initial, dtype=float)
@@ -484,13 +489,12 @@ class AdaptiveComputedTorque(CompiledController):
 
     def starting_from(self, phi: np.ndarray) -> AdaptiveComputedTorque:
         """The same controller, starting from other estimates (the next trial)."""
-        return AdaptiveComputedTorque(self.settings, np.array(phi, dtype=float), self.n_ctrl, self.names,
-                                      self.theta_est, self.meta)
+        return replace(self, initial=np.array(phi, dtype=float))
 
     def save_learned(self, folder: Path, state: AdaptiveState, scenario):
         """Write the start estimates and their history into a run folder; returns the scenario that starts from
         the first."""
-        dt = float(self.settings.ct.dt)
+        dt = self.dt
         save_estimates(folder / ESTIMATES_INITIAL, dt, self.initial[None, :], list(self.names), self.theta_est,
                        self.meta)
         save_estimates(folder / ESTIMATES_FINAL, dt, state.history, list(self.names), self.theta_est, self.meta)

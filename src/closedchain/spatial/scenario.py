@@ -37,7 +37,7 @@ from .dynamics import frames_at, grasp_terms
 from .trajectory import SpatialTrajectory, spatial_trajectory
 from .urdf import ROBOT_DATA, ROBOT_DATA_EXTRA, load_urdf, robot_data_distribution, robot_data_path, rpy_matrix
 
-from ..scenario.schema import (MAX_PLANT_STEPS, Angle, Count, Duration, Force, Gain, Inertia, Length, Mass,
+from ..scenario.schema import (MAX_PLANT_STEPS, Adaptive, Angle, Count, Duration, Force, Gain, Inertia, Length, Mass,
                                NeuralNet, Position, Scale, _Strict, _quantity)
 
 Vec3 = tuple[Position, Position, Position]
@@ -203,9 +203,10 @@ class SpatialNeuralNet(NeuralNet):
 class SpatialControllerSpec(_Strict):
     """The spatial object-space computed torque, alone or with the neural compensator."""
 
-    type: Literal["spatial_computed_torque", "spatial_computed_torque_nn"] = Field(
-        "spatial_computed_torque", description="spatial_computed_torque (the law), or spatial_computed_torque_nn "
-        "(the law plus the paper's neural compensator, trained online)")
+    type: Literal["spatial_computed_torque", "spatial_computed_torque_nn", "spatial_computed_torque_adaptive"] = Field(
+        "spatial_computed_torque", description="spatial_computed_torque (the law), spatial_computed_torque_nn "
+        "(the law plus the paper's neural compensator, trained online), or spatial_computed_torque_adaptive "
+        "(Slotine-Li adaptive computed torque: the inertial parameters estimated on line; arms of 6 joints)")
     kp_pos: Gain = Field(400.0, description="position gain [1/s^2]")
     kd_pos: Gain = Field(40.0, description="velocity gain [1/s]")
     kp_rot: Gain = Field(400.0, description="orientation gain [1/s^2]")
@@ -217,6 +218,8 @@ class SpatialControllerSpec(_Strict):
     kd_null: NonNegative = Field(0.0, description="posture damping of redundant arms [1/s]")
     nn: SpatialNeuralNet = Field(default_factory=SpatialNeuralNet,
                                  description="the net of type spatial_computed_torque_nn")
+    adaptive: Adaptive = Field(default_factory=Adaptive,
+                               description="adaptive computed torque (type spatial_computed_torque_adaptive)")
 
 
 class SpatialSimulation(_Strict):
@@ -359,6 +362,10 @@ def resolve_urdf_paths(data: dict[str, Any], folder: Path) -> None:
     nn = ctrl.get("nn") if isinstance(ctrl, dict) else None
     if isinstance(nn, dict) and isinstance(nn.get("weights"), str) and not Path(nn["weights"]).is_absolute():
         nn["weights"] = str(folder / nn["weights"])
+    adaptive = ctrl.get("adaptive") if isinstance(ctrl, dict) else None
+    if isinstance(adaptive, dict) and isinstance(adaptive.get("initial"), str) \
+            and not Path(adaptive["initial"]).is_absolute():
+        adaptive["initial"] = str(folder / adaptive["initial"])
 
 
 def _box_inertia(mass: float, size) -> np.ndarray:
