@@ -27,6 +27,7 @@ from closedchain.spatial.control import spatial_ct_state
 from closedchain.spatial.control import step as ct_step
 from closedchain.spatial.controllers import spatial_controller
 from closedchain.spatial.run import simulate_spatial
+from closedchain.spatial.urdf import robot_data_distribution
 
 runner = CliRunner()
 ADAPTIVE = "controller.type='spatial_computed_torque_adaptive'"
@@ -91,7 +92,7 @@ def test_the_regressor_with_the_true_scales_is_the_plants_mass_matrix_and_bias(s
     ws = chain_terms_at(plant, x, nu)
     M, h = ws.M.copy(), ws.h.copy()
     damping = np.r_[plant.arms.joint_damping * nu[: plant.nq], np.zeros(6)]  # known, not adapted
-    # rounding of sums of 26 columns of O(10) entries (observed: 2e-16 relative)
+    # rounding of sums of 26 columns of O(10) entries (observed: at most 4e-16 relative)
     assert np.max(np.abs(Mhat - M)) < 1e-10 * np.max(np.abs(M))
     expected = M @ acc + h - damping  # at nu_r = nu the Christoffel term is the whole velocity term
     assert np.max(np.abs(Y @ phi_true - expected)) < 1e-10 * np.max(np.abs(expected))
@@ -115,7 +116,7 @@ def test_the_christoffel_term_makes_mdot_minus_2c_skew(seed):
         w = rng.uniform(-1.0, 1.0, plant.nv)
         Cw = ad.regressor_at(model, phi_true, x, nu, w, zero)[0] @ phi_true - g_part
         lhs, rhs = w @ Mdot @ w, 2.0 * w @ Cw
-        # central differences: error O(eps^2) plus rounding 1e-16 / eps (observed 5e-10 relative)
+        # central differences: error O(eps^2) plus rounding 1e-16 / eps (observed at most 3e-11 relative)
         assert abs(lhs - rhs) < 1e-6 * (abs(lhs) + np.linalg.norm(Mdot) * (w @ w))
     # the object's rotation alone: the polarised (symmetric) form would break it
     w = np.r_[np.zeros(plant.nq + 3), rng.uniform(-1.0, 1.0, 3)]
@@ -140,7 +141,7 @@ def test_the_reference_acceleration_is_the_rate_of_the_reference_velocity_along_
     T_plus = ad.reference_rates_at(model, _moved(plant, x, nu, eps), nu, xi_r, xid_r)[0]
     T_minus = ad.reference_rates_at(model, _moved(plant, x, nu, -eps), nu, xi_r, xid_r)[0]
     fd = (T_plus @ (xi_r + eps * xid_r) - T_minus @ (xi_r - eps * xid_r)) / (2 * eps)
-    # central differences, O(eps^2) and 1e-16 / eps (observed 5e-9 of |nud_r| ~ 60)
+    # central differences, O(eps^2) and 1e-16 / eps (observed at most 2.2e-10 of |nud_r| ~ 23)
     assert np.max(np.abs(fd - nud_r)) < 1e-6 * np.max(np.abs(nud_r))
 
 
@@ -168,7 +169,7 @@ def test_with_a_perfect_model_the_law_is_the_plain_law_where_s_is_zero(seed):
     law_state = spatial_ct_state(system.controller)
     tau_law = np.zeros(plant.nq)
     ct_step(system.controller, law_state, 0, t, x, nu, np.zeros(plant.nc), tau_law)
-    # two computations of M nudot + h (unit models summed, against one Newton-Euler pass): rounding (observed 4e-15)
+    # two computations of M nudot + h (unit models summed, against one Newton-Euler pass): rounding (observed 2e-15)
     assert np.max(np.abs(tau - tau_law)) < 1e-10 * np.max(np.abs(tau_law))
     assert np.max(np.abs(state.lam - law_state.lam)) < 1e-10 * np.max(np.abs(law_state.lam))
 
@@ -201,7 +202,7 @@ def test_with_a_perfect_model_the_lyapunov_function_falls_as_minus_s_mx_k_s(seed
     Mx_dot = (mx(_moved(plant, x, nu, eps)) - mx(_moved(plant, x, nu, -eps))) / (2 * eps)
     v_dot = s @ Mx @ sd + 0.5 * s @ Mx_dot @ s
     target = -s @ Mx @ (k_gain * s)
-    # central differences (observed 1e-9 relative)
+    # central differences (observed at most 7e-11 relative)
     assert abs(v_dot - target) < 1e-6 * abs(target)
 
 
@@ -257,6 +258,19 @@ def test_over_trials_each_starts_from_the_last_ones_estimates():
     assert pos[2] < 0.05 * pos[0] and all(m["contact_held"] for m in trials.metrics)
 
 
+def test_the_interpreted_tier_gives_the_compiled_run_to_the_last_bit(monkeypatch):
+    system = _system(HALF, ADAPTIVE, "simulation.duration=0.05")
+    runs = {}
+    for mode in ("interpreted", "compiled"):
+        monkeypatch.setenv("CLOSEDCHAIN_EXECUTION", mode)
+        runs[mode] = _run(system)[1]
+    a, b = runs["interpreted"], runs["compiled"]
+    for field in a.rec._fields:
+        assert np.array_equal(getattr(a.rec, field), getattr(b.rec, field), equal_nan=True), field
+    assert np.array_equal(a.ctrl_state.history, b.ctrl_state.history)
+    assert not np.array_equal(a.ctrl_state.history[-1], a.ctrl_state.history[0])  # it did adapt
+
+
 # --- the command line ------------------------------------------------------------------------------------------------
 
 
@@ -304,7 +318,9 @@ def test_run_saves_the_estimates_and_train_writes_trial_folders_that_rerun_bit_f
      "controller.adaptive.initial"),
     (["train", "spatial-two-arm", "--learner", "adaptive", "--set", "controller.type='spatial_computed_torque_nn'"],
      "spatial_computed_torque_adaptive"),
-    (["run", "spatial-panda", "--set", ADAPTIVE], "exactly 6 joints"),
+    pytest.param(["run", "spatial-panda", "--set", ADAPTIVE], "exactly 6 joints",
+                 marks=pytest.mark.skipif(robot_data_distribution() is None,
+                                          reason="spatial-panda needs example-robot-data (the robots extra)")),
 ])
 def test_bad_settings_are_refused_by_name_with_exit_2_and_no_files(tmp_path, args, words):
     done = _invoke(*args, "--out", str(tmp_path / "out"))

@@ -201,7 +201,7 @@ class SpatialNeuralNet(NeuralNet):
 
 
 class SpatialControllerSpec(_Strict):
-    """The spatial object-space computed torque, alone or with the neural compensator."""
+    """The spatial object-space computed torque, alone, with the neural compensator, or adaptive."""
 
     type: Literal["spatial_computed_torque", "spatial_computed_torque_nn", "spatial_computed_torque_adaptive"] = Field(
         "spatial_computed_torque", description="spatial_computed_torque (the law), spatial_computed_torque_nn "
@@ -352,8 +352,9 @@ def missing_extra(data: dict[str, Any]) -> str | None:
 
 
 def resolve_urdf_paths(data: dict[str, Any], folder: Path) -> None:
-    """Make the arms' relative URDF files, and the net's weights file (``controller.nn.weights``), relative to the
-    scenario file's folder (robot names stay)."""
+    """Make the arms' relative URDF files, the net's weights file (``controller.nn.weights``) and the adaptive
+    controller's estimates (``controller.adaptive.initial``) relative to the scenario file's folder (robot names
+    stay)."""
     for arm in data.get("arms", []) if isinstance(data.get("arms"), list) else []:
         value = arm.get("urdf") if isinstance(arm, dict) else None
         if isinstance(value, str) and not _named(value) and not Path(value).is_absolute():
