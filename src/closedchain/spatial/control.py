@@ -507,16 +507,23 @@ def spatial_computed_torque_linear(lin_model, x, v, e_y, lw, tau, w):
 
 
 @kernel
+def spatial_command(settings, t, x, nu, w, u):
+    """u (6,) <- the law's command (step 1 of the module docstring) at the measured (x, nu) and time t [s], on the
+    settings' model and gains; leaves the measured rotation in w.R_WO and the desired pose and the pose error in
+    w.desired, w.R_d and w.error (see :func:`object_command`)."""
+    nq = settings.model.nq
+    quaternion_matrix(x, nq + 3, w.R_WO)
+    object_command(settings.traj, settings.kp, settings.kd, t, x[nq : nq + 3], w.R_WO, nu[nq : nq + 3],
+                   nu[nq + 3 : nq + 6], w, u)
+
+
+@kernel
 def step(settings, state, k, t, x, nu, lam_sensor, tau):
     """One control sample: tau (nq,) [N m] for the measured (x, nu) at time t [s] (the planar controllers' step
     signature; k, the sample index, and lam_sensor, the force reading, are not read)."""
-    model = settings.model
-    nq = model.nq
     w = state.work
-    quaternion_matrix(x, nq + 3, w.R_WO)
-    object_command(settings.traj, settings.kp, settings.kd, t, x[nq : nq + 3], w.R_WO, nu[nq : nq + 3],
-                   nu[nq + 3 : nq + 6], w, state.u)
-    spatial_computed_torque(model, x, nu, state.u, settings.y_d, settings.kp_null, settings.kd_null,
+    spatial_command(settings, t, x, nu, w, state.u)
+    spatial_computed_torque(settings.model, x, nu, state.u, settings.y_d, settings.kp_null, settings.kd_null,
                             settings.q_rest, tau, state.lam, state.qdd, w)
 
 

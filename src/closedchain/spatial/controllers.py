@@ -11,7 +11,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..nn import Weights
+from .lewis import build as build_lewis
 from .neural import build as build_nn
+from .reference_compensation import build as build_rc
 from .run import simulate_spatial
 from .scenario import SpatialSystem
 
@@ -24,16 +26,22 @@ def _law(system: SpatialSystem):
 SPATIAL_CONTROLLERS: dict[str, Callable[[SpatialSystem], object]] = {
     "spatial_computed_torque": _law,
     "spatial_computed_torque_nn": build_nn,
+    "spatial_computed_torque_rc": build_rc,
+    "spatial_computed_torque_lewis": build_lewis,
 }
 """Builders of the controllers a spatial scenario can name, each from the compiled scenario."""
 
 SPATIAL_NETS: dict[str, Callable[..., object]] = {
     "spatial_computed_torque_nn": build_nn,
+    "spatial_computed_torque_rc": build_rc,
+    "spatial_computed_torque_lewis": build_lewis,
 }
 """The spatial controllers built on a net (``controller.nn``): their builders take ``weights``."""
 
 SPATIAL_LEARNERS: dict[str, str] = {
     "nn": "spatial_computed_torque_nn",
+    "rc": "spatial_computed_torque_rc",
+    "lewis": "spatial_computed_torque_lewis",
 }
 """``closedchain train --learner`` of a spatial scenario: the controllers that learn over trials."""
 

@@ -98,12 +98,11 @@ def spatial_net_features(inp, y_d, w, X):
 
 
 @inner_kernel
-def spatial_training_signal(model, lin_model, y_d, error_mode, dt, pend_u, pend_vel, pend_x, x, nu, lam_prev, lw,
-                            v, e_y, delta, w):
-    """delta (nq,) <- G^(x_{k-1}) [v_k; e_y] [N m] (the module docstring); v (6,) and e_y (nc - 6,) are outputs too.
-
-    v_k = u_{k-1} - (nu_O,k - nu_O,k-1) / dt and e_y = y_d - C(x_k)^T lam(t_k^-); error_mode 1 drops e_y, 2 drops v
-    (:data:`closedchain.control.neural.TRAINING_ERRORS`). ``w``: the law's work arrays (scratch here).
+def spatial_training_errors(model, y_d, error_mode, dt, pend_u, pend_vel, x, nu, lam_prev, v, e_y, w):
+    """v (6,) [m/s^2; rad/s^2] and e_y (nc - 6,) [N, N m] <- the errors of the interval that just ended (the module
+    docstring): v_k = u_{k-1} - (nu_O,k - nu_O,k-1) / dt, the command minus the object's achieved mean acceleration,
+    and e_y = y_d - C(x_k)^T lam(t_k^-) from the force sensor; error_mode 1 drops e_y, 2 drops v
+    (:data:`closedchain.control.neural.TRAINING_ERRORS`). ``w``: the law's work arrays (R_WO and C are scratch here).
     """
     nq = model.nq
     for r in range(6):
@@ -119,6 +118,14 @@ def spatial_training_signal(model, lin_model, y_d, error_mode, dt, pend_u, pend_
             for r in range(model.nc):
                 acc += w.C[r, m] * lam_prev[r]
             e_y[m] = y_d[m] - acc
+
+
+@inner_kernel
+def spatial_training_signal(model, lin_model, y_d, error_mode, dt, pend_u, pend_vel, pend_x, x, nu, lam_prev, lw,
+                            v, e_y, delta, w):
+    """delta (nq,) <- G^(x_{k-1}) [v_k; e_y] [N m] (the module docstring); v (6,) and e_y (nc - 6,) are outputs too
+    (:func:`spatial_training_errors`). ``w``: the law's work arrays (scratch here)."""
+    spatial_training_errors(model, y_d, error_mode, dt, pend_u, pend_vel, x, nu, lam_prev, v, e_y, w)
     spatial_computed_torque_linear(lin_model, pend_x, v, e_y, lw, delta, w)
 
 
@@ -278,12 +285,12 @@ def spatial_net_inputs(system: SpatialSystem) -> SpatialNetInputs:
                             bool(cfg.force_input and y_d.size > 0))
 
 
-def spatial_nn_meta(system: SpatialSystem, inputs: SpatialNetInputs) -> dict:
-    """A description of the net saved beside its weights."""
+def spatial_nn_meta(system: SpatialSystem, inputs: SpatialNetInputs, n_out: int) -> dict:
+    """A description of a net of ``n_out`` outputs on the spatial law, saved beside its weights."""
     cfg = system.scenario.controller.nn
     model = system.controller.model
     return {"controller": system.scenario.controller.type, "n_in": inputs.size(model.nc - 6), "n_hidden": cfg.hidden,
-            "n_out": model.nq, "tau_scale": cfg.tau_scale, "inputs": list(cfg.inputs),
+            "n_out": n_out, "tau_scale": cfg.tau_scale, "inputs": list(cfg.inputs),
             "force_input": inputs.force_input, "scenario": system.scenario.name}
 
 
@@ -301,4 +308,4 @@ def build(system: SpatialSystem, *, weights: Weights | None = None) -> SpatialNN
     settings = SpatialNNSettings(law, without_gravity(law.model), inputs, float(system.settings.dt_ctrl),
                                  float(cfg.eta), float(cfg.tau_scale), bool(cfg.train), mode,
                                  bool(cfg.train and cfg.training_error != "motion"))
-    return SpatialNNComputedTorque(settings, initial, spatial_nn_meta(system, inputs))
+    return SpatialNNComputedTorque(settings, initial, spatial_nn_meta(system, inputs, law.model.nq))

@@ -37,8 +37,8 @@ from .dynamics import frames_at, grasp_terms
 from .trajectory import SpatialTrajectory, spatial_trajectory
 from .urdf import ROBOT_DATA, ROBOT_DATA_EXTRA, load_urdf, robot_data_distribution, robot_data_path, rpy_matrix
 
-from ..scenario.schema import (MAX_PLANT_STEPS, Angle, Count, Duration, Force, Gain, Inertia, Length, Mass,
-                               NeuralNet, Position, Scale, _Strict, _quantity)
+from ..scenario.schema import (MAX_PLANT_STEPS, Angle, Count, Duration, Force, Gain, Inertia, Length, Lewis, Mass,
+                               NeuralNet, Position, ReferenceCompensation, Scale, _Strict, _quantity)
 
 Vec3 = tuple[Position, Position, Position]
 Rpy = tuple[Angle, Angle, Angle]
@@ -203,9 +203,11 @@ class SpatialNeuralNet(NeuralNet):
 class SpatialControllerSpec(_Strict):
     """The spatial object-space computed torque, alone or with the neural compensator."""
 
-    type: Literal["spatial_computed_torque", "spatial_computed_torque_nn"] = Field(
-        "spatial_computed_torque", description="spatial_computed_torque (the law), or spatial_computed_torque_nn "
-        "(the law plus the paper's neural compensator, trained online)")
+    type: Literal["spatial_computed_torque", "spatial_computed_torque_nn", "spatial_computed_torque_rc",
+                  "spatial_computed_torque_lewis"] = Field(
+        "spatial_computed_torque", description="spatial_computed_torque (the law), spatial_computed_torque_nn "
+        "(the law plus the paper's neural compensator, trained online), spatial_computed_torque_rc (a net moving the "
+        "law's references) or spatial_computed_torque_lewis (a net with Lewis's stable tuning)")
     kp_pos: Gain = Field(400.0, description="position gain [1/s^2]")
     kd_pos: Gain = Field(40.0, description="velocity gain [1/s]")
     kp_rot: Gain = Field(400.0, description="orientation gain [1/s^2]")
@@ -216,7 +218,10 @@ class SpatialControllerSpec(_Strict):
     kp_null: NonNegative = Field(0.0, description="posture gain of redundant arms [1/s^2]")
     kd_null: NonNegative = Field(0.0, description="posture damping of redundant arms [1/s]")
     nn: SpatialNeuralNet = Field(default_factory=SpatialNeuralNet,
-                                 description="the net of type spatial_computed_torque_nn")
+                                 description="the net of types spatial_computed_torque_nn, _rc and _lewis")
+    reference: ReferenceCompensation = Field(default_factory=ReferenceCompensation,
+                                             description="reference compensation (type spatial_computed_torque_rc)")
+    lewis: Lewis = Field(default_factory=Lewis, description="stable on-line tuning (type spatial_computed_torque_lewis)")
 
 
 class SpatialSimulation(_Strict):
