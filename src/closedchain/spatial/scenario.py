@@ -201,7 +201,8 @@ class SpatialNeuralNet(NeuralNet):
 
 
 class SpatialControllerSpec(_Strict):
-    """The spatial object-space computed torque, alone or with the neural compensator."""
+    """The spatial object-space computed torque, alone or with a net (the paper's compensator, reference
+    compensation, Lewis's tuning)."""
 
     type: Literal["spatial_computed_torque", "spatial_computed_torque_nn", "spatial_computed_torque_rc",
                   "spatial_computed_torque_lewis"] = Field(
