@@ -155,6 +155,7 @@ def _response(system):
     return A
 
 
+@pytest.mark.slow  # 24 one-interval plant runs per model from Python (about 45 s on 2 loaded cores)
 def test_the_plants_response_to_a_move_of_the_references_is_positive_definite():
     """Reference compensation trains its outputs on the errors themselves, as if a move of the command and of the
     internal wrenches moved what the plant achieves the same way; that holds where the response (by central
