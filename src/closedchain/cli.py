@@ -158,14 +158,26 @@ def _plant_overrides(plant: str | None) -> list[str]:
 
 NNWeightsOption = Annotated[
     Path | None,
-    typer.Option("--nn-weights", help="start the neural compensator from these weights (.npz); implies the NN controller"),
+    typer.Option("--nn-weights", help="start the neural compensator from these weights (.npz); planar: implies the NN "
+                 "controller; spatial: the scenario's controller.type must have a net"),
 ]
 
 
-def _nn_overrides(weights: Path | None, kind: str = "computed_torque_nn") -> list[str]:
+def _nn_overrides(weights: Path | None, kind: str | None = "computed_torque_nn") -> list[str]:
+    """The overrides of ``--nn-weights``: the weights, and ``controller.type`` set to ``kind`` unless it is None."""
     if weights is None:
         return []
-    return [f"controller.type={kind!r}", f"controller.nn.weights={json.dumps(str(weights))}"]
+    return ([] if kind is None else [f"controller.type={kind!r}"]) + [f"controller.nn.weights={json.dumps(str(weights))}"]
+
+
+def _check_spatial_net(system) -> None:
+    """``--nn-weights`` of a spatial scenario: refused by name where its controller has no net."""
+    from .spatial.controllers import SPATIAL_NETS
+
+    kind = system.scenario.controller.type
+    if kind not in SPATIAL_NETS:
+        _fail(f"--nn-weights starts a net, but controller.type {kind!r} has none; the spatial controllers with a net "
+              f"are {', '.join(SPATIAL_NETS)} (e.g. --set controller.type='{next(iter(SPATIAL_NETS))}')")
 
 
 SPATIAL_COMMANDS = ("run", "train", "sweep", "show", "list", "fields", "compare-plants", "export-mjcf", "animate")
@@ -378,9 +390,13 @@ def run(
     quiet: QuietOption = False,
 ) -> None:
     """Simulate a scenario and write trajectory.csv, metrics.json, scenario.toml and figures."""
-    system = _system(scenario, _nn_overrides(nn_weights) + _plant_overrides(plant) + (set_ or []), spatial=True)
+    spatial = _raw_kind(scenario) == "spatial"  # a spatial scenario names its net's controller itself
+    nets = _nn_overrides(nn_weights, None if spatial else "computed_torque_nn")
+    system = _system(scenario, nets + _plant_overrides(plant) + (set_ or []), spatial=True)
     out = out or Path("results") / "runs" / system.scenario.name
     if _is_spatial(system):
+        if nn_weights is not None:
+            _check_spatial_net(system)
         _run_spatial(system, out, quiet, overwrite)
         return
     result, metrics = _run_and_write(system, out, quiet, system.scenario.name, overwrite)
@@ -394,7 +410,11 @@ def replay(
     overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
 ) -> None:
-    """Replay a run's torque history open loop and compare with the recorded trajectory."""
+    """Replay a run from its folder and compare with the recorded trajectory (planar: its torque history open loop;
+    spatial: its scenario rerun closed loop, which must give the folder's trajectory bit for bit)."""
+    if _raw_kind(str(Path(run_dir) / "scenario.toml")) == "spatial":
+        _replay_spatial(run_dir, out, overwrite)
+        return
     try:
         run = load_run(run_dir)  # the checked reader: a broken folder is refused before anything runs
         tau = run.torque_history()
@@ -414,6 +434,37 @@ def replay(
     nz = system.model.nz  # q and the object pose (x, y, psi); the file holds them exactly (17 digits)
     diff = np.nanmax(np.abs(result.rec.z[:, :nz] - run.result.rec.z[:, :nz]))
     console.print(f"replay -> {out}: max |difference| in q and object pose = {diff:.3g}", highlight=False)
+
+
+def _replay_spatial(run_dir: Path, out: Path | None, overwrite: bool) -> None:
+    """`closedchain replay` of a spatial run folder: its scenario.toml (and the learned files it names) run again
+    in the compiled loop, written to ``out`` and compared with the folder entry by entry; exit 1 where they differ."""
+    from .spatial.output import load_spatial_run, rerun, reproduction
+    from .spatial.output import write_spatial_run
+
+    try:
+        run = load_spatial_run(run_dir)  # the checked reader: a broken folder is refused before anything runs
+    except ScenarioError as exc:
+        _fail(str(exc))
+    out = out or Path(run_dir) / "replay"
+    _check_out(out, overwrite)
+    result, controller = rerun(run)
+    try:
+        write_spatial_run(result, run.system, out, overwrite=overwrite, controller=controller)
+    except OutputError as exc:
+        _fail(str(exc))
+    check = reproduction(result, run)
+    diff = check["max_state_difference"]
+    console.print(f"replay -> {out}: the scenario rerun closed loop; max |difference| in q and object pose = "
+                  f"{diff:.3g}; {'bit for bit the same' if check['identical'] else 'NOT the same'} as {run_dir}",
+                  highlight=False)
+    if not check["identical"]:
+        cols = check["columns"]
+        what = [f"trajectory.csv differs in {len(cols)} column{'s' if len(cols) > 1 else ''} ({', '.join(cols[:6])}{', ...' if len(cols) > 6 else ''})"
+                if cols else "", "" if check["metrics_equal"] else "metrics.json differs"]
+        if check["rows"][0] != check["rows"][1]:
+            what.append(f"the rerun has {check['rows'][0]} rows, the folder {check['rows'][1]}")
+        _fail(f"{run_dir}: the rerun does not reproduce the folder: {'; '.join(w for w in what if w)}", 1)
 
 
 @app.command()
@@ -449,8 +500,8 @@ def _raw_kind(scenario: str) -> str:
 def _train_trials(system, controller, trials: int, out: Path | None, overwrite: bool, quiet: bool, write,
                   extra=None):
     """The trials of `closedchain train` and their folder: ``write(learned, system, folder, ...)`` writes the trial
-    folders, the learned file of the last trial goes beside them, and ``extra(learned, folder)`` adds what else the
-    family draws; returns (the trials, the folder)."""
+    folders, the learned file of the last trial goes beside them, and ``extra(learned, system, folder)`` adds what
+    else it draws (the learning-curve figure); returns (the trials, the folder)."""
     out = out or Path("results") / f"{system.scenario.name}-train"
     _check_out(out, overwrite)
     bar = _LazyProgress("training", quiet)
@@ -464,10 +515,17 @@ def _train_trials(system, controller, trials: int, out: Path | None, overwrite: 
             # what the last trial ended with, beside the trial folders (the same file as in trial-<N>/)
             shutil.copyfile(tmp / f"trial-{trials}" / controller.learned_file, tmp / controller.learned_file)
             if extra is not None:
-                extra(learned, tmp)
+                extra(learned, system, tmp)
     except OutputError as exc:
         _fail(str(exc))
     return learned, out
+
+
+def _learning_curve_figure(learned, system, folder: Path) -> None:
+    """``learning_curve.png`` of `closedchain train` (planar or spatial trials) into ``folder``."""
+    # a spatial scenario names no plant: its trials run on our chain in the compiled loop, the rigid plant
+    plant = getattr(system.scenario.simulation, "plant", "rigid")
+    plot_learning_curve(learned.learning_curve(), plant=plant).savefig(folder / "learning_curve.png", dpi=120)
 
 
 def _train_spatial(scenario: str, trials: int, set_: list[str] | None, out: Path | None, nn_weights: Path | None,
@@ -491,7 +549,8 @@ def _train_spatial(scenario: str, trials: int, set_: list[str] | None, out: Path
         controller = spatial_controller(system)
     except ScenarioError as exc:
         _fail(str(exc))
-    learned, out = _train_trials(system, controller, trials, out, overwrite, quiet, write_spatial_trials)
+    learned, out = _train_trials(system, controller, trials, out, overwrite, quiet, write_spatial_trials,
+                                 _learning_curve_figure)
     tab = Table(title=f"learning curve of {system.scenario.name} (maxima over each trial)", box=box.SIMPLE_HEAD)
     for col in ("trial", "e_p mm", "e_R mrad", "y-y_d N, N m", "held"):
         tab.add_column(col, justify="right", no_wrap=True)
@@ -527,10 +586,8 @@ def train(
         _fail(f"--nn-weights starts a net: it needs a --learner with one ({', '.join(k for k, v in LEARNERS.items() if v in NETS)})")
     system = _system(scenario, [f"controller.type='{kind}'"] + _nn_overrides(nn_weights, kind) + (set_ or []))
     controller = _controller(system)
-    learned, out = _train_trials(
-        system, controller, trials, out, overwrite, quiet, write_trials,
-        lambda learned, tmp: plot_learning_curve(learned.learning_curve(), plant=system.scenario.simulation.plant)
-        .savefig(tmp / "learning_curve.png", dpi=120))
+    learned, out = _train_trials(system, controller, trials, out, overwrite, quiet, write_trials,
+                                 _learning_curve_figure)
     rows = [(str(k), m) for k, m in enumerate(learned.metrics, start=1)]
     console.print(_metrics_table(f"learning curve of {system.scenario.name} (maxima over each trial)", "trial", rows))
     console.print(f"trained {controller.learned_what} -> {out / controller.learned_file}", highlight=False)
@@ -654,21 +711,17 @@ def compare_plants_command(
     overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
     study: Annotated[bool, typer.Option(
-        "--study", help="instead: MuJoCo in closed loop over contact time constant x MuJoCo timestep, against our "
-        "plant (study.csv, study.png; default folder results/<name>-plant-study)")] = False,
+        "--study", help="instead: MuJoCo in closed loop over contact time constant x MuJoCo timestep (spatial: the "
+        "welds' time constant), against our plant (study.csv, study.png; default folder results/<name>-plant-study)")] = False,
 ) -> None:
     """Our plant against MuJoCo: the same torques open loop, and closed loop on both (planar and spatial
-    scenarios; --study: planar only)."""
+    scenarios; --study: over the contact and weld time constant x MuJoCo timestep, spatial: the welds')."""
     system = _system(scenario, set_, spatial=True)  # validate before running anything
     spatial = _is_spatial(system)
-    if study and spatial:
-        _fail(f"scenario {system.scenario.name!r} is spatial (kind = \"spatial\"): --study varies the planar "
-              "scenarios' contact and weld settings (mujoco.contact_solref, mujoco.weld_solref, mujoco.substeps), which "
-              "a spatial one does not have; run compare-plants without --study")
     out = out or Path("results") / f"{system.scenario.name}-plant{'-study' if study else 's'}"
     _check_out(out, overwrite)
     if study:
-        _plant_study(scenario, set_ or [], out, overwrite=overwrite, quiet=quiet)
+        _plant_study(system, scenario, set_ or [], out, overwrite=overwrite, quiet=quiet)
         return
     if not quiet:
         err_console.print(f"{system.scenario.name}: {system.settings.duration:g} s on our plant, then twice on MuJoCo",
@@ -736,30 +789,42 @@ def _print_friction_prediction(prediction: dict) -> None:
     console.print(tab)
 
 
-def _plant_study(scenario: str, sets: list[str], out: Path, *, overwrite: bool, quiet: bool) -> None:
+def _plant_study(system, scenario: str, sets: list[str], out: Path, *, overwrite: bool, quiet: bool) -> None:
     bar = _LazyProgress("plant study", quiet)
     n = len(STUDY_TIME_CONSTANTS) * len(STUDY_SUBSTEPS)
     try:
         rows = plant_study(scenario, sets, progress=lambda done, total: bar(RUN_SHARE * done / total))
-        write_study(rows, _system(scenario, sets).scenario.name, out, overwrite=overwrite)
+        write_study(rows, system.scenario.name, out, overwrite=overwrite)
     except ScenarioError as exc:
         _fail(str(exc))
     finally:
         bar.close()
-    tab = Table(title=f"MuJoCo against our plant, closed loop: {n} settings")
-    for col in ("tau ms", "step ms", "done", "held", "|dp| mm", "|F-f_d| N", "interval N", "slip mm", "wall s"):
-        tab.add_column(col, justify="right")
 
     def num(v, scale=1.0, fmt=".3f"):
         return "-" if v is None or not np.isfinite(v) else format(v * scale, fmt)
 
+    spatial = _is_spatial(system)
+
+    def middle(r) -> tuple[str, ...]:
+        """The columns between "done" and "wall s"; a diverged run's numbers describe the divergence: "-"."""
+        if spatial:
+            cells = (num(r["max_position_difference"], 1e6), num(r["position_bound"], 1e6),
+                     num(r["max_angle_difference"], 1e6), num(r["orientation_bound"], 1e6),
+                     "yes" if r["within_bound"] else "no", num(r["max_force_difference"], fmt=".4f"))
+        else:
+            cells = ("yes" if r["contact_held"] else "no", num(r["max_position_difference"], 1e3),
+                     num(r["max_abs_internal_force_error"]), num(r["max_abs_internal_force_error_interval"]),
+                     num(r["max_slip_distance"], 1e3))
+        return cells if r["completed"] else tuple(c if c in ("yes", "no") else "-" for c in cells)
+
+    tab = Table(title=f"MuJoCo against our plant, closed loop: {n} settings")
+    columns = (("|dp| µm", "bound µm", "angle µrad", "bound µrad", "within", "weld dF N") if spatial
+               else ("held", "|dp| mm", "|F-f_d| N", "interval N", "slip mm"))
+    for col in ("tau ms", "step ms", "done", *columns, "wall s"):
+        tab.add_column(col, justify="right")
     for r in rows:
-        done = r["completed"]
-        tab.add_row(f"{r['time_constant_s'] * 1e3:g}", f"{r['mujoco_timestep_s'] * 1e3:g}", "yes" if done else "no",
-                    "yes" if r["contact_held"] else "no", num(r["max_position_difference"], 1e3) if done else "-",
-                    num(r["max_abs_internal_force_error"]) if done else "-",
-                    num(r["max_abs_internal_force_error_interval"]) if done else "-",
-                    num(r["max_slip_distance"], 1e3) if done else "-", num(r["wall_time_s"], fmt=".2f"))
+        tab.add_row(f"{r['time_constant_s'] * 1e3:g}", f"{r['mujoco_timestep_s'] * 1e3:g}",
+                    "yes" if r["completed"] else "no", *middle(r), num(r["wall_time_s"], fmt=".2f"))
     if not quiet:
         console.print(tab)
     console.print(f"plant study -> {out}", highlight=False)
@@ -882,29 +947,39 @@ def plot(
     ] = None,
     overwrite: OverwriteOption = False,
 ) -> None:
-    """Redraw a run's figures (errors.png, forces.png, snapshots.png) from its folder."""
+    """Redraw a run's figures from its folder (planar: errors.png, forces.png, snapshots.png; spatial:
+    task_errors.png, internal_wrenches.png, snapshots.png)."""
     from .figures import RUN_FIGURES, save_figures
+    from .spatial.output import FIGURES as SPATIAL_FIGURES
+    from .spatial.output import SpatialRunFolder, figure_files, save_run_figures
 
+    spatial = _raw_kind(str(Path(run_dir) / "scenario.toml")) == "spatial"
+    names = list(SPATIAL_FIGURES.values()) if spatial else list(RUN_FIGURES)
     in_place = out is None or _same_folder(out, run_dir)
     target = Path(run_dir) if in_place else out
     try:  # refuse the destination before reading anything
         if in_place:
-            check_adding(target, list(RUN_FIGURES))
+            check_adding(target, names)
         else:
             check_output_folder(target, overwrite=overwrite)
     except OutputError as exc:
         _fail(str(exc))
-    run = _load_run(run_dir)
-    staged = (adding_files(target, list(RUN_FIGURES)) if in_place
+    run = _load_any_run(run_dir) if spatial else _load_run(run_dir)
+    if isinstance(run, SpatialRunFolder):
+        names = figure_files(run.system)  # the internal wrenches' figure only where the chain has internal wrenches
+    staged = (adding_files(target, names) if in_place
               else staged_folder(target, overwrite=overwrite, what=f"figures of the run {run_dir}"))
     try:
         with staged as tmp:
-            save_figures(run.result, tmp, object_size=run.object_size)
+            if isinstance(run, SpatialRunFolder):
+                save_run_figures(run, tmp)
+            else:
+                save_figures(run.result, tmp, object_size=run.object_size)
     except OutputError as exc:
         _fail(str(exc))
     except ValueError as exc:  # e.g. a run that ended at its first step has no time series to draw
         _fail(f"{run_dir}: the figures cannot be drawn: {exc} (nothing was written)")
-    console.print(f"figures -> {target}: {', '.join(RUN_FIGURES)}", highlight=False)
+    console.print(f"figures -> {target}: {', '.join(names)}", highlight=False)
 
 
 ANIMATION_FORMATS = ("gif", "mp4")

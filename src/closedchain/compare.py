@@ -61,13 +61,16 @@ def _is_spatial(run) -> bool:
     return isinstance(run, SpatialResult)
 
 
-def spatial_mujoco_plant(system: SpatialSystem, chain: SpatialChain | None = None) -> SpatialMujocoPlant:
+def spatial_mujoco_plant(system: SpatialSystem, chain: SpatialChain | None = None, *,
+                         substeps: int = SPATIAL_SUBSTEPS, solref: tuple[float, float] | None = None) -> SpatialMujocoPlant:
     """A spatial scenario's chain (or ``chain``, e.g. a deliberately wrong one) in MuJoCo at its start pose, with
-    :data:`SPATIAL_SUBSTEPS` MuJoCo steps per plant step and the default weld softness."""
+    ``substeps`` MuJoCo steps per plant step (default :data:`SPATIAL_SUBSTEPS`) and the welds' ``solref`` (time
+    constant [s], damping ratio; default :data:`closedchain.spatial.mjcf.DEFAULT_SOLREF`)."""
     from .spatial.mujoco_plant import SpatialMujocoPlant  # MuJoCo is only loaded by comparisons that use it
 
+    softness = {} if solref is None else {"solref": tuple(float(v) for v in solref)}
     return SpatialMujocoPlant(system.chain if chain is None else chain, system.x0,
-                              timestep=system.settings.h / SPATIAL_SUBSTEPS)
+                              timestep=system.settings.h / substeps, **softness)
 
 
 def run_spatial(system: SpatialSystem, plant: SpatialMujocoPlant | None = None, torques=None) -> SpatialResult:
@@ -253,10 +256,17 @@ def _summarize_spatial(cmp: PlantComparison, times: tuple[float, ...]) -> dict:
             **cmp.bound,
             "max_position_difference": closed["max_position_difference"],
             "max_angle_difference": closed["max_angle_difference"],
-            "within": bool(cmp.mujoco.completed and closed["max_position_difference"] <= cmp.bound["position"]
-                           and closed["max_angle_difference"] <= cmp.bound["orientation"]),
+            "within": within_bound(cmp.bound, cmp.mujoco.completed, closed["max_position_difference"],
+                                   closed["max_angle_difference"]),
         }
     return out
+
+
+def within_bound(bound: dict, completed: bool, position: float, angle: float) -> bool:
+    """Whether a MuJoCo run in closed loop kept within the welds' softness bound (:func:`agreement_bound`): it
+    completed and its largest object position [m] and orientation [rad] differences to our chain are at most the
+    bound's."""
+    return bool(completed and position <= bound["position"] and angle <= bound["orientation"])
 
 
 def plot_comparison(cmp: PlantComparison) -> Figure:
@@ -359,6 +369,15 @@ STUDY_SUBSTEPS = (1, 2, 5, 10, 20)
 STUDY_COLUMNS = ("time_constant_s", "mujoco_timestep_s", "substeps", "completed", "contact_held",
                  "max_position_difference", "max_abs_internal_force_error", "max_abs_internal_force_error_interval",
                  "min_normal_force", "max_slip_distance", "wall_time_s")
+SPATIAL_STUDY_COLUMNS = ("time_constant_s", "mujoco_timestep_s", "substeps", "completed", "contact_held",
+                         "max_position_difference", "max_angle_difference", "position_bound", "orientation_bound",
+                         "within_bound", "weld_miss_translation", "weld_miss_rotation", "max_force_difference",
+                         "max_moment_difference", "max_abs_internal_force_error",
+                         "max_abs_internal_force_error_interval", "wall_time_s")
+"""The columns of a spatial chain's study: the welds' time constant and MuJoCo's step, the closed-loop pose
+differences to our chain [m, rad] against the weld-softness bound (:func:`agreement_bound`) and the largest misses it
+comes from [m/s^2, rad/s^2], the weld force [N] and moment [N m] differences, and the MuJoCo run's metrics. The
+planar study's contact columns (smallest normal force, slip) have no counterpart on welds."""
 
 
 def _position_difference(a: SimResult, b: SimResult) -> float:
@@ -378,8 +397,15 @@ def plant_study(scenario: str, overrides: list[str] | None = None, *,
     ``metrics.json``) beside its largest object position difference to the rigid plant. A setting that
     diverges (RK4 is stable for a damping rate times timestep up to about 2.8) ends early: ``completed`` false.
     ``progress(done, total)`` is called after each run.
+
+    A spatial scenario (``kind = "spatial"``, welds only) varies the same grid as the welds' ``solref`` and the
+    MuJoCo steps per plant step of its comparison plant (:func:`spatial_mujoco_plant`); its rows are
+    :data:`SPATIAL_STUDY_COLUMNS` (:func:`_spatial_study`).
     """
     sets = list(overrides or [])
+    loaded = load_scenario(scenario, sets)
+    if getattr(loaded, "kind", "planar") == "spatial":
+        return _spatial_study(compile_scenario(loaded), time_constants, substeps, progress)
     rigid_system = compile_scenario(load_scenario(scenario, [*sets, "simulation.plant='rigid'"]))
     rigid = run_system(rigid_system)
     h = rigid_system.settings.h
@@ -407,13 +433,63 @@ def plant_study(scenario: str, overrides: list[str] | None = None, *,
     return rows
 
 
+def _spatial_study(system: SpatialSystem, time_constants: tuple[float, ...], substeps: tuple[int, ...],
+                   progress=None) -> list[dict]:
+    """:func:`plant_study` of a spatial scenario: our chain once (the compiled loop), then MuJoCo in closed loop with
+    the welds' solref (time constant, 1) and ``n`` MuJoCo steps per plant step for each pair of the grid, each row
+    with its own weld-softness bound (a diverged run has completed false and within_bound false)."""
+    rigid = run_spatial(system)
+    h = system.settings.h
+    rows = []
+    grid = [(tau, n) for tau in time_constants for n in substeps]
+    for i, (tau, n) in enumerate(grid):
+        plant = spatial_mujoco_plant(system, substeps=n, solref=(tau, 1.0))
+        run = run_spatial(system, plant)
+        m = run.metrics()
+        pose = _pose_difference(rigid, run)
+        position, angle = (_nanmax(pose[:, k]) if pose.size else float("nan") for k in (0, 1))
+        bound = agreement_bound(system.controller, plant.weld_miss)
+        force, moment = _force_difference(rigid, run), _moment_difference(rigid, run)
+        rows.append({
+            "time_constant_s": tau, "mujoco_timestep_s": h / n, "substeps": n,
+            "completed": m["completed"], "contact_held": m["contact_held"],
+            "max_position_difference": position, "max_angle_difference": angle,
+            "position_bound": bound["position"], "orientation_bound": bound["orientation"],
+            "within_bound": within_bound(bound, m["completed"], position, angle),
+            "weld_miss_translation": bound["weld_miss"][0], "weld_miss_rotation": bound["weld_miss"][1],
+            "max_force_difference": _nanmax(force) if force.size else float("nan"),
+            "max_moment_difference": _nanmax(moment) if moment.size else float("nan"),
+            "max_abs_internal_force_error": m["max_abs_internal_force_error"],
+            "max_abs_internal_force_error_interval": m["max_abs_internal_force_error_interval"],
+            "wall_time_s": run.wall_time_s,
+        })
+        if progress is not None:
+            progress(i + 1, len(grid))
+    return rows
+
+
+def _is_spatial_study(rows: list[dict]) -> bool:
+    return bool(rows) and "max_angle_difference" in rows[0]
+
+
 def plot_study(rows: list[dict], scenario: str) -> Figure:
     """Position difference, interval force error, slip and wall time against the time constant, one line per
-    MuJoCo timestep; runs that diverged or lost the grasp are left out (their timestep's line breaks there)."""
-    panels = (("max_position_difference", 1e3, "object position difference [mm]"),
-              ("max_abs_internal_force_error_interval", 1.0, "max |F - f_d|, interval average [N]"),
-              ("max_slip_distance", 1e3, "largest slip per palm [mm]"),
-              ("wall_time_s", 1.0, "MuJoCo run wall time [s]"))
+    MuJoCo timestep; runs that diverged or lost the grasp are left out (their timestep's line breaks there). A
+    spatial study's panels are the position and orientation differences (each timestep's weld-softness bound
+    dotted in its colour), the weld force difference and the wall time."""
+    spatial = _is_spatial_study(rows)
+    if spatial:
+        panels = (("max_position_difference", 1e6, "object position difference [µm]"),
+                  ("max_angle_difference", 1e6, "orientation difference [µrad]"),
+                  ("max_force_difference", 1.0, "largest weld force difference [N]"),
+                  ("wall_time_s", 1.0, "MuJoCo run wall time [s]"))
+        bounds = {"max_position_difference": "position_bound", "max_angle_difference": "orientation_bound"}
+    else:
+        panels = (("max_position_difference", 1e3, "object position difference [mm]"),
+                  ("max_abs_internal_force_error_interval", 1.0, "max |F - f_d|, interval average [N]"),
+                  ("max_slip_distance", 1e3, "largest slip per palm [mm]"),
+                  ("wall_time_s", 1.0, "MuJoCo run wall time [s]"))
+        bounds = {}
     fig = Figure(figsize=(10, 7), layout="constrained")
     axes = fig.subplots(2, 2).ravel()
     for n in sorted({r["substeps"] for r in rows}):
@@ -423,26 +499,36 @@ def plot_study(rows: list[dict], scenario: str) -> Figure:
             x = [r["time_constant_s"] * 1e3 for r in mine]
             y = [r[key] * scale if r["completed"] and r["contact_held"] and r[key] is not None else np.nan
                  for r in mine]
-            ax.plot(x, y, marker="o", label=label)
+            line, = ax.plot(x, y, marker="o", label=label)
+            if key in bounds:
+                ax.plot(x, [r[bounds[key]] * scale if r["completed"] else np.nan for r in mine], ls=":",
+                        color=line.get_color())
     for ax, (_, _, title) in zip(axes, panels):
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel("contact and weld time constant [ms]")
+        ax.set_xlabel("weld time constant [ms]" if spatial else "contact and weld time constant [ms]")
         ax.set_ylabel(title)
         ax.grid(alpha=0.3, which="both")
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"{scenario}: MuJoCo against our rigid plant, closed loop (missing points: diverged or grasp lost)")
+    if spatial:
+        fig.suptitle(f"{scenario}: MuJoCo against our chain, closed loop (dotted: the weld-softness bound; missing "
+                     "points: diverged)")
+    else:
+        fig.suptitle(f"{scenario}: MuJoCo against our rigid plant, closed loop (missing points: diverged or grasp "
+                     "lost)")
     return fig
 
 
 def write_study(rows: list[dict], scenario: str, out_dir: Path, *, overwrite: bool = False) -> None:
-    """``study.csv`` (one row per setting, :data:`STUDY_COLUMNS`) and ``study.png`` into out_dir."""
+    """``study.csv`` (one row per setting, :data:`STUDY_COLUMNS`; a spatial study's :data:`SPATIAL_STUDY_COLUMNS`)
+    and ``study.png`` into out_dir."""
+    columns = SPATIAL_STUDY_COLUMNS if _is_spatial_study(rows) else STUDY_COLUMNS
     with staged_folder(Path(out_dir), overwrite=overwrite, what="plant study") as tmp:
         with open(tmp / "study.csv", "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
-            w.writerow(STUDY_COLUMNS)
+            w.writerow(columns)
             for r in rows:
-                w.writerow([csv_cell(r[c]) for c in STUDY_COLUMNS])
+                w.writerow([csv_cell(r[c]) for c in columns])
         plot_study(rows, scenario).savefig(tmp / "study.png", dpi=120)
 
 

@@ -272,39 +272,53 @@ def _log_minor_label(value: float, _pos: int) -> str:
     return f"{value:g}" if round(mantissa) in (2, 5) else ""
 
 
+_SPATIAL_LENGTHS = ("x", "y", "z")
+"""The task coordinates of a spatial chain in metres (the object's position); its others, rx, ry, rz, are the
+rotation vector of the orientation error [rad] (closedchain.spatial.control.TASK_NAMES)."""
+
+
 def plot_learning_curve(curve: Mapping[str, np.ndarray], *, plant: str = "rigid") -> Figure:
-    """Max and RMS tracking errors per trial of a learning controller.
+    """Max and RMS tracking errors per trial of a learning controller, planar or spatial.
 
     Args:
         curve: :meth:`closedchain.learning.TrialsResult.learning_curve`: "trial" (N,) = 1 ... N and, per
-            task coordinate <name>, "max_<name>" (N,) = max |e| and "rms_<name>" (N,) = RMS e [m, rad].
+            task coordinate <name>, "max_<name>" (N,) = max |e| and "rms_<name>" (N,) = RMS e [m, rad]. A curve
+            with a coordinate ``z`` is a spatial chain's (x, y, z, rx, ry, rz).
         plant: the plant the trials ran on (``simulation.plant``), named in the title.
 
     Returns:
-        A figure with two axes on a log scale: the object centre (x, y) in mm with the paper's claimed
-        position level dotted, and the angles in mrad. Max |e| solid with circles, RMS dashed with squares.
+        A figure with two axes on a log scale: the object centre (planar x, y; spatial x, y, z) in mm, with the
+        paper's claimed position level dotted for a planar curve (the paper's arms are planar), and the angles in
+        mrad (planar psi and the palm angles; spatial the rotation vector of the orientation error). Max |e| solid
+        with circles, RMS dashed with squares.
     """
     trial = np.asarray(curve["trial"])
     names = [key[4:] for key in curve if key.startswith("max_")]
-    groups = [[n for n in names if n in LENGTH_TASKS], [n for n in names if n not in LENGTH_TASKS]]
+    spatial = "z" in names
+    lengths = _SPATIAL_LENGTHS if spatial else LENGTH_TASKS
+    groups = [[n for n in names if n in lengths], [n for n in names if n not in lengths]]
     groups = [g for g in groups if g]
     fig = Figure(figsize=(8.0, 1.2 + 3.0 * len(groups)), layout="constrained")
     axs = fig.subplots(len(groups), 1, sharex=True, squeeze=False)[:, 0]
     k = 0
     for ax, group in zip(axs, groups, strict=True):
-        unit = task_scale(group[0])[1]
+        in_metres = group[0] in lengths
+        unit = "mm" if in_metres else "mrad"
         for name in group:
             scale = task_scale(name)[0]
             color = _coord_color(name, k)
             k += 1
-            sym = task_label(name)
+            sym = f"$r_{name[1]}$" if spatial and not in_metres else task_label(name)
             ax.plot(trial, scale * np.asarray(curve[f"max_{name}"]), color=color, marker="o", ms=5, lw=1.3,
                     label=f"max |e| {sym}")
             ax.plot(trial, scale * np.asarray(curve[f"rms_{name}"]), color=color, marker="s", ms=4, lw=1.0,
                     ls="--", mfc="white", label=f"RMS e {sym}")
-        if group[0] in LENGTH_TASKS:
-            ax.axhline(_PAPER_POSITION_MM, color="C2", lw=1.2, ls=":", label=_PAPER_POSITION_LABEL)
+        if in_metres:
+            if not spatial:
+                ax.axhline(_PAPER_POSITION_MM, color="C2", lw=1.2, ls=":", label=_PAPER_POSITION_LABEL)
             ax.set_title("object centre position", loc="left", fontsize=9, pad=2)
+        elif spatial:
+            ax.set_title(r"object orientation: rotation vector $r = \log(R_d R^T)$", loc="left", fontsize=9, pad=2)
         else:
             ax.set_title(r"angles: object rotation $\psi$, palm angles $\varphi_i$", loc="left", fontsize=9,
                          pad=2)

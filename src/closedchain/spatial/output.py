@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -110,22 +111,45 @@ def write_spatial_trials(trials, system: SpatialSystem, folder: Path, *, prefix:
 
 def _save_figures(result: SpatialResult, system: SpatialSystem, folder: Path, table: np.ndarray,
                   names: list[str]) -> None:
+    e = table[:, [names.index(f"e_{n}") for n in TASK_NAMES]]
+    desired = table[:, [names.index(f"{n}_d") for n in TASK_NAMES[:3]]]
+    save_spatial_figures(system, result.t, result.rec.z, e, desired, result.rec.f_int, result.y_d, folder)
+
+
+def figure_files(system: SpatialSystem) -> list[str]:
+    """The figures :func:`save_spatial_figures` draws for a run of ``system``, in :data:`FIGURES`' order (the internal
+    wrenches only where the chain has internal wrench coordinates)."""
+    return [file for name, file in FIGURES.items() if name != "internal" or system.chain.nc > 6]
+
+
+def save_spatial_figures(system: SpatialSystem, t: np.ndarray, x: np.ndarray, e: np.ndarray, desired: np.ndarray,
+                         y: np.ndarray, y_d: np.ndarray, folder: Path) -> list[Path]:
+    """A spatial run's figures (:func:`figure_files`) into ``folder``, up to the last finite state row; the one drawing
+    of the run folder writer and of ``closedchain plot``.
+
+    Args:
+        t: (rows,) [s]; x: (rows, nx) configurations; e: (rows, 6) task errors [m, rad]; desired: (rows, 3) desired
+            object position [m]; y: (rows or rows - 1, nc - 6) internal wrench coordinates [N, N m]; y_d: (nc - 6,)
+            their desired values.
+    """
     from .figures import plot_internal_wrenches, plot_spatial_errors, plot_spatial_snapshots
 
-    t = result.t
-    good = np.all(np.isfinite(result.rec.z), axis=1)
+    good = np.all(np.isfinite(x), axis=1)
     last = int(np.argmin(good)) if not good.all() else len(t)
-    t, x = t[:last], result.rec.z[:last]
-    e = table[:last, [names.index(f"e_{n}") for n in TASK_NAMES]]
-    desired = table[:last, [names.index(f"{n}_d") for n in TASK_NAMES[:3]]]
-    figs = {"errors": plot_spatial_errors(t, e[:, :3], e[:, 3:], title=system.scenario.name),
+    t, x = t[:last], x[:last]
+    name = system.scenario.name
+    figs = {"errors": plot_spatial_errors(t, e[:last, :3], e[:last, 3:], title=name),
             "snapshots": plot_spatial_snapshots(system.chain, t, x, object_size=system.object_size,
-                                                desired_path=desired, title=system.scenario.name)}
-    if result.rec.f_int.shape[1]:
-        n = min(last, result.rec.f_int.shape[0])
-        figs["internal"] = plot_internal_wrenches(t[:n], result.rec.f_int[:n], result.y_d, title=system.scenario.name)
-    for name, fig in figs.items():
-        fig.savefig(folder / FIGURES[name], dpi=100)
+                                                desired_path=desired[:last], title=name)}
+    if system.chain.nc > 6:
+        n = min(last, y.shape[0])
+        figs["internal"] = plot_internal_wrenches(t[:n], y[:n], y_d, title=name)
+    paths = []
+    for key in FIGURES:
+        if key in figs:
+            figs[key].savefig(folder / FIGURES[key], dpi=100)
+            paths.append(folder / FIGURES[key])
+    return paths
 
 
 # --- reading a spatial run folder back ------------------------------------------------------------------------------
@@ -140,7 +164,8 @@ class SpatialRunFolder:
         folder: the run folder; system: the compiled scenario of ``scenario.toml``; metrics: ``metrics.json``.
         t: (rows,) time of each row [s]; x: (rows, nx) configurations [rad, m; quaternion w x y z];
         nu: (rows, nv) velocities; lam: (rows - 1, nc) weld wrenches on the object [N m; N] (the plant steps where
-        a torque was applied); desired: (rows, 3) desired object position [m].
+        a torque was applied); desired: (rows, 3) desired object position [m]; e: (rows, 6) task errors p_d - p [m]
+        and log(R_d R^T) [rad]; y: (rows - 1, nc - 6) internal wrench coordinates C^T lam [N, N m].
     """
 
     folder: Path
@@ -151,6 +176,8 @@ class SpatialRunFolder:
     nu: np.ndarray
     lam: np.ndarray
     desired: np.ndarray
+    e: np.ndarray
+    y: np.ndarray
 
     @property
     def name(self) -> str:
@@ -188,8 +215,57 @@ def load_spatial_run(folder: str | Path) -> SpatialRunFolder:
     lam_cols = [col[f"lam_{a + 1}_{k}"] for a in range(chain.n_arms) for k in ("mx", "my", "mz", "fx", "fy", "fz")]
     lam = data[: -(-end // stride)][:, lam_cols]
     desired = data[:, [col[f"{n}_d"] for n in TASK_NAMES[:3]]]
+    e = data[:, [col[f"e_{n}"] for n in TASK_NAMES]]
+    y = data[: -(-end // stride)][:, [col[f"y_{m + 1}"] for m in range(chain.nc - 6)]]
     return SpatialRunFolder(folder, system, metrics, data[:, 0].copy(), np.ascontiguousarray(x),
-                            np.ascontiguousarray(nu), np.ascontiguousarray(lam), np.ascontiguousarray(desired))
+                            np.ascontiguousarray(nu), np.ascontiguousarray(lam), np.ascontiguousarray(desired),
+                            np.ascontiguousarray(e), np.ascontiguousarray(y))
+
+
+def save_run_figures(run: SpatialRunFolder, folder: Path) -> list[Path]:
+    """Redraw a spatial run folder's figures (:func:`figure_files`) from its files into ``folder``: the same drawing
+    as the writer's, from the same numbers (the files hold them to the last bit)."""
+    return save_spatial_figures(run.system, run.t, run.x, run.e, run.desired, run.y, run.system.controller.y_d,
+                                Path(folder))
+
+
+def rerun(run: SpatialRunFolder):
+    """Run a spatial run folder's scenario again, from its scenario.toml and the learned files it names (a net's
+    start weights, ``nn_weights_initial.npz``), with the recording of the original run; returns (result,
+    controller) as :func:`closedchain.spatial.controllers.simulate_system` does."""
+    from .controllers import simulate_system
+
+    return simulate_system(run.system)
+
+
+def reproduction(result: SpatialResult, run: SpatialRunFolder) -> dict[str, Any]:
+    """How a rerun's result compares with the folder it reran: its trajectory table (:func:`trajectory_columns`)
+    against the folder's ``trajectory.csv`` (written with 17 significant digits, so a float64 reads back exactly)
+    and its metrics against ``metrics.json`` (the wall time left out).
+
+    Returns:
+        {"identical": every entry of the table equal (NaN where NaN) and the metrics equal; "columns": the columns
+        that differ, in order; "rows": (rerun's, folder's) row counts; "max_state_difference": max |difference| in
+        q and the object pose (x, y, z, quaternion) over the rows both have [rad, m, -]; "metrics_equal": bool}.
+    """
+    from ..rundir import read_metrics, read_trajectory
+
+    names, table = trajectory_columns(result)
+    file_names, data = read_trajectory(Path(run.folder) / "trajectory.csv")
+    col = {name: k for k, name in enumerate(file_names)}  # the reader checked that they are the chain's columns
+    n = min(table.shape[0], data.shape[0])
+    differ = [name for k, name in enumerate(names) if table.shape[0] != data.shape[0]
+              or not np.array_equal(table[:, k], data[:, col[name]], equal_nan=True)]
+    nx = result.plant.nz
+    state = np.abs(result.rec.z[:n, :nx] - run.x[:n, :nx])
+    mine, theirs = json.loads(json.dumps(result.metrics())), dict(read_metrics(Path(run.folder)))
+    for m in (mine, theirs):
+        m.pop("wall_time_s", None)
+        m.pop("figures_error", None)
+    return {"identical": not differ and mine == theirs, "columns": differ,
+            "rows": (int(table.shape[0]), int(data.shape[0])),
+            "max_state_difference": float(np.nanmax(state)) if state.size else float("nan"),
+            "metrics_equal": mine == theirs}
 
 
 def save_run_animation(run: SpatialRunFolder, path: Path, *, fps: float = 25, progress=None) -> Path:
