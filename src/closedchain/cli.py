@@ -180,8 +180,9 @@ def _check_spatial_net(system) -> None:
               f"are {', '.join(SPATIAL_NETS)} (e.g. --set controller.type='{next(iter(SPATIAL_NETS))}')")
 
 
-SPATIAL_COMMANDS = ("run", "train", "sweep", "show", "list", "fields", "compare-plants", "export-mjcf", "animate")
-"""The commands that take spatial scenarios (kind = "spatial") so far."""
+SPATIAL_COMMANDS = ("run", "train", "sweep", "show", "list", "fields", "compare-plants", "export-mjcf", "animate",
+                    "replay", "plot")
+"""The commands that take spatial scenarios (kind = "spatial") or their run folders so far."""
 
 
 def _refuse_spatial(name: str) -> None:
