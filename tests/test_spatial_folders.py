@@ -212,12 +212,11 @@ def _foreign(folder, name="notes.txt"):
     return folder
 
 
-@pytest.mark.parametrize("case", ["missing column", "replay out", "plot out", "plain law", "missing weights",
-                                  "study field", "study out"])
+@pytest.mark.parametrize("case", ["missing column", "missing start weights", "replay out", "plot out", "plain law",
+                                  "missing weights", "study field", "study out"])
 def test_bad_input_is_refused_by_name_with_exit_2_and_no_files(folders, tmp_path, case):
     folder = tmp_path / "run"
     shutil.copytree(folders["nn"], folder)
-    before = sorted(p.name for p in folder.rglob("*"))
     out = tmp_path / "out"
     if case == "missing column":
         names, data = read_trajectory(folder / "trajectory.csv")
@@ -225,6 +224,9 @@ def test_bad_input_is_refused_by_name_with_exit_2_and_no_files(folders, tmp_path
         np.savetxt(folder / "trajectory.csv", data[:, keep], delimiter=",", header=",".join(names[k] for k in keep),
                    comments="", fmt="%.17g")
         args, words = ["replay", str(folder), "--out", str(out)], "lam_2_fz"
+    elif case == "missing start weights":  # the file the folder's scenario.toml names for the net's start
+        (folder / "nn_weights_initial.npz").unlink()
+        args, words = ["replay", str(folder), "--out", str(out)], "nn_weights_initial.npz"
     elif case == "replay out":
         args, words = ["replay", str(folder), "--out", str(_foreign(out))], "--out"
     elif case == "plot out":
@@ -241,12 +243,11 @@ def test_bad_input_is_refused_by_name_with_exit_2_and_no_files(folders, tmp_path
     else:
         args, words = ["compare-plants", "spatial-two-arm", "--study", "--out", str(_foreign(out))], "--out"
     foreign = sorted(p.name for p in out.rglob("*")) if out.exists() else None
+    before = sorted(p.name for p in folder.rglob("*"))
     done = _invoke(*args)
     assert done.exit_code == 2 and words in done.output, done.output
     if foreign is None:
         assert not out.exists()
     else:  # the user's folder is left as it was
         assert sorted(p.name for p in out.rglob("*")) == foreign and (out / foreign[0]).read_text() == "mine"
-    assert not (folder / "replay").exists()
-    if case != "missing column":
-        assert sorted(p.name for p in folder.rglob("*")) == before
+    assert sorted(p.name for p in folder.rglob("*")) == before  # no replay folder, no figure

@@ -440,32 +440,32 @@ def replay(
 def _replay_spatial(run_dir: Path, out: Path | None, overwrite: bool) -> None:
     """`closedchain replay` of a spatial run folder: its scenario.toml (and the learned files it names) run again
     in the compiled loop, written to ``out`` and compared with the folder entry by entry; exit 1 where they differ."""
-    from .spatial.output import load_spatial_run, rerun, reproduction
-    from .spatial.output import write_spatial_run
+    from .spatial.output import load_spatial_run, rerun, reproduction, write_spatial_run
 
     try:
         run = load_spatial_run(run_dir)  # the checked reader: a broken folder is refused before anything runs
-    except ScenarioError as exc:
-        _fail(str(exc))
-    out = out or Path(run_dir) / "replay"
-    _check_out(out, overwrite)
-    result, controller = rerun(run)
-    try:
+        out = out or Path(run_dir) / "replay"
+        _check_out(out, overwrite)
+        result, controller = rerun(run)  # a learned file the scenario names that is gone is refused here
         write_spatial_run(result, run.system, out, overwrite=overwrite, controller=controller)
-    except OutputError as exc:
+    except (ScenarioError, OutputError) as exc:
         _fail(str(exc))
     check = reproduction(result, run)
-    diff = check["max_state_difference"]
+    same = "bit for bit the same" if check["identical"] else "NOT the same"
     console.print(f"replay -> {out}: the scenario rerun closed loop; max |difference| in q and object pose = "
-                  f"{diff:.3g}; {'bit for bit the same' if check['identical'] else 'NOT the same'} as {run_dir}",
-                  highlight=False)
-    if not check["identical"]:
-        cols = check["columns"]
-        what = [f"trajectory.csv differs in {len(cols)} column{'s' if len(cols) > 1 else ''} ({', '.join(cols[:6])}{', ...' if len(cols) > 6 else ''})"
-                if cols else "", "" if check["metrics_equal"] else "metrics.json differs"]
-        if check["rows"][0] != check["rows"][1]:
-            what.append(f"the rerun has {check['rows'][0]} rows, the folder {check['rows'][1]}")
-        _fail(f"{run_dir}: the rerun does not reproduce the folder: {'; '.join(w for w in what if w)}", 1)
+                  f"{check['max_state_difference']:.3g}; {same} as {run_dir}", highlight=False)
+    if check["identical"]:
+        return
+    cols = check["columns"]
+    what = []
+    if cols:
+        listed = ", ".join(cols[:6]) + (", ..." if len(cols) > 6 else "")
+        what.append(f"trajectory.csv differs in {len(cols)} column{'s' if len(cols) > 1 else ''} ({listed})")
+    if not check["metrics_equal"]:
+        what.append("metrics.json differs")
+    if check["rows"][0] != check["rows"][1]:
+        what.append(f"the rerun has {check['rows'][0]} rows, the folder {check['rows'][1]}")
+    _fail(f"{run_dir}: the rerun does not reproduce the folder: {'; '.join(what)}", 1)
 
 
 @app.command()
