@@ -161,7 +161,7 @@ class ILCComputedTorque(CompiledController):
 
     def starting_from(self, table: np.ndarray) -> ILCComputedTorque:
         """The same controller, starting from another table (the next trial)."""
-        return ILCComputedTorque(self.settings, np.array(table, dtype=float), self.meta)
+        return type(self)(self.settings, np.array(table, dtype=float), self.meta)
 
     def save_learned(self, folder: Path, state: ILCState, scenario):
         """Write the start and end tables into a run folder; returns the scenario that starts from the first."""
@@ -172,10 +172,16 @@ class ILCComputedTorque(CompiledController):
         return type(scenario).model_validate(data)
 
 
+def initial_table(cfg, shape: tuple[int, int]) -> np.ndarray:
+    """The table a run starts from: the file ``controller.ilc.feedforward`` names (``cfg``: the scenario's
+    ``controller.ilc``), checked against (K, nq), or zeros."""
+    return load_feedforward(Path(cfg.feedforward), shape) if cfg.feedforward else np.zeros(shape)
+
+
 def build(system: System) -> ILCComputedTorque:
     cfg = system.scenario.controller.ilc
     shape = (system.settings.n_ctrl, system.model.nq)
-    initial = load_feedforward(Path(cfg.feedforward), shape) if cfg.feedforward else np.zeros(shape)
+    initial = initial_table(cfg, shape)
     settings = ILCSettings(ct_settings(system), float(system.settings.dt_ctrl), float(cfg.gain), bool(cfg.train), True)
     meta = {"n_ctrl": shape[0], "nq": shape[1], "scenario": system.scenario.name}
     return ILCComputedTorque(settings, initial, meta)

@@ -130,7 +130,6 @@ def _resolve_file_paths(data: dict[str, Any], folder: Path) -> None:
         from ..spatial.scenario import resolve_urdf_paths
 
         resolve_urdf_paths(data, folder)
-        return
     for keys in FILE_FIELDS:
         node: Any = data
         for k in keys[:-1]:

@@ -35,6 +35,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import kernel
+from ..control.force_feedback import force_loop_off, force_pi
 from ..dynamics import solve_inplace
 from ..kinematics import cholesky_inplace, cholesky_solve
 from .arm import checked_array
@@ -82,7 +83,13 @@ class SpatialCTSettings(NamedTuple):
     y_d: np.ndarray
     """(6 n_arms - 6,) desired internal wrenches, coordinates along internal_wrench_basis [N, N m]."""
     force_sensor: bool = False
-    """Whether the loop reads the force sensor for this controller (it does not: the law is model-based)."""
+    """Whether the loop reads the force sensor for this controller (only for the internal-wrench PI loop)."""
+    dt: float = 0.0
+    """The control interval [s] (the internal-wrench PI loop's integration step)."""
+    force_kp: float = 0.0
+    """Proportional gain of the internal-wrench PI loop on the force sensor [-] (0 with force_ki 0: open loop)."""
+    force_ki: float = 0.0
+    """Integral gain of the internal-wrench PI loop [1/s]."""
 
 
 class SpatialCTWork(NamedTuple):
@@ -145,12 +152,20 @@ class SpatialCTState(NamedTuple):
     """(nq,) the model's joint accelerations [rad/s^2]."""
     work: SpatialCTWork
     """Work arrays."""
+    y_c: np.ndarray
+    """(nc - 6,) the internal wrenches the law was asked for: y_d, or y_d corrected by the PI loop [N, N m]."""
+    y_meas: np.ndarray
+    """(nc - 6,) the force sensor's internal wrenches C(x)^T lam at the last sample the PI loop read [N, N m]."""
+    y_integral: np.ndarray
+    """(nc - 6,) the PI loop's integral of y_d - y_meas [N s, N m s]."""
 
 
 def spatial_ct_state(settings: SpatialCTSettings) -> SpatialCTState:
     """A fresh state for ``settings`` (allocates)."""
     m = settings.model
-    return SpatialCTState(np.zeros(6), np.zeros(m.nc), np.zeros(m.nq), spatial_ct_workspace(m))
+    n_int = m.nc - 6
+    return SpatialCTState(np.zeros(6), np.zeros(m.nc), np.zeros(m.nq), spatial_ct_workspace(m), np.zeros(n_int),
+                          np.zeros(n_int), np.zeros(n_int))
 
 
 # --- stages (compiled) --------------------------------------------------------------------------------------------
@@ -507,16 +522,45 @@ def spatial_computed_torque_linear(lin_model, x, v, e_y, lw, tau, w):
 
 
 @kernel
+def internal_wrench_coordinates(model, x, lam, w, y):
+    """y (nc - 6,) <- C(x)^T lam: the weld wrenches lam (nc,) [N m; N] on the internal-wrench basis at the
+    configuration x (what the force sensor's reading means for the internal wrenches); w.R_WO and w.C are
+    written."""
+    quaternion_matrix(x, model.nq + 3, w.R_WO)
+    internal_basis_of(model, w.R_WO, w.C)
+    for m in range(y.shape[0]):
+        acc = 0.0
+        for r in range(model.nc):
+            acc += w.C[r, m] * lam[r]
+        y[m] = acc
+
+
+@kernel
+def internal_wrench_command(settings, state, k, x, lam_sensor):
+    """state.y_c (nc - 6,) <- the internal wrenches the law is asked for at sample k: y_d, or with the PI loop on
+    (force_kp or force_ki > 0) y_d + Kp e + Ki I, e = y_d - C(x)^T lam_sensor, I += e dt (the planar loop's law,
+    :func:`closedchain.control.force_feedback.force_pi`). At k = 0 there is no reading yet: y_c = y_d."""
+    if force_loop_off(k, settings.force_kp, settings.force_ki):
+        for m in range(settings.y_d.shape[0]):
+            state.y_c[m] = settings.y_d[m]
+        return
+    internal_wrench_coordinates(settings.model, x, lam_sensor, state.work, state.y_meas)
+    force_pi(settings.y_d, state.y_meas, settings.force_kp, settings.force_ki, settings.dt, state.y_integral,
+             state.y_c)
+
+
+@kernel
 def step(settings, state, k, t, x, nu, lam_sensor, tau):
-    """One control sample: tau (nq,) [N m] for the measured (x, nu) at time t [s] (the planar controllers' step
-    signature; k, the sample index, and lam_sensor, the force reading, are not read)."""
+    """One control sample: tau (nq,) [N m] for the measured (x, nu) at time t [s], sample k, with the force
+    sensor's weld wrenches lam_sensor (nc,) at t_k under the previous torque (read by the PI loop only)."""
     model = settings.model
     nq = model.nq
     w = state.work
+    internal_wrench_command(settings, state, k, x, lam_sensor)
     quaternion_matrix(x, nq + 3, w.R_WO)
     object_command(settings.traj, settings.kp, settings.kd, t, x[nq : nq + 3], w.R_WO, nu[nq : nq + 3],
                    nu[nq + 3 : nq + 6], w, state.u)
-    spatial_computed_torque(model, x, nu, state.u, settings.y_d, settings.kp_null, settings.kd_null,
+    spatial_computed_torque(model, x, nu, state.u, state.y_c, settings.kp_null, settings.kd_null,
                             settings.q_rest, tau, state.lam, state.qdd, w)
 
 
@@ -533,7 +577,8 @@ def _gains(value, n: int, what: str, where: str = "spatial_ct_settings") -> np.n
 
 
 def spatial_ct_settings(model: SpatialChain, traj: SpatialTrajectory, *, kp_pos, kd_pos, kp_rot, kd_rot,
-                        y_d=None, kp_null=0.0, kd_null=0.0, q_rest=None) -> SpatialCTSettings:
+                        y_d=None, kp_null=0.0, kd_null=0.0, q_rest=None, force_kp=0.0, force_ki=0.0,
+                        dt=0.0) -> SpatialCTSettings:
     """Validate and pack the law's settings.
 
     Args:
@@ -544,6 +589,8 @@ def spatial_ct_settings(model: SpatialChain, traj: SpatialTrajectory, *, kp_pos,
         y_d: (6 n_arms - 6,) internal wrenches along internal_wrench_basis [N, N m] (default zero).
         kp_null, kd_null: posture gains, a number or nq [1/s^2], [1/s] (read for redundant arms only).
         q_rest: (nq,) rest posture [rad or m] (default zeros).
+        force_kp [-], force_ki [1/s]: gains of the internal-wrench PI loop on the force sensor (both 0: off, the
+            open-loop internal wrenches); dt: the control interval [s], needed (> 0) when force_ki > 0.
 
     Raises:
         ValueError: naming the argument, for an arm with fewer than 6 joints, wrong shapes, negative gains or
@@ -562,8 +609,12 @@ def spatial_ct_settings(model: SpatialChain, traj: SpatialTrajectory, *, kp_pos,
     kd = np.r_[_gains(kd_pos, 3, "kd_pos"), _gains(kd_rot, 3, "kd_rot")]
     y = np.zeros(n_int) if y_d is None else checked_array(y_d, (n_int,), "spatial_ct_settings", "y_d")
     rest = np.zeros(nq) if q_rest is None else checked_array(q_rest, (nq,), "spatial_ct_settings", "q_rest")
+    f_kp, f_ki = (float(_gains(g, 1, name)[0]) for g, name in ((force_kp, "force_kp"), (force_ki, "force_ki")))
+    if f_ki > 0.0 and not (np.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"spatial_ct_settings: dt must be > 0 (the control interval [s]) when force_ki > 0, got {dt}")
     return SpatialCTSettings(model, traj, kp, kd, _gains(kp_null, nq, "kp_null"), _gains(kd_null, nq, "kd_null"),
-                             np.ascontiguousarray(rest), np.ascontiguousarray(y))
+                             np.ascontiguousarray(rest), np.ascontiguousarray(y),
+                             force_sensor=bool(f_kp > 0.0 or f_ki > 0.0), dt=float(dt), force_kp=f_kp, force_ki=f_ki)
 
 
 def _f64(v) -> np.ndarray:

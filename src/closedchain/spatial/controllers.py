@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..nn import Weights
+from .ilc import build as build_ilc
 from .neural import build as build_nn
 from .run import simulate_spatial
 from .scenario import SpatialSystem
@@ -24,6 +25,7 @@ def _law(system: SpatialSystem):
 SPATIAL_CONTROLLERS: dict[str, Callable[[SpatialSystem], object]] = {
     "spatial_computed_torque": _law,
     "spatial_computed_torque_nn": build_nn,
+    "spatial_computed_torque_ilc": build_ilc,
 }
 """Builders of the controllers a spatial scenario can name, each from the compiled scenario."""
 
@@ -34,6 +36,7 @@ SPATIAL_NETS: dict[str, Callable[..., object]] = {
 
 SPATIAL_LEARNERS: dict[str, str] = {
     "nn": "spatial_computed_torque_nn",
+    "ilc": "spatial_computed_torque_ilc",
 }
 """``closedchain train --learner`` of a spatial scenario: the controllers that learn over trials."""
 

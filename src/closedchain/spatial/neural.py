@@ -26,13 +26,13 @@ from .._jit import inner_kernel
 from ..control.neural import TRAINING_ERRORS, NNComputedTorque, net_weights
 from ..loop import register_step
 from ..nn import Weights, backprop_at, forward
-from .chain import SpatialChain, quaternion_matrix
+from .chain import SpatialChain
 from .control import (
     TASK_NAMES,
     SpatialCTSettings,
     SpatialCTState,
     SpatialLinearWork,
-    internal_basis_of,
+    internal_wrench_coordinates,
     rotation_error,
     spatial_computed_torque_linear,
     spatial_ct_state,
@@ -112,14 +112,23 @@ def spatial_training_signal(model, lin_model, y_d, error_mode, dt, pend_u, pend_
     for m in range(n_int):
         e_y[m] = 0.0
     if n_int > 0 and error_mode != 1:
-        quaternion_matrix(x, nq + 3, w.R_WO)
-        internal_basis_of(model, w.R_WO, w.C)
+        internal_wrench_coordinates(model, x, lam_prev, w, e_y)
         for m in range(n_int):
-            acc = 0.0
-            for r in range(model.nc):
-                acc += w.C[r, m] * lam_prev[r]
-            e_y[m] = y_d[m] - acc
+            e_y[m] = y_d[m] - e_y[m]
     spatial_computed_torque_linear(lin_model, pend_x, v, e_y, lw, delta, w)
+
+
+@inner_kernel
+def remember_spatial_sample(model, u, x, nu, pend_u, pend_vel, pend_x, counts):
+    """Keep what the next sample's training signal needs from this one: the command u (6,), the object's twist
+    nu_O (6,) and the configuration x (nx,); counts[0] = 1 (a previous sample exists)."""
+    nq = model.nq
+    for r in range(6):
+        pend_u[r] = u[r]
+        pend_vel[r] = nu[nq + r]
+    for i in range(x.shape[0]):
+        pend_x[i] = x[i]
+    counts[0] = 1
 
 
 class SpatialNNSettings(NamedTuple):
@@ -204,13 +213,7 @@ def step(settings, state, k, t, x, nu, lam_sensor, tau):
         tau[i] = tau[i] + settings.tau_scale * state.y[i]
     for i in range(state.X.shape[0]):
         state.pend_X[i] = state.X[i]
-    nq = ct.model.nq
-    for r in range(6):
-        state.pend_u[r] = state.ct.u[r]
-        state.pend_vel[r] = nu[nq + r]
-    for i in range(x.shape[0]):
-        state.pend_x[i] = x[i]
-    state.counts[0] = 1
+    remember_spatial_sample(ct.model, state.ct.u, x, nu, state.pend_u, state.pend_vel, state.pend_x, state.counts)
 
 
 register_step(SpatialNNSettings, step, STAGES)
@@ -300,5 +303,5 @@ def build(system: SpatialSystem, *, weights: Weights | None = None) -> SpatialNN
     mode = TRAINING_ERRORS[cfg.training_error]
     settings = SpatialNNSettings(law, without_gravity(law.model), inputs, float(system.settings.dt_ctrl),
                                  float(cfg.eta), float(cfg.tau_scale), bool(cfg.train), mode,
-                                 bool(cfg.train and cfg.training_error != "motion"))
+                                 bool(cfg.train and cfg.training_error != "motion") or law.force_sensor)
     return SpatialNNComputedTorque(settings, initial, spatial_nn_meta(system, inputs))

@@ -37,7 +37,7 @@ from .dynamics import frames_at, grasp_terms
 from .trajectory import SpatialTrajectory, spatial_trajectory
 from .urdf import ROBOT_DATA, ROBOT_DATA_EXTRA, load_urdf, robot_data_distribution, robot_data_path, rpy_matrix
 
-from ..scenario.schema import (MAX_PLANT_STEPS, Angle, Count, Duration, Force, Gain, Inertia, Length, Mass,
+from ..scenario.schema import (ILC, MAX_PLANT_STEPS, Angle, Count, Duration, Force, Gain, Inertia, Length, Mass,
                                NeuralNet, Position, Scale, _Strict, _quantity)
 
 Vec3 = tuple[Position, Position, Position]
@@ -201,11 +201,12 @@ class SpatialNeuralNet(NeuralNet):
 
 
 class SpatialControllerSpec(_Strict):
-    """The spatial object-space computed torque, alone or with the neural compensator."""
+    """The spatial object-space computed torque, alone or with the neural compensator or iterative learning control."""
 
-    type: Literal["spatial_computed_torque", "spatial_computed_torque_nn"] = Field(
-        "spatial_computed_torque", description="spatial_computed_torque (the law), or spatial_computed_torque_nn "
-        "(the law plus the paper's neural compensator, trained online)")
+    type: Literal["spatial_computed_torque", "spatial_computed_torque_nn", "spatial_computed_torque_ilc"] = Field(
+        "spatial_computed_torque", description="spatial_computed_torque (the law), spatial_computed_torque_nn "
+        "(the law plus the paper's neural compensator, trained online) or spatial_computed_torque_ilc (the law plus "
+        "a feed-forward torque per sample, learned over trials)")
     kp_pos: Gain = Field(400.0, description="position gain [1/s^2]")
     kd_pos: Gain = Field(40.0, description="velocity gain [1/s]")
     kp_rot: Gain = Field(400.0, description="orientation gain [1/s^2]")
@@ -217,6 +218,11 @@ class SpatialControllerSpec(_Strict):
     kd_null: NonNegative = Field(0.0, description="posture damping of redundant arms [1/s]")
     nn: SpatialNeuralNet = Field(default_factory=SpatialNeuralNet,
                                  description="the net of type spatial_computed_torque_nn")
+    ilc: ILC = Field(default_factory=ILC, description="iterative learning control (type spatial_computed_torque_ilc)")
+    force_kp: _quantity(ge=0.0, le=100.0) = Field(
+        0.0, description="proportional gain of the internal-wrench PI loop on the force sensor, in every spatial "
+        "controller (0 with force_ki 0: open loop) [-]")
+    force_ki: _quantity(ge=0.0, le=1e4) = Field(0.0, description="integral gain of the internal-wrench PI loop [1/s]")
 
 
 class SpatialSimulation(_Strict):
@@ -349,16 +355,13 @@ def missing_extra(data: dict[str, Any]) -> str | None:
 
 
 def resolve_urdf_paths(data: dict[str, Any], folder: Path) -> None:
-    """Make the arms' relative URDF files, and the net's weights file (``controller.nn.weights``), relative to the
-    scenario file's folder (robot names stay)."""
+    """Make the arms' relative URDF files relative to the scenario file's folder (robot names stay); the
+    controller's files (``controller.nn.weights``, ``controller.ilc.feedforward``) are resolved with the planar
+    scenarios' (:data:`closedchain.scenario.load.FILE_FIELDS`)."""
     for arm in data.get("arms", []) if isinstance(data.get("arms"), list) else []:
         value = arm.get("urdf") if isinstance(arm, dict) else None
         if isinstance(value, str) and not _named(value) and not Path(value).is_absolute():
             arm["urdf"] = str(folder / value)
-    ctrl = data.get("controller")
-    nn = ctrl.get("nn") if isinstance(ctrl, dict) else None
-    if isinstance(nn, dict) and isinstance(nn.get("weights"), str) and not Path(nn["weights"]).is_absolute():
-        nn["weights"] = str(folder / nn["weights"])
 
 
 def _box_inertia(mass: float, size) -> np.ndarray:
@@ -423,7 +426,7 @@ def compile_spatial(scenario: SpatialScenario) -> SpatialSystem:
     ct = scenario.controller
     law = spatial_ct_settings(_scaled(chain, ct.est_scale), traj, kp_pos=ct.kp_pos, kd_pos=ct.kd_pos,
                               kp_rot=ct.kp_rot, kd_rot=ct.kd_rot, y_d=ct.y_d, kp_null=ct.kp_null, kd_null=ct.kd_null,
-                              q_rest=q0)
+                              q_rest=q0, force_kp=ct.force_kp, force_ki=ct.force_ki, dt=st.dt_ctrl)
     settings = RunSettings.make(st.duration, st.h, st.dt_ctrl, project=st.project, on_event=st.on_event,
                                 residual_tol=st.residual_tol, singular_tol=st.singular_tol)
     return SpatialSystem(scenario, chain, law, x0, nu0, settings)
