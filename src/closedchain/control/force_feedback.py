@@ -8,7 +8,9 @@ sensor (contact forces at t_k with the previous torque still applied, as the neu
     e_k = f_d - C(z_k)^T lam_sensor,    I_k = I_{k-1} + e_k dt,    f_c = f_d + Kp_f e_k + Ki_f I_k
 
 At the first sample there is no reading yet and f_c = f_d. ``controller.force_kp`` [-] and ``force_ki``
-[1/s] are 0 by default (the paper's open-loop internal force). See docs/controllers.md.
+[1/s] are 0 by default (the paper's open-loop internal force). See docs/controllers.md. The spatial law runs the
+same PI law (:func:`force_pi`) on its internal wrench coordinates
+(:func:`closedchain.spatial.control.internal_wrench_command`, docs/spatial.md).
 """
 
 from __future__ import annotations

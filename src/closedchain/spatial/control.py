@@ -19,6 +19,10 @@ controller's model of the chain (its inertial parameters may be wrong), at the m
 5. tau = M qdd + h + J^T lam (by recursive Newton-Euler), since the arm's rows of the chain's equations of motion
    read M qdd + h = tau - J^T lam (lam is the wrench each arm applies to the object, the arm receives -lam).
 
+The internal wrenches the law is asked for are y_d, or with the PI loop on the force sensor (``force_kp``,
+``force_ki`` > 0; :func:`internal_wrench_command`) y_c = y_d + Kp e + Ki sum(e dt), e = y_d - C(x)^T lam_sensor, which
+every controller built on the law gets through :func:`step`.
+
 On a plant equal to the model, at a state on the constraint manifold, (nudot, lam) = ((qdd, u), lam) solves the
 plant's KKT system (:func:`closedchain.spatial.chain.kkt_accel`), whose solution is unique: the object moves with
 u and the internal wrenches C^T lam are y_d. The posture term lies in the null space of every J_a, so it changes

@@ -138,7 +138,8 @@ class SpatialNNSettings(NamedTuple):
         ct: the spatial law (its model is the controller's estimated model); lin_model: that model without gravity
         (its linear part's); inputs: how the net's inputs are built; dt: control interval [s]; eta: learning rate
         [-]; tau_scale: output scale tau_s [N m]; train: update the weights online; error_mode: TRAINING_ERRORS of
-        the training error; force_sensor: whether the loop reads the force sensor (training with the force error).
+        the training error; force_sensor: whether the loop reads the force sensor (training with the force error,
+        or the law's internal-wrench PI loop).
     """
 
     ct: SpatialCTSettings
