@@ -95,7 +95,7 @@ def test_the_last_interval_is_learned_at_the_sample_after_it():
     n_ctrl = system.settings.n_ctrl
     assert first.ctrl_state.n_updates == n_ctrl  # one update per interval, the last one's at k = K
     assert np.all(trials.end_weights[0][-1] != 0.0)
-    # the error over the last interval (its 11 state rows) falls with the rest (measured: 14.7 -> 2.6 mm)
+    # the error over the last interval (its 11 state rows) falls with the rest (measured: 25.1 -> 5.0 mm)
     last = slice(-(system.settings.steps_per_ctrl + 1), None)
     assert np.max(_position_errors(second)[last]) < 0.5 * np.max(_position_errors(first)[last])
 
@@ -138,6 +138,19 @@ def test_the_internal_wrench_pi_loop_reduces_the_internal_wrench_error_of_every_
     y_d = _system().controller.y_d
     assert np.any(_law_state(runs[PI].ctrl_state).y_c != y_d)  # the law was asked for corrected wrenches
     assert np.array_equal(_law_state(runs[()].ctrl_state).y_c, y_d)  # and without the loop for y_d itself
+
+
+@pytest.mark.parametrize("frozen", [(NN, "controller.nn.train=false"), (ILC, "controller.ilc.train=false")],
+                         ids=["net", "ilc"])
+def test_a_learner_that_does_not_learn_still_reads_the_sensor_for_the_pi_loop(frozen):
+    """Whether the learner reads the force sensor for itself must not decide whether its law gets a reading: a PI
+    loop reading zeros would command y_d + Ki y_d t."""
+    _, open_loop = _run(_system(HALF))
+    controller, run = _run(_system(HALF, *frozen, *PI))
+    assert controller.settings.force_sensor and not run.ctrl_state.counts[1]  # nothing learned, the sensor read
+    # measured: 1.49 (N, N m), as the law with the loop (the net's first weights give no torque, the table is zero)
+    # against the law's open-loop 3.49
+    assert run.metrics()["max_abs_internal_force_error"] < 0.65 * open_loop.metrics()["max_abs_internal_force_error"]
 
 
 # --- the command line --------------------------------------------------------------------------------------------------
