@@ -521,6 +521,9 @@ def build(system: SpatialSystem) -> SpatialAdaptiveComputedTorque:
             raise ScenarioError(f"controller.type: spatial_computed_torque_adaptive needs arms of exactly "
                                 f"{SQUARE_ARM_JOINTS} joints (its reference twist has no self-motion part); "
                                 f"arms[{a}] has {n}")
+    if law.force_sensor:
+        raise ScenarioError("controller.force_kp, controller.force_ki: spatial_computed_torque_adaptive has no "
+                            "internal-wrench PI loop (its weld wrenches come from the adapted model); set both to 0")
     names = parameter_names(est)
     initial = load_estimates(Path(cfg.initial), names) if cfg.initial else np.ones(len(names))
     lam_gain, k_gain = gain_pair(law.kp, law.kd)

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from ..nn import Weights
 from .adaptive import build as build_adaptive
 from .lewis import build as build_lewis
+from .ilc import build as build_ilc
 from .neural import build as build_nn
 from .reference_compensation import build as build_rc
 from .run import simulate_spatial
@@ -30,6 +31,7 @@ SPATIAL_CONTROLLERS: dict[str, Callable[[SpatialSystem], object]] = {
     "spatial_computed_torque_adaptive": build_adaptive,
     "spatial_computed_torque_rc": build_rc,
     "spatial_computed_torque_lewis": build_lewis,
+    "spatial_computed_torque_ilc": build_ilc,
 }
 """Builders of the controllers a spatial scenario can name, each from the compiled scenario."""
 
@@ -45,6 +47,7 @@ SPATIAL_LEARNERS: dict[str, str] = {
     "adaptive": "spatial_computed_torque_adaptive",
     "rc": "spatial_computed_torque_rc",
     "lewis": "spatial_computed_torque_lewis",
+    "ilc": "spatial_computed_torque_ilc",
 }
 """``closedchain train --learner`` of a spatial scenario: the controllers that learn over trials."""
 

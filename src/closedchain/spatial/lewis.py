@@ -31,7 +31,14 @@ from ..control.neural import NNComputedTorque, net_weights
 from ..loop import register_step
 from ..nn import Weights, forward
 from ..scenario.load import ScenarioError
-from .control import SpatialCTSettings, SpatialCTState, spatial_command, spatial_computed_torque, spatial_ct_state
+from .control import (
+    SpatialCTSettings,
+    SpatialCTState,
+    internal_wrench_command,
+    spatial_command,
+    spatial_computed_torque,
+    spatial_ct_state,
+)
 from .neural import SpatialNetInputs, spatial_net_features, spatial_net_inputs, spatial_nn_meta
 from .run import STAGES
 from .scenario import SpatialSystem
@@ -106,6 +113,7 @@ def step(settings, state, k, t, x, nu, lam_sensor, tau):
     """The net's move at the sample's inputs, the spatial law for the moved command, then the tuning."""
     ct = settings.ct
     w = state.ct.work
+    internal_wrench_command(ct, state.ct, k, x, lam_sensor)  # y_d, or corrected by the law's PI loop
     spatial_command(ct, t, x, nu, w, state.u_nom)
     spatial_net_features(settings.inputs, ct.y_d, w, state.X)
     if settings.train:  # from the pose error and desired twist that the command left in w
@@ -113,7 +121,7 @@ def step(settings, state, k, t, x, nu, lam_sensor, tau):
     forward(state.W1, state.W2, state.X, state.a, state.S, state.y)
     for i in range(6):
         state.ct.u[i] = state.u_nom[i] + settings.acc_scale * state.y[i]
-    spatial_computed_torque(ct.model, x, nu, state.ct.u, ct.y_d, ct.kp_null, ct.kd_null, ct.q_rest, tau,
+    spatial_computed_torque(ct.model, x, nu, state.ct.u, state.ct.y_c, ct.kp_null, ct.kd_null, ct.q_rest, tau,
                             state.ct.lam, state.ct.qdd, w)
     if settings.train:
         tuning_step(state.W1, state.W2, state.X, state.a, state.S, state.r, settings.F * settings.dt,
@@ -163,5 +171,5 @@ def build(system: SpatialSystem, *, weights: Weights | None = None) -> SpatialLe
     initial = net_weights(ctrl.nn, inputs.size(law.model.nc - 6), n_out, weights)
     lam = np.ascontiguousarray(law.kp / law.kd, dtype=float)
     settings = SpatialLewisSettings(law, inputs, float(system.settings.dt_ctrl), float(cfg.acc_scale), lam,
-                                    float(cfg.F), float(cfg.G), float(cfg.kappa), bool(ctrl.nn.train), False)
+                                    float(cfg.F), float(cfg.G), float(cfg.kappa), bool(ctrl.nn.train), law.force_sensor)
     return SpatialLewisComputedTorque(settings, initial, spatial_nn_meta(system, inputs, n_out))

@@ -33,7 +33,14 @@ from .._jit import inner_kernel
 from ..control.neural import TRAINING_ERRORS, NNComputedTorque, net_weights
 from ..loop import register_step
 from ..nn import Weights, backprop_at, forward
-from .control import SpatialCTSettings, SpatialCTState, spatial_command, spatial_computed_torque, spatial_ct_state
+from .control import (
+    SpatialCTSettings,
+    SpatialCTState,
+    internal_wrench_command,
+    spatial_command,
+    spatial_computed_torque,
+    spatial_ct_state,
+)
 from .neural import SpatialNetInputs, spatial_net_features, spatial_net_inputs, spatial_nn_meta, spatial_training_errors
 from .run import STAGES
 from .scenario import SpatialSystem
@@ -109,6 +116,7 @@ def step(settings, state, k, t, x, nu, lam_sensor, tau):
     ct = settings.ct
     w = state.ct.work
     nq = ct.model.nq
+    internal_wrench_command(ct, state.ct, k, x, lam_sensor)  # y_d, or corrected by the law's PI loop
     spatial_command(ct, t, x, nu, w, state.u_nom)
     spatial_net_features(settings.inputs, ct.y_d, w, state.X)
     if settings.train and state.counts[0] == 1:
@@ -125,7 +133,7 @@ def step(settings, state, k, t, x, nu, lam_sensor, tau):
     for r in range(6):
         state.ct.u[r] = state.u_nom[r] + settings.acc_scale * state.y[r]
     for m in range(state.y_move.shape[0]):
-        state.y_move[m] = ct.y_d[m] + settings.force_scale * state.y[6 + m]
+        state.y_move[m] = state.ct.y_c[m] + settings.force_scale * state.y[6 + m]
     spatial_computed_torque(ct.model, x, nu, state.ct.u, state.y_move, ct.kp_null, ct.kd_null, ct.q_rest, tau,
                             state.ct.lam, state.ct.qdd, w)
     for i in range(state.X.shape[0]):
@@ -177,5 +185,6 @@ def build(system: SpatialSystem, *, weights: Weights | None = None) -> SpatialRC
     train = bool(cfg.train)
     settings = SpatialRCSettings(law, inputs, float(system.settings.dt_ctrl), float(cfg.eta),
                                  float(ctrl.reference.acc_scale), float(ctrl.reference.force_scale), train,
-                                 TRAINING_ERRORS[cfg.training_error], bool(train and cfg.training_error != "motion"))
+                                 TRAINING_ERRORS[cfg.training_error],
+                                 bool(train and cfg.training_error != "motion") or law.force_sensor)
     return SpatialRCComputedTorque(settings, initial, spatial_nn_meta(system, inputs, n_out))
