@@ -51,7 +51,7 @@ class SpatialLewisSettings(NamedTuple):
         ct: the spatial law; inputs: how the net's inputs are built; dt: control interval [s];
         acc_scale: output scale [m/s^2, rad/s^2]; lam: (6,) Lambda = Kp / Kd for [position; orientation] [1/s];
         F, G: tuning gains of the output and hidden weights [s/m]; kappa: e-modification gain [-];
-        train: update the weights; force_sensor: False (the step reads no force sensor).
+        train: update the weights; force_sensor: whether the loop reads the force sensor (only for the law's internal-wrench PI loop).
     """
 
     ct: SpatialCTSettings
