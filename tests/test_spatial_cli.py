@@ -113,8 +113,9 @@ def test_bad_fields_are_refused_by_name(tmp_path, override, words):
 
 
 @pytest.mark.parametrize("command", [
-    ["compare-plants", "spatial-two-arm", "--study"],  # the study's contact settings are planar (export-mjcf and
-    ["compare-controllers", "spatial-two-arm"],        # compare-plants itself take spatial scenarios)
+    # the study's contact settings are planar (export-mjcf, compare-plants itself and compare-controllers take
+    # spatial scenarios)
+    ["compare-plants", "spatial-two-arm", "--study"],
 ])
 def test_commands_for_planar_scenarios_refuse_a_spatial_one_by_name(tmp_path, command):
     done = _invoke(*command, "--out" if command[0] != "export-mjcf" else "--output", str(tmp_path / "x"))

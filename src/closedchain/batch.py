@@ -93,7 +93,7 @@ def _spatial_job(system: SpatialSystem) -> _Job:
 
     controller = compiled_spatial(spatial_controller(system))  # the scenario's: the law, or the compensator on it
     problem, run, _ = start_spatial_run(system.chain, controller, system.x0, system.nu0, system.settings,
-                                        stride=RECORD_NONE)
+                                        stride=RECORD_NONE, sensing=system.sensing)
     return _Job(problem, controller.settings, controller.init(), run,
                 lambda p, summary: spatial_metrics(p.model, p.settings, p.f_d, summary))
 

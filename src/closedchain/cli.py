@@ -26,7 +26,7 @@ from .compare import (STUDY_SUBSTEPS, STUDY_TIME_CONSTANTS, compare_plants, plan
                       write_comparison, write_study)
 from ._jit import announce_compilation
 from .control.registry import LEARNERS, NETS, build_controller
-from .leaderboard import CONTROLLERS, compare_controllers, parse_controllers, write_leaderboard
+from .leaderboard import CONTROLLERS, SPATIAL_ENTRIES, compare_controllers, parse_controllers, write_leaderboard
 from .learning import run_trials
 from .output import (
     OutputError,
@@ -603,9 +603,10 @@ def export_mjcf_command(
 
 @app.command("compare-controllers")
 def compare_controllers_command(
-    scenario: Annotated[str, typer.Argument(help="built-in name or .toml file")],
+    scenario: Annotated[str, typer.Argument(help="built-in name or .toml file (planar or spatial)")],
     controllers: Annotated[str | None, typer.Option(
-        "--controllers", help=f"comma-separated, of: {', '.join(CONTROLLERS)} (default: all)")] = None,
+        "--controllers", help=f"comma-separated, of: {', '.join(CONTROLLERS)}; for a spatial scenario of: "
+        f"{', '.join(SPATIAL_ENTRIES)} (default: all)")] = None,
     trials: Annotated[int, typer.Option("--trials", help="trials of each learning controller")] = 10,
     set_: SetOption = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="folder (default results/<name>-controllers)")] = None,
@@ -613,9 +614,9 @@ def compare_controllers_command(
     quiet: QuietOption = False,
 ) -> None:
     """Every chosen controller on the scenario and its fixed variations: leaderboard.csv, .md and .png."""
-    system = _system(scenario, set_)  # validate before running anything
+    system = _system(scenario, set_, spatial=True)  # validate before running anything
     try:
-        names = parse_controllers(controllers)
+        names = parse_controllers(controllers, spatial=_is_spatial(system))
     except ScenarioError as exc:
         _fail(str(exc))
     out = out or Path("results") / f"{system.scenario.name}-controllers"

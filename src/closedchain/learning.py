@@ -95,7 +95,7 @@ def _spatial_trial(system, controller, plant, progress):
     from .spatial.run import simulate_spatial
 
     result = simulate_spatial(system.chain, controller, system.x0, system.nu0, system.settings,
-                              stride=system.scenario.simulation.record_every, plant=plant)
+                              stride=system.scenario.simulation.record_every, plant=plant, sensing=system.sensing)
     if progress:
         progress(1.0)
     return result

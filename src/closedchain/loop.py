@@ -314,9 +314,10 @@ def project(model, z, zd, ws):
     project_state(model, z, zd, PROJECTION_RUNTIME[0], PROJECTION_TOL)
 
 
-PLANT_STAGES = ("contact_forces", "rk4_hold", "project", "observe_interval", "end_run")
+PLANT_STAGES = ("contact_forces", "sense", "rk4_hold", "project", "observe_interval", "end_run")
 """The stages of the closed loop that belong to the plant: another plant family (spatial chains) registers its
-controllers' loops with its own (``register_step(..., stages=...)``)."""
+controllers' loops with its own (``register_step(..., stages=...)``). ``sense`` is among them because what a
+measurement's noise does depends on the state's coordinates (a spatial state's attitude is a unit quaternion)."""
 
 LOOPS: dict[type, Callable] = {}
 """The compiled closed loop of each controller, keyed by the class of its settings (see :func:`register_step`)."""

@@ -229,10 +229,11 @@ def python_loop(problem: Problem, controller: Controller, state: Any, run: RunSt
                  progress: Callable[[float], None] | None, *, stages: dict | None = None) -> None:
     """The stages of :func:`closedchain.loop.closed_loop` in Python, for what cannot run compiled.
 
-    ``stages`` holds another plant family's monitor stages (``observe_interval`` and ``end_run``, as in
-    :data:`closedchain.loop.PLANT_STAGES`; the spatial chain's are :data:`closedchain.spatial.run.STAGES`); the
-    default is the planar monitor. The plant's own stages are the methods of ``plant``.
+    ``stages`` holds another plant family's measurement and monitor stages (``sense``, ``observe_interval`` and
+    ``end_run``, as in :data:`closedchain.loop.PLANT_STAGES`; the spatial chain's are
+    :data:`closedchain.spatial.run.STAGES`); the default is the planar ones. The plant's own stages are the methods of ``plant``.
     """
+    measure = (stages or {}).get("sense", sense)
     observe = (stages or {}).get("observe_interval", observe_interval)
     finish = (stages or {}).get("end_run", end_run)
     model = problem.model
@@ -249,7 +250,7 @@ def python_loop(problem: Problem, controller: Controller, state: Any, run: RunSt
                 interval_mean(sc.lam, lam_sensor)
         else:
             lam_sensor = np.zeros(model.nc)
-        sense(problem.sensing, k, z, zd, lam_sensor, w.z_meas, w.zd_meas, w.lam_meas)
+        measure(problem.sensing, k, z, zd, lam_sensor, w.z_meas, w.zd_meas, w.lam_meas)
         cmd, state, _info = controller.step(state, Measurement(k, (k * n_sub) * st.h, w.z_meas.copy(),
                                                                w.zd_meas.copy(), w.lam_meas.copy()))
         if k == K:

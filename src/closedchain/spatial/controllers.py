@@ -62,5 +62,5 @@ def simulate_system(system: SpatialSystem, *, plant=None, torques=None, stride: 
     controller = spatial_controller(system)
     stride = system.scenario.simulation.record_every if stride is None else stride
     result = simulate_spatial(system.chain, controller, system.x0, system.nu0, system.settings, stride=stride,
-                              plant=plant, torques=torques)
+                              plant=plant, torques=torques, sensing=system.sensing)
     return result, controller

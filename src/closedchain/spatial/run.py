@@ -8,6 +8,8 @@ controller, with the spatial plant's stages (:data:`STAGES`) in place of the pla
   recorded: x, nu, the weld wrenches, the residuals max |g| and max |A nu|, the internal wrench coordinates
   y = C^T lam (C from :func:`closedchain.spatial.control.internal_basis_of`) and each arm's conditioning;
 * ``project``: :func:`closedchain.spatial.chain.project_state`;
+* ``sense``: :func:`spatial_sense`, the planar measurement stage with the attitude turned by a small random
+  rotation instead of noise added to its quaternion;
 * the monitor (:func:`closedchain.monitor.monitor_for`) with the spatial task error (position p_d - p and the
   rotation vector log(R_d R^T), world axes) and the arms' conditioning; the ``nan`` and drift events, the force
   errors (here of y against y_d) and the stop rule are the planar monitor's code.
@@ -26,7 +28,8 @@ import numpy as np
 
 from .._jit import inner_kernel, kernel
 from ..control.base import CompiledController
-from ..loop import PROJECTION_RUNTIME, PROJECTION_TOL, LoopWork, Problem, RunSettings, RunState, Sensing, kept_rows, register_step, run_intervals
+from ..loop import (PROJECTION_RUNTIME, PROJECTION_TOL, LoopWork, Problem, RunSettings, RunState, Sensing, kept_rows,
+                    register_step, run_intervals, sense)
 from ..monitor import (
     MAX_FORCE_ERROR,
     MAX_FORCE_ERROR_INTERVAL,
@@ -147,6 +150,42 @@ def spatial_project(model, x, nu, ws):
     project_state(model.chain, x, nu, PROJECTION_RUNTIME[0], PROJECTION_TOL, ws.chain)
 
 
+@inner_kernel
+def spatial_sense(sn, k, x, nu, lam, x_meas, nu_meas, lam_meas):
+    """What the controller measures at sample k: the planar stage (:func:`closedchain.loop.sense`: noise added to
+    the joints, the object's position, the twist and the weld wrenches, encoder quantisation, the force bias),
+    except the attitude: the sample's noise rotation dq (a unit quaternion in the attitude's four columns of
+    ``sn.z_noise``, :func:`attitude_noise`) turns the true one in world axes, R_meas = R(dq) R, the product
+    dq (x) quaternion renormalised, so that the measured quaternion stays a unit one."""
+    sense(sn, k, x, nu, lam, x_meas, nu_meas, lam_meas)
+    if k < sn.z_noise.shape[0]:
+        i = x.shape[0] - 4
+        dw, dx, dy, dz = sn.z_noise[k, i], sn.z_noise[k, i + 1], sn.z_noise[k, i + 2], sn.z_noise[k, i + 3]
+        w, a, b, c = x[i], x[i + 1], x[i + 2], x[i + 3]
+        qw = dw * w - dx * a - dy * b - dz * c
+        qx = dw * a + dx * w + dy * c - dz * b
+        qy = dw * b - dx * c + dy * w + dz * a
+        qz = dw * c + dx * b - dy * a + dz * w
+        n = np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        x_meas[i] = qw / n
+        x_meas[i + 1] = qx / n
+        x_meas[i + 2] = qy / n
+        x_meas[i + 3] = qz / n
+
+
+def attitude_noise(z_noise: np.ndarray, i: int) -> np.ndarray:
+    """``z_noise`` (rows, nx) with the rotation vectors drawn in its columns i, i + 1, i + 2 (world axes [rad];
+    column i + 3 unused) replaced by their unit quaternions (cos(|r|/2), sin(|r|/2) r/|r|) in columns i ... i + 3,
+    as :func:`spatial_sense` applies them (the identity (1, 0, 0, 0) for r = 0)."""
+    out = np.array(z_noise, dtype=float)
+    r = out[:, i : i + 3]
+    angle = np.linalg.norm(r, axis=1)
+    scale = np.where(angle > 0.0, np.sin(0.5 * angle) / np.where(angle > 0.0, angle, 1.0), 0.5)
+    out[:, i + 1 : i + 4] = r * scale[:, None]
+    out[:, i] = np.cos(0.5 * angle)
+    return np.ascontiguousarray(out)
+
+
 # --- the monitor's stages -------------------------------------------------------------------------------------
 
 
@@ -198,7 +237,7 @@ def spatial_final_residual(problem, x, nu):
 
 MONITOR = monitor_for("spatial", sample_state=spatial_sample_state, watch_row=spatial_watch_row,
                       final_residual=spatial_final_residual)
-STAGES = {"contact_forces": spatial_forces, "rk4_hold": spatial_hold, "project": spatial_project,
+STAGES = {"contact_forces": spatial_forces, "sense": spatial_sense, "rk4_hold": spatial_hold, "project": spatial_project,
           "observe_interval": MONITOR["observe_interval"], "end_run": MONITOR["end_run"]}
 """The spatial plant's stages of the closed loop (see :data:`closedchain.loop.PLANT_STAGES`)."""
 
@@ -208,8 +247,9 @@ register_step(SpatialCTSettings, step, STAGES)
 # --- running --------------------------------------------------------------------------------------------------
 
 
-def spatial_sensing(plant: SpatialPlant) -> Sensing:
-    """Exact measurement and actuation."""
+def exact_sensing(plant: SpatialPlant) -> Sensing:
+    """Exact measurement and actuation (a scenario's ``[sensing]`` left at its defaults:
+    :func:`closedchain.spatial.scenario.compile_spatial` builds it otherwise)."""
     return Sensing(np.zeros((0, plant.nz)), np.zeros((0, plant.nv)), np.zeros(plant.nz), np.zeros((0, plant.nc)),
                    np.zeros(plant.nc), False, np.full(plant.nq, np.inf))
 
@@ -320,12 +360,13 @@ class SpatialRunStart(NamedTuple):
 
 
 def start_spatial_run(chain: SpatialChain, controller, x0, nu0, settings: RunSettings, *,
-                      stride: int = 1) -> SpatialRunStart:
+                      stride: int = 1, sensing: Sensing | None = None) -> SpatialRunStart:
     """Check a spatial run's inputs and build its problem and run state; the one set-up of :func:`simulate_spatial`
     and of the batch (:func:`closedchain.batch.run_batch_full`, stride 0).
 
     Args:
         controller: the law's settings, or a compiled controller built on the law (see :func:`simulate_spatial`).
+        sensing: measurement and actuation (a compiled scenario's ``sensing``); None: exact.
 
     Raises:
         ValueError: for a start state of the wrong size or not finite, a controller for other arms, or a negative
@@ -344,12 +385,19 @@ def start_spatial_run(chain: SpatialChain, controller, x0, nu0, settings: RunSet
         raise ValueError(f"simulate_spatial: stride must be >= 0 (got {stride})")
     model = spatial_plant(chain)
     y_d = np.ascontiguousarray(law.y_d, dtype=float)
-    problem = Problem(model, settings, law.traj, y_d, int(stride), spatial_sensing(model))
+    if sensing is None:
+        sensing = exact_sensing(model)
+    elif (sensing.z_step.shape != (chain.nx,) or sensing.tau_limit.shape != (chain.nq,)
+          or sensing.z_noise.shape[1:] != (chain.nx,) or sensing.zd_noise.shape[1:] != (chain.nv,)
+          or sensing.lam_noise.shape[1:] != (chain.nc,) or sensing.lam_bias.shape != (chain.nc,)):
+        raise ValueError(f"simulate_spatial: sensing is not for this chain (nx {chain.nx}, nv {chain.nv}, nc "
+                         f"{chain.nc}, nq {chain.nq})")
+    problem = Problem(model, settings, law.traj, y_d, int(stride), sensing)
     return SpatialRunStart(problem, new_spatial_run(problem, x0, nu0), law)
 
 
 def simulate_spatial(chain: SpatialChain, controller, x0, nu0, settings: RunSettings, *,
-                     stride: int = 1, plant=None, torques=None) -> SpatialResult:
+                     stride: int = 1, plant=None, torques=None, sensing: Sensing | None = None) -> SpatialResult:
     """Run the spatial chain ``chain`` (the plant) under the spatial computed torque ``controller`` (its own model
     and desired motion) from (x0, nu0) through the compiled closed loop; or, with ``plant``, drive that plant (e.g.
     :class:`closedchain.spatial.mujoco_plant.SpatialMujocoPlant`) through the same stages in the Python-level loop
@@ -368,6 +416,9 @@ def simulate_spatial(chain: SpatialChain, controller, x0, nu0, settings: RunSett
             (:class:`closedchain.plants.base.Plant`: ``advance``, ``contact_forces``, ``project``).
         torques: (n_ctrl, nq) a torque history [N m, N] to replay open loop instead of the law (needs ``plant``);
             the law's desired motion and y_d still measure the errors.
+        sensing: measurement noise, quantisation, force-sensor bias, delay and torque limits (a compiled spatial
+            scenario's ``sensing``, :func:`closedchain.spatial.scenario.compile_spatial`); None: exact. A replayed
+            torque history is applied as it is (its run's delay and limits already shaped it): no sensing then.
 
     Raises:
         ValueError: for a start state of the wrong size or not finite, a controller for other arms, a negative
@@ -378,7 +429,8 @@ def simulate_spatial(chain: SpatialChain, controller, x0, nu0, settings: RunSett
         if plant is None or torques.shape != (settings.n_ctrl, chain.nq):
             raise ValueError(f"simulate_spatial: torques must come with a plant and have shape ({settings.n_ctrl}, "
                              f"{chain.nq}) (n_ctrl, nq), got {torques.shape}{'' if plant is not None else ' and no plant'}")
-    problem, run, law = start_spatial_run(chain, controller, x0, nu0, settings, stride=stride)
+    problem, run, law = start_spatial_run(chain, controller, x0, nu0, settings, stride=stride,
+                                          sensing=None if torques is not None else sensing)
     start = time.perf_counter()
     compiled = compiled_spatial(controller)
     if plant is None:

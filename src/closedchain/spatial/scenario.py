@@ -15,7 +15,10 @@ a planar one: :func:`closedchain.scenario.load_scenario`) and compiled by :func:
 * the desired motion starts at that pose: per-axis sine terms or a minimum-jerk move of the centre, and a turn
   about a fixed ``axis`` (sine terms or a minimum-jerk turn);
 * the controller is the spatial object-space computed torque on a model whose inertial parameters are
-  ``est_scale`` times the plant's (the paper's case: 0.5), with the desired internal wrenches ``y_d``.
+  ``est_scale`` times the plant's (the paper's case: 0.5; ``controller.estimate`` may set the model's object
+  apart), with the desired internal wrenches ``y_d``;
+* ``[sensing]`` (off by default) adds measurement noise, encoder quantisation, a force-sensor bias, a one-sample
+  delay and torque limits, as in a planar scenario; the attitude's noise is a small random rotation.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from ..loop import RunSettings
+from ..loop import RunSettings, Sensing
 from . import robots
 from .arm import ArmSpec, JointSpec, LinkSpec, build_arms, check_inertia
 from .chain import GraspSpec, ObjectSpec, SpatialChain, build_chain, pose_of, projected, quaternion_of
@@ -37,8 +40,10 @@ from .dynamics import frames_at, grasp_terms
 from .trajectory import SpatialTrajectory, spatial_trajectory
 from .urdf import ROBOT_DATA, ROBOT_DATA_EXTRA, load_urdf, robot_data_distribution, robot_data_path, rpy_matrix
 
+from ..scenario.compile import draw_sensing
 from ..scenario.schema import (MAX_PLANT_STEPS, Angle, Count, Duration, Force, Gain, Inertia, Length, Mass,
-                               NeuralNet, Position, Scale, _Strict, _quantity)
+                               NeuralNet, Position, Scale, SensingSettings, _Strict, _quantity)
+from .run import attitude_noise
 
 Vec3 = tuple[Position, Position, Position]
 Rpy = tuple[Angle, Angle, Angle]
@@ -200,6 +205,40 @@ class SpatialNeuralNet(NeuralNet):
         return value
 
 
+class SpatialEstimate(_Strict):
+    """The controller model's object, set apart from ``est_scale`` times the plant's (e.g. to keep the model while
+    the plant's object changes)."""
+
+    object_mass: Mass | None = Field(None, description="the model's object mass [kg]; default est_scale times the "
+                                     "plant's")
+    object_inertia: tuple[Inertia, Inertia, Inertia] | None = Field(
+        None, description="the model's principal object inertia about the centre, along the box axes [kg m^2]; "
+        "default est_scale times the plant's")
+
+
+class SpatialSensing(SensingSettings):
+    """What the spatial controllers measure and how their torques reach the joints; every option off by default
+    (docs/spatial.md, "Sensing"). Noise is Gaussian, drawn once per run from ``seed``, one draw per control sample.
+    The attitude's noise is a rotation: the measured attitude is exp([r]x) R, r a random rotation vector (world
+    axes) with ``object_angle_noise`` per axis, applied to the quaternion as a product and renormalised, so that
+    the measured quaternion stays a unit one."""
+
+    object_noise: _quantity(ge=0.0, le=1.0) = Field(
+        0.0, description="standard deviation of the measured object position x, y, z (world axes) [m]")
+    object_angle_noise: _quantity(ge=0.0, le=1.0) = Field(
+        0.0, description="standard deviation, per world axis, of the small random rotation that turns the measured "
+        "object attitude [rad]")
+    object_rate_noise: _quantity(ge=0.0, le=100.0) = Field(
+        0.0, description="standard deviation of the measured object velocity, per world axis [m/s]")
+    object_angle_rate_noise: _quantity(ge=0.0, le=100.0) = Field(
+        0.0, description="standard deviation of the measured object angular velocity, per world axis [rad/s]")
+    force_noise: _quantity(ge=0.0, le=1e4) = Field(
+        0.0, description="standard deviation of each weld-wrench component the force sensors give (moment and "
+        "force) [N m, N]")
+    force_bias: _quantity(ge=-1e4, le=1e4) = Field(
+        0.0, description="bias of each weld-wrench component [N m, N]")
+
+
 class SpatialControllerSpec(_Strict):
     """The spatial object-space computed torque, alone or with the neural compensator."""
 
@@ -217,6 +256,8 @@ class SpatialControllerSpec(_Strict):
     kd_null: NonNegative = Field(0.0, description="posture damping of redundant arms [1/s]")
     nn: SpatialNeuralNet = Field(default_factory=SpatialNeuralNet,
                                  description="the net of type spatial_computed_torque_nn")
+    estimate: SpatialEstimate = Field(default_factory=SpatialEstimate,
+                                      description="the model's object, where not est_scale times the plant's")
 
 
 class SpatialSimulation(_Strict):
@@ -247,6 +288,7 @@ class SpatialScenario(_Strict):
     object: SpatialBox
     trajectory: SpatialMotion = Field(default_factory=SpatialMotion)
     controller: SpatialControllerSpec = Field(default_factory=SpatialControllerSpec)
+    sensing: SpatialSensing = Field(default_factory=SpatialSensing, description="measurement and actuation")
 
     @model_validator(mode="after")
     def _sizes(self):
@@ -276,6 +318,8 @@ class SpatialSystem:
     x0: np.ndarray
     nu0: np.ndarray
     settings: RunSettings
+    sensing: Sensing
+    """Measurement and actuation of ``[sensing]`` (:func:`spatial_sensing`)."""
 
     @property
     def object_size(self) -> tuple[float, float, float]:
@@ -421,12 +465,33 @@ def compile_spatial(scenario: SpatialScenario) -> SpatialSystem:
     nu0 = start_velocity(chain, x0, v, w)
 
     ct = scenario.controller
-    law = spatial_ct_settings(_scaled(chain, ct.est_scale), traj, kp_pos=ct.kp_pos, kd_pos=ct.kd_pos,
+    model = _scaled(chain, ct.est_scale)
+    est = ct.estimate
+    if est.object_mass is not None or est.object_inertia is not None:
+        m = est.object_mass if est.object_mass is not None else model.obj_mass
+        inertia_model = np.diag(est.object_inertia) if est.object_inertia is not None else model.obj_inertia
+        check_inertia(m, np.zeros(3), inertia_model, "controller.estimate (object_mass, object_inertia)")
+        model = model._replace(obj_mass=float(m), obj_inertia=np.ascontiguousarray(inertia_model, dtype=float))
+    law = spatial_ct_settings(model, traj, kp_pos=ct.kp_pos, kd_pos=ct.kd_pos,
                               kp_rot=ct.kp_rot, kd_rot=ct.kd_rot, y_d=ct.y_d, kp_null=ct.kp_null, kd_null=ct.kd_null,
                               q_rest=q0)
     settings = RunSettings.make(st.duration, st.h, st.dt_ctrl, project=st.project, on_event=st.on_event,
                                 residual_tol=st.residual_tol, singular_tol=st.singular_tol)
-    return SpatialSystem(scenario, chain, law, x0, nu0, settings)
+    return SpatialSystem(scenario, chain, law, x0, nu0, settings, spatial_sensing(scenario.sensing, chain, settings))
+
+
+def spatial_sensing(cfg: SpatialSensing, chain: SpatialChain, settings: RunSettings) -> Sensing:
+    """The loop's :class:`closedchain.loop.Sensing` of a spatial ``[sensing]``, drawn as a planar one
+    (:func:`closedchain.scenario.compile.draw_sensing`, the same seed and order): per sample, noise on the joints,
+    the object's position (3) and an attitude rotation vector (3), then on the joint rates and the object's twist
+    (v, omega); the rotation vectors become the unit quaternions :func:`closedchain.spatial.run.spatial_sense`
+    turns the measured attitude by (:func:`closedchain.spatial.run.attitude_noise`)."""
+    nq = chain.nq
+    z_std = np.r_[np.full(nq, cfg.joint_noise), [cfg.object_noise] * 3, [cfg.object_angle_noise] * 3, 0.0]
+    zd_std = np.r_[np.full(nq, cfg.joint_rate_noise), [cfg.object_rate_noise] * 3, [cfg.object_angle_rate_noise] * 3]
+    z_step = np.r_[np.full(nq, cfg.joint_resolution), np.zeros(7)]
+    sensing = draw_sensing(cfg, nq, chain.nc, settings.n_ctrl, z_std, zd_std, z_step)
+    return sensing._replace(z_noise=attitude_noise(sensing.z_noise, nq + 3))
 
 
 def _trajectory(tr: SpatialMotion, p_WO: np.ndarray, R_WO: np.ndarray) -> SpatialTrajectory:
