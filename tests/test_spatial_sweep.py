@@ -21,8 +21,12 @@ runner = CliRunner()
 
 DRIFT = ("simulation.baumgarte=0.0", "simulation.residual_tol=1e-13")
 """Baumgarte off and a drift tolerance far below what RK4 keeps: a constraint_drift event early in every run."""
+SENSING = ("sensing.joint_noise=1e-4", "sensing.joint_resolution=1e-5", "sensing.object_noise=1e-4",
+           "sensing.object_angle_noise=1e-4", "sensing.object_rate_noise=1e-3", "sensing.force_noise=0.2",
+           "sensing.force_bias=0.1", "sensing.delay=true")
+"""Every sensing option on: the noise is drawn with the scenario, so a batch run must see the same noise."""
 CASES = [(), DRIFT + ("simulation.on_event='continue'",), DRIFT + ("simulation.on_event='stop'",),
-         ("simulation.project=true",)]
+         ("simulation.project=true",), SENSING]
 
 
 def _systems(name: str, *extra: str):
@@ -37,14 +41,14 @@ def _events(metrics: dict) -> list[tuple]:
 
 
 @pytest.mark.parametrize("name", builtin_names(kind="spatial"))
-@pytest.mark.parametrize("extra", CASES, ids=["plain", "drift-continue", "drift-stop", "project"])
+@pytest.mark.parametrize("extra", CASES, ids=["plain", "drift-continue", "drift-stop", "project", "sensing"])
 def test_a_batch_run_is_the_single_run_to_the_last_bit(name, extra):
     systems = _systems(name, *extra)
     assert all(batchable(s) for s in systems) and len({batch_key(s) for s in systems}) == 1
     batched = run_batch_full(systems, threads=2)
     for system, b in zip(systems, batched, strict=True):
         single = simulate_spatial(system.chain, system.controller, system.x0, system.nu0, system.settings,
-                                  stride=system.scenario.simulation.record_every)
+                                  stride=system.scenario.simulation.record_every, sensing=system.sensing)
         m = single.metrics()
         # the same kernels in the same order on the same numbers: the final state (the last kept row) is identical,
         # whether the run keeps every step (the single run) or metrics only (the batch)
@@ -65,6 +69,8 @@ def test_a_batch_run_is_the_single_run_to_the_last_bit(name, extra):
             drift = [e for e in b.metrics["events"] if e["kind"] == "constraint_drift"]
             assert drift and not b.metrics["completed"]
             assert b.metrics["t_end"] == pytest.approx((drift[0]["step"] + 1) * 1e-3, abs=1e-12)
+    if extra == SENSING:  # the noise and the delay are there, so the batch and the single run both saw them
+        assert all(s.sensing.z_noise.shape[0] == s.settings.n_ctrl + 1 and s.sensing.delay for s in systems)
     if "simulation.on_event='continue'" in extra:
         assert all(b.metrics["completed"] and b.metrics["events"] for b in batched)
     # the runs really differ, and the half-scaled model tracks worse than the perfect one
