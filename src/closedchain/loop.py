@@ -114,6 +114,32 @@ class Sensing(NamedTuple):
     force_mean: bool = False
 
     @classmethod
+    def drawn(cls, cfg, nc: int, K: int, z_std: np.ndarray, zd_std: np.ndarray, z_step: np.ndarray,
+              tau_limit: np.ndarray) -> Sensing:
+        """The sensing of a scenario's ``[sensing]`` table ``cfg`` (planar or spatial) for a run of K control
+        intervals: Gaussian noise of standard deviation ``z_std`` (nz,) on the configuration and ``zd_std`` (nv,)
+        on the velocity, ``cfg.force_noise`` on each of the nc force-sensor components, drawn once from
+        ``cfg.seed`` (configuration, velocity, force, each (K, n), then the row of the sample after the last
+        interval); quantisation steps ``z_step`` (nz,) [rad, m]; torque limits ``tau_limit`` (nq,) [N m]; the
+        force bias, delay and force averaging of ``cfg``."""
+        nz, nv = len(z_std), len(zd_std)
+        rng = np.random.default_rng(cfg.seed)
+        noisy = bool(np.any(z_std) or np.any(zd_std))
+        z_noise = rng.standard_normal((K, nz)) * z_std if noisy else np.zeros((0, nz))
+        zd_noise = rng.standard_normal((K, nv)) * zd_std if noisy else np.zeros((0, nv))
+        lam_noise = rng.standard_normal((K, nc)) * cfg.force_noise if cfg.force_noise > 0 else np.zeros((0, nc))
+        # a row for the sample after the last interval (controllers that learn from it), drawn after the others
+        # so that the first K rows do not depend on it
+        if noisy:
+            z_noise = np.vstack([z_noise, rng.standard_normal((1, nz)) * z_std])
+            zd_noise = np.vstack([zd_noise, rng.standard_normal((1, nv)) * zd_std])
+        if cfg.force_noise > 0:
+            lam_noise = np.vstack([lam_noise, rng.standard_normal((1, nc)) * cfg.force_noise])
+        return cls(np.ascontiguousarray(z_noise), np.ascontiguousarray(zd_noise), np.asarray(z_step, dtype=float),
+                   np.ascontiguousarray(lam_noise), np.full(nc, float(cfg.force_bias)), bool(cfg.delay),
+                   np.asarray(tau_limit, dtype=float), bool(cfg.force_average))
+
+    @classmethod
     def off(cls, model: Model) -> Sensing:
         """Exact measurement and actuation."""
         nz, nc = model.nz, model.nc

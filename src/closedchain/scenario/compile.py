@@ -371,39 +371,9 @@ def _sensing(sc: Scenario, model: Model, settings: RunSettings) -> Sensing:
     zd_std = np.concatenate([np.full(nq, cfg.joint_rate_noise), [cfg.object_rate_noise] * 2,
                              [cfg.object_angle_rate_noise]])
     z_step = np.concatenate([np.full(nq, cfg.joint_resolution), np.zeros(3)])
-    return draw_sensing(cfg, nq, model.nc, settings.n_ctrl, z_std, zd_std, z_step)
-
-
-def draw_sensing(cfg, nq: int, nc: int, K: int, z_std: np.ndarray, zd_std: np.ndarray,
-                 z_step: np.ndarray) -> Sensing:
-    """A :class:`closedchain.loop.Sensing` of a ``[sensing]`` table (planar or spatial) for a run of K control
-    intervals: Gaussian noise of standard deviation ``z_std`` (nz,) on the configuration and ``zd_std`` (nv,) on
-    the velocity, ``cfg.force_noise`` on each of the nc force-sensor components, drawn once from ``cfg.seed``
-    (configuration, velocity, force, each (K, n), then the row of the sample after the last interval);
-    quantisation steps ``z_step`` (nz,); the force bias, delay, torque limits of the nq joints and force
-    averaging of ``cfg``.
-
-    Raises:
-        ScenarioError: a list of torque limits whose length is not nq.
-    """
-    nz, nv = len(z_std), len(zd_std)
-    rng = np.random.default_rng(cfg.seed)
-    noisy = bool(np.any(z_std) or np.any(zd_std))
-    z_noise = rng.standard_normal((K, nz)) * z_std if noisy else np.zeros((0, nz))
-    zd_noise = rng.standard_normal((K, nv)) * zd_std if noisy else np.zeros((0, nv))
-    lam_noise = rng.standard_normal((K, nc)) * cfg.force_noise if cfg.force_noise > 0 else np.zeros((0, nc))
-    # a row for the sample after the last interval (controllers that learn from it), drawn after the others so
-    # that the first K rows do not depend on it
-    if noisy:
-        z_noise = np.vstack([z_noise, rng.standard_normal((1, nz)) * z_std])
-        zd_noise = np.vstack([zd_noise, rng.standard_normal((1, nv)) * zd_std])
-    if cfg.force_noise > 0:
-        lam_noise = np.vstack([lam_noise, rng.standard_normal((1, nc)) * cfg.force_noise])
     limit = _vector(cfg.torque_limit, nq, "sensing.torque_limit", "N m") if cfg.torque_limit is not None \
         else np.full(nq, np.inf)
-    return Sensing(np.ascontiguousarray(z_noise), np.ascontiguousarray(zd_noise), np.asarray(z_step, dtype=float),
-                   np.ascontiguousarray(lam_noise), np.full(nc, float(cfg.force_bias)), bool(cfg.delay), limit,
-                   bool(cfg.force_average))
+    return Sensing.drawn(cfg, model.nc, settings.n_ctrl, z_std, zd_std, z_step, limit)
 
 
 def compile_scenario(sc: Scenario):

@@ -155,8 +155,8 @@ def spatial_sense(sn, k, x, nu, lam, x_meas, nu_meas, lam_meas):
     """What the controller measures at sample k: the planar stage (:func:`closedchain.loop.sense`: noise added to
     the joints, the object's position, the twist and the weld wrenches, encoder quantisation, the force bias),
     except the attitude: the sample's noise rotation dq (a unit quaternion in the attitude's four columns of
-    ``sn.z_noise``, :func:`attitude_noise`) turns the true one in world axes, R_meas = R(dq) R, the product
-    dq (x) quaternion renormalised, so that the measured quaternion stays a unit one."""
+    ``sn.z_noise``, :func:`closedchain.spatial.scenario.attitude_noise`) turns the true one in world axes,
+    R_meas = R(dq) R, the product dq (x) quaternion renormalised, so that the measured quaternion stays a unit one."""
     sense(sn, k, x, nu, lam, x_meas, nu_meas, lam_meas)
     if k < sn.z_noise.shape[0]:
         i = x.shape[0] - 4
@@ -171,19 +171,6 @@ def spatial_sense(sn, k, x, nu, lam, x_meas, nu_meas, lam_meas):
         x_meas[i + 1] = qx / n
         x_meas[i + 2] = qy / n
         x_meas[i + 3] = qz / n
-
-
-def attitude_noise(z_noise: np.ndarray, i: int) -> np.ndarray:
-    """``z_noise`` (rows, nx) with the rotation vectors drawn in its columns i, i + 1, i + 2 (world axes [rad];
-    column i + 3 unused) replaced by their unit quaternions (cos(|r|/2), sin(|r|/2) r/|r|) in columns i ... i + 3,
-    as :func:`spatial_sense` applies them (the identity (1, 0, 0, 0) for r = 0)."""
-    out = np.array(z_noise, dtype=float)
-    r = out[:, i : i + 3]
-    angle = np.linalg.norm(r, axis=1)
-    scale = np.where(angle > 0.0, np.sin(0.5 * angle) / np.where(angle > 0.0, angle, 1.0), 0.5)
-    out[:, i + 1 : i + 4] = r * scale[:, None]
-    out[:, i] = np.cos(0.5 * angle)
-    return np.ascontiguousarray(out)
 
 
 # --- the monitor's stages -------------------------------------------------------------------------------------

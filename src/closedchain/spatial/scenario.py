@@ -40,10 +40,8 @@ from .dynamics import frames_at, grasp_terms
 from .trajectory import SpatialTrajectory, spatial_trajectory
 from .urdf import ROBOT_DATA, ROBOT_DATA_EXTRA, load_urdf, robot_data_distribution, robot_data_path, rpy_matrix
 
-from ..scenario.compile import draw_sensing
 from ..scenario.schema import (MAX_PLANT_STEPS, Angle, Count, Duration, Force, Gain, Inertia, Length, Mass,
                                NeuralNet, Position, Scale, SensingSettings, _Strict, _quantity)
-from .run import attitude_noise
 
 Vec3 = tuple[Position, Position, Position]
 Rpy = tuple[Angle, Angle, Angle]
@@ -218,7 +216,7 @@ class SpatialEstimate(_Strict):
 
 class SpatialSensing(SensingSettings):
     """What the spatial controllers measure and how their torques reach the joints; every option off by default
-    (docs/spatial.md, "Sensing"). Noise is Gaussian, drawn once per run from ``seed``, one draw per control sample.
+    (docs/spatial.md, "Sensing and compare-controllers"). Noise is Gaussian, drawn once per run from ``seed``, one draw per control sample.
     The attitude's noise is a rotation: the measured attitude is exp([r]x) R, r a random rotation vector (world
     axes) with ``object_angle_noise`` per axis, applied to the quaternion as a product and renormalised, so that
     the measured quaternion stays a unit one."""
@@ -482,16 +480,37 @@ def compile_spatial(scenario: SpatialScenario) -> SpatialSystem:
 
 def spatial_sensing(cfg: SpatialSensing, chain: SpatialChain, settings: RunSettings) -> Sensing:
     """The loop's :class:`closedchain.loop.Sensing` of a spatial ``[sensing]``, drawn as a planar one
-    (:func:`closedchain.scenario.compile.draw_sensing`, the same seed and order): per sample, noise on the joints,
+    (:meth:`closedchain.loop.Sensing.drawn`, the same seed and order): per sample, noise on the joints,
     the object's position (3) and an attitude rotation vector (3), then on the joint rates and the object's twist
     (v, omega); the rotation vectors become the unit quaternions :func:`closedchain.spatial.run.spatial_sense`
-    turns the measured attitude by (:func:`closedchain.spatial.run.attitude_noise`)."""
+    turns the measured attitude by (:func:`attitude_noise`).
+
+    Raises:
+        ValueError: a list of torque limits that does not give one per joint.
+    """
     nq = chain.nq
+    limit = cfg.torque_limit
+    if isinstance(limit, list) and len(limit) != nq:
+        raise ValueError(f"sensing.torque_limit: needs {nq} value(s) [N m] (one per joint), got {len(limit)}")
+    limit = np.full(nq, np.inf) if limit is None else np.broadcast_to(np.asarray(limit, dtype=float), (nq,)).copy()
     z_std = np.r_[np.full(nq, cfg.joint_noise), [cfg.object_noise] * 3, [cfg.object_angle_noise] * 3, 0.0]
     zd_std = np.r_[np.full(nq, cfg.joint_rate_noise), [cfg.object_rate_noise] * 3, [cfg.object_angle_rate_noise] * 3]
     z_step = np.r_[np.full(nq, cfg.joint_resolution), np.zeros(7)]
-    sensing = draw_sensing(cfg, nq, chain.nc, settings.n_ctrl, z_std, zd_std, z_step)
+    sensing = Sensing.drawn(cfg, chain.nc, settings.n_ctrl, z_std, zd_std, z_step, limit)
     return sensing._replace(z_noise=attitude_noise(sensing.z_noise, nq + 3))
+
+
+def attitude_noise(z_noise: np.ndarray, i: int) -> np.ndarray:
+    """``z_noise`` (rows, nx) with the rotation vectors drawn in its columns i, i + 1, i + 2 (world axes [rad];
+    column i + 3 unused) replaced by their unit quaternions (cos(|r|/2), sin(|r|/2) r/|r|) in columns i ... i + 3,
+    as :func:`closedchain.spatial.run.spatial_sense` applies them (the identity (1, 0, 0, 0) for r = 0)."""
+    out = np.array(z_noise, dtype=float)
+    r = out[:, i : i + 3]
+    angle = np.linalg.norm(r, axis=1)
+    scale = np.where(angle > 0.0, np.sin(0.5 * angle) / np.where(angle > 0.0, angle, 1.0), 0.5)
+    out[:, i + 1 : i + 4] = r * scale[:, None]
+    out[:, i] = np.cos(0.5 * angle)
+    return np.ascontiguousarray(out)
 
 
 def _trajectory(tr: SpatialMotion, p_WO: np.ndarray, R_WO: np.ndarray) -> SpatialTrajectory:
