@@ -113,7 +113,8 @@ def test_bad_fields_are_refused_by_name(tmp_path, override, words):
 
 
 @pytest.mark.parametrize("command", [
-    ["compare-controllers", "spatial-two-arm"],  # (export-mjcf, compare-plants and its --study take spatial scenarios)
+    # export-mjcf, compare-plants (and its --study), compare-controllers and the rest take spatial scenarios
+    ["table", "spatial-two-arm"],
 ])
 def test_commands_for_planar_scenarios_refuse_a_spatial_one_by_name(tmp_path, command):
     done = _invoke(*command, "--out" if command[0] != "export-mjcf" else "--output", str(tmp_path / "x"))

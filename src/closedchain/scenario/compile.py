@@ -366,28 +366,14 @@ def _check_grasp_physics(sc: Scenario, model: Model, f_d: np.ndarray) -> None:
 def _sensing(sc: Scenario, model: Model, settings: RunSettings) -> Sensing:
     """The loop's :class:`closedchain.loop.Sensing` of ``[sensing]``: noise drawn once, per sample, from its seed."""
     cfg = sc.sensing
-    nq, nz, nc, K = model.nq, model.nz, model.nc, settings.n_ctrl
+    nq = model.nq
     z_std = np.concatenate([np.full(nq, cfg.joint_noise), [cfg.object_noise] * 2, [cfg.object_angle_noise]])
     zd_std = np.concatenate([np.full(nq, cfg.joint_rate_noise), [cfg.object_rate_noise] * 2,
                              [cfg.object_angle_rate_noise]])
-    rng = np.random.default_rng(cfg.seed)
-    noisy = bool(np.any(z_std) or np.any(zd_std))
-    z_noise = rng.standard_normal((K, nz)) * z_std if noisy else np.zeros((0, nz))
-    zd_noise = rng.standard_normal((K, nz)) * zd_std if noisy else np.zeros((0, nz))
-    lam_noise = rng.standard_normal((K, nc)) * cfg.force_noise if cfg.force_noise > 0 else np.zeros((0, nc))
-    # a row for the sample after the last interval (controllers that learn from it), drawn after the others so
-    # that the first K rows do not depend on it
-    if noisy:
-        z_noise = np.vstack([z_noise, rng.standard_normal((1, nz)) * z_std])
-        zd_noise = np.vstack([zd_noise, rng.standard_normal((1, nz)) * zd_std])
-    if cfg.force_noise > 0:
-        lam_noise = np.vstack([lam_noise, rng.standard_normal((1, nc)) * cfg.force_noise])
     z_step = np.concatenate([np.full(nq, cfg.joint_resolution), np.zeros(3)])
     limit = _vector(cfg.torque_limit, nq, "sensing.torque_limit", "N m") if cfg.torque_limit is not None \
         else np.full(nq, np.inf)
-    return Sensing(np.ascontiguousarray(z_noise), np.ascontiguousarray(zd_noise), z_step,
-                   np.ascontiguousarray(lam_noise), np.full(nc, float(cfg.force_bias)), bool(cfg.delay), limit,
-                   bool(cfg.force_average))
+    return Sensing.drawn(cfg, model.nc, settings.n_ctrl, z_std, zd_std, z_step, limit)
 
 
 def compile_scenario(sc: Scenario):
