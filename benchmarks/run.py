@@ -460,46 +460,58 @@ def _spatial_run(chain, x, nu, tau, h, n, project, ws, track):
 @numba.njit
 def _spatial_stages(chain, x, nu, tau, n, ws, nudot, lam, stage):
     """n evaluations of one stage of kkt_accel: 0 the arms' kinematics and dynamics, 1 all the terms, 2 the terms
-    and the factorisation, 3 the whole kkt_accel."""
+    and the factorisation, 3 the whole kkt_accel; 4: the weld correction that ends a step (correct_welds)."""
     arms = chain.arms
     for _ in range(n):
         if stage == 0:
             spatial_dynamics.forward_kinematics(arms, x[: chain.nq], ws.frames)
             spatial_dynamics.mass_matrix(arms, ws.frames, ws.work, ws.M)
-            spatial_dynamics.bias(arms, ws.frames, nu[: chain.nq], ws.work, ws.h)
+            spatial_dynamics.bias_and_grasp_bias(arms, ws.frames, nu[: chain.nq], ws.work, ws.h, ws.jdqd)
             spatial_dynamics.grasp_jacobian(arms, ws.frames, ws.J)
-            spatial_dynamics.grasp_bias_acceleration(arms, ws.frames, nu[: chain.nq], ws.work, ws.jdqd)
         elif stage == 1:
             spatial_chain.chain_terms(chain, x, nu, ws)
         elif stage == 2:
             spatial_chain.chain_terms(chain, x, nu, ws)
             spatial_chain.kkt_factor(chain, ws)
-        else:
+        elif stage == 3:
             spatial_chain.kkt_accel(chain, x, nu, tau, ws, nudot, lam)
+        else:  # the weld correction that ends a step, at x (the factors of the last kkt_accel in ws), x kept
+            for i in range(chain.nx):
+                ws.xt[i] = x[i]
+            spatial_chain.correct_welds(chain, ws.xt, ws)
 
 
-def spatial_step_against_mujoco(n: int = 20000) -> dict:
+def spatial_step_against_mujoco(n: int = 20000, repeats: int = 7) -> dict:
     """Two cc6 arms and a box falling from rest for 20 s under gravity (zero torque): our RK4 step at 1 ms (a
-    compiled loop of rk4_step; Baumgarte only, and projected after every step) against MuJoCo's RK4
-    mj_step(nstep) on the exported model at the same step, in one process; each one's weld residual over the run;
-    and where our step's time goes (per kkt_accel, four of which make a step)."""
+    compiled loop of rk4_step) with the chain's defaults (Baumgarte and the weld correction after every step,
+    ``simulation.weld_correction``), with Baumgarte only, and projected after every step, against MuJoCo's RK4
+    mj_step(nstep) on the exported model at the same step, in one process, taking turns ``repeats`` times; each
+    one's weld residual over the run; and where our step's time goes (per kkt_accel, four of which make a step,
+    and the correction)."""
+    from closedchain.spatial.scenario import SpatialSimulation
+
     ch = spatial_chain
     chain, x0, nu0 = _two_cc6_chain()
+    defaults = SpatialSimulation()
+    chain = chain._replace(baumgarte=defaults.baumgarte, weld_correction=defaults.weld_correction)
+    baumgarte_only = chain._replace(weld_correction=False)
     h = 1e-3
     tau = np.zeros(chain.nq)
     ws = ch.chain_workspace(chain)
     x, nu = x0.copy(), nu0.copy()
     _spatial_run(chain, x, nu, tau, h, 2, True, ws, True)  # compile / load
+    _spatial_run(baumgarte_only, x, nu, tau, h, 2, True, ws, True)
     ch.rk4_steps(chain, x, nu, tau, h, 2, ws)
+    ch.rk4_steps(baumgarte_only, x, nu, tau, h, 2, ws)
     ch.rk4_step(chain, x, nu, tau, h, ws)
 
-    def ours(project: bool):
+    def ours(c, project: bool):
         def run():
             x[:], nu[:] = x0, nu0
             if project:
-                _spatial_run(chain, x, nu, tau, h, n, True, ws, False)
+                _spatial_run(c, x, nu, tau, h, n, True, ws, False)
             else:
-                ch.rk4_steps(chain, x, nu, tau, h, n, ws)
+                ch.rk4_steps(c, x, nu, tau, h, n, ws)
         return run
 
     def python_loop():
@@ -515,13 +527,24 @@ def spatial_step_against_mujoco(n: int = 20000) -> dict:
         data.qpos[:], data.qvel[:] = x0, nu_to_qvel(chain, x0, nu0)
         mujoco.mj_step(model, data, nstep=n)
 
-    seconds = _best_of_each({"ours": ours(False), "ours_projected": ours(True), "mujoco": theirs}, repeats=5)
-    rates = {key: n / t for key, t in seconds.items()}
+    fns = {"ours": ours(chain, False), "mujoco": theirs, "ours_baumgarte_only": ours(baumgarte_only, False),
+           "ours_projected": ours(baumgarte_only, True)}
+    rounds = []  # each round runs every engine once, back to back: its ratio sees about the same machine load
+    for _ in range(repeats):
+        times = {}
+        for key, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[key] = time.perf_counter() - t0
+        rounds.append(times)
+    rates = {key: n / min(r[key] for r in rounds) for key in fns}
+    ratios = sorted(r["mujoco"] / r["ours"] for r in rounds)
     rates["ours_python_loop"] = n / _best(python_loop, repeats=2)
-    x[:], nu[:] = x0, nu0
-    bare = _spatial_run(chain, x, nu, tau, h, n, False, ws, True)
-    x[:], nu[:] = x0, nu0
-    projected = _spatial_run(chain, x, nu, tau, h, n, True, ws, True)
+    residual = {}
+    for key, c, project in (("ours", chain, False), ("ours_baumgarte_only", baumgarte_only, False),
+                            ("ours_projected", baumgarte_only, True)):
+        x[:], nu[:] = x0, nu0
+        residual[key] = _spatial_run(c, x, nu, tau, h, n, project, ws, True)
     data.qpos[:], data.qvel[:] = x0, nu_to_qvel(chain, x0, nu0)
     mj_pos, mj_rot = 0.0, 0.0
     for _ in range(n):
@@ -530,31 +553,39 @@ def spatial_step_against_mujoco(n: int = 20000) -> dict:
         g = ch.chain_terms_at(chain, xm, qvel_to_nu(chain, xm, data.qvel)).g.reshape(-1, 6)
         mj_rot, mj_pos = max(mj_rot, float(np.max(np.abs(g[:, :3])))), max(mj_pos, float(np.max(np.abs(g[:, 3:]))))
     nudot, lam = np.zeros(chain.nv), np.zeros(chain.nc)
-    for k in range(4):
+    for k in range(5):
         _spatial_stages(chain, x0, nu0, tau, 2, ws, nudot, lam, k)
     stage = _best_of_each({k: lambda k=k: _spatial_stages(chain, x0, nu0, tau, 1000, ws, nudot, lam, k)
-                           for k in range(4)}, repeats=30)
-    stage = [stage[k] / 1000 for k in range(4)]
+                           for k in range(5)}, repeats=30)
+    stage = [stage[k] / 1000 for k in range(5)]
     return {
         "model": "two cc6 arms (12 joints) welded to a 1.5 kg box, passive fall from rest under gravity, RK4 at "
                  f"h = {h * 1e3:g} ms, {n} steps",
+        "settings": {"baumgarte_per_s": chain.baumgarte, "weld_correction": chain.weld_correction,
+                     "from": "closedchain.spatial.scenario.SpatialSimulation defaults"},
         "ours_steps_per_s": rates["ours"],
+        "ours_baumgarte_only_steps_per_s": rates["ours_baumgarte_only"],
         "ours_projected_steps_per_s": rates["ours_projected"],
         "ours_python_loop_steps_per_s": rates["ours_python_loop"],
         "mujoco_steps_per_s": rates["mujoco"],
         "ratio_ours_over_mujoco": rates["ours"] / rates["mujoco"],
+        "ratio_ours_over_mujoco_per_round": {"min": ratios[0], "median": ratios[len(ratios) // 2],
+                                             "max": ratios[-1], "rounds": len(ratios)},
+        "ratio_ours_baumgarte_only_over_mujoco": rates["ours_baumgarte_only"] / rates["mujoco"],
         "ratio_ours_projected_over_mujoco": rates["ours_projected"] / rates["mujoco"],
-        "max_weld_residual_position_m": {"ours": bare[0], "ours_projected": projected[0], "mujoco": mj_pos},
-        "max_weld_residual_rotation": {"ours": bare[1], "ours_projected": projected[1], "mujoco": mj_rot},
+        "max_weld_residual_position_m": {**{k: v[0] for k, v in residual.items()}, "mujoco": mj_pos},
+        "max_weld_residual_rotation": {**{k: v[1] for k, v in residual.items()}, "mujoco": mj_rot},
         "mujoco_settings": f"timestep {h} s, weld solref {solref}, solimp {solimp}, diagexact, RK4, contacts off",
         "us_per_kkt_accel": {"arms_kinematics_and_dynamics": stage[0] * 1e6,
                              "object_and_weld_terms": (stage[1] - stage[0]) * 1e6,
                              "kkt_factor": (stage[2] - stage[1]) * 1e6, "kkt_solve": (stage[3] - stage[2]) * 1e6,
                              "total": stage[3] * 1e6},
+        "us_per_weld_correction": stage[4] * 1e6,
+        "load_average_1min": os.getloadavg()[0],
         "targets": {"ours_ge_2x_mujoco": rates["ours"] >= 2 * rates["mujoco"],
+                    "ours_residual_le_1e-9_m": residual["ours"][0] <= 1e-9,
                     "projected_ge_2x_mujoco": rates["ours_projected"] >= 2 * rates["mujoco"],
-                    "ours_residual_le_1e-9_m": bare[0] <= 1e-9,
-                    "projected_residual_le_1e-9_m": projected[0] <= 1e-9},
+                    "projected_residual_le_1e-9_m": residual["ours_projected"][0] <= 1e-9},
         "mujoco_version": mujoco.__version__,
     }
 

@@ -15,6 +15,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from physics_models import first_derivative, relative_error, rotation_z, second_derivative
+from test_spatial_arm import random_arm
 
 import closedchain
 from closedchain import integrator
@@ -176,6 +177,68 @@ def test_the_block_kkt_solve_equals_a_dense_solve(make):
         assert relative_error(lam, dense[chain.nv :]) < 1e-10
 
 
+def _random_chain(rng, arms):
+    """Random arms welded to a random box: grasps placed so that the welds hold at random joint angles q."""
+    arms = build_arms(arms, rng.uniform(-1.0, 1.0, 3) + np.array([0.0, 0.0, -9.8]))
+    q = rng.uniform(-1.5, 1.5, arms.nq)
+    f = frames_at(arms, q)
+    p_WO = f.p_WG.mean(axis=0) + rng.uniform(-0.05, 0.05, 3)
+    R_WO = rotation_z(rng.uniform(-3.0, 3.0)) @ f.R_WG[0]
+    grasps = [ch.GraspSpec(rotation=R_WO.T @ f.R_WG[a], position=R_WO.T @ (f.p_WG[a] - p_WO))
+              for a in range(arms.n_arms)]
+    box = np.diag(rng.uniform(0.01, 0.03, 3))
+    box[0, 1] = box[1, 0] = 0.002
+    chain = ch.build_chain(arms, ch.ObjectSpec(mass=rng.uniform(0.5, 3.0), inertia=box), grasps, arms.gravity)
+    return chain, np.r_[q, p_WO, ch.quaternion_of(R_WO)]
+
+
+def _panda_arms(n_arms):
+    from closedchain.spatial.urdf import robot_data_distribution, robot_data_path
+
+    if robot_data_distribution() is None:
+        pytest.skip("example-robot-data is not installed (pip install 'closedchain[robots]')")
+    spec = load_urdf(robot_data_path("panda"), "panda_link0", "panda_hand")
+    return [replace(spec, name=f"panda{a}", base_position=[0.9 * math.cos(2 * math.pi * a / n_arms),
+                                                           0.9 * math.sin(2 * math.pi * a / n_arms), 0.0],
+                    base_rotation=rotation_z(2 * math.pi * a / n_arms + math.pi)) for a in range(n_arms)]
+
+
+CHAINS = {
+    "1-arm-6dof": lambda rng: [random_arm(rng, "a", kinds=["revolute"] * 3 + ["prismatic"] + ["revolute"] * 2)],
+    "2-arms-6dof": lambda rng: [random_arm(rng, f"a{a}", n=6) for a in range(2)],
+    "2-arms-7dof": lambda rng: [random_arm(rng, f"a{a}", n=7) for a in range(2)],
+    "3-arms-6-and-7dof": lambda rng: [random_arm(rng, f"a{a}", n=6 + a % 2) for a in range(3)],
+    "4-arms-7dof": lambda rng: [random_arm(rng, f"a{a}", n=7) for a in range(4)],
+    "2-pandas": lambda rng: _panda_arms(2),
+    "3-pandas": lambda rng: _panda_arms(3),
+}
+
+
+@pytest.mark.parametrize("name", CHAINS)
+def test_the_schur_complement_solve_equals_a_dense_solve_of_random_chains(name):
+    """kkt_accel's solve (per-arm Cholesky factors, the object's block in closed form, the Schur complement
+    A M^-1 A^T from them) against numpy's LU of the whole (nv + nc)^2 KKT matrix, at random states off the welds."""
+    rng = np.random.default_rng(sum(map(ord, name)))
+    chain, x0 = _random_chain(rng, CHAINS[name](rng))
+    for _ in range(3):
+        x = x0.copy()
+        x[: chain.nq] += rng.uniform(-0.2, 0.2, chain.nq)  # off the manifold: g and A nu enter c
+        x[chain.nq + 3 :] /= np.linalg.norm(x[chain.nq + 3 :])
+        nu = rng.uniform(-2.0, 2.0, chain.nv)
+        tau = rng.uniform(-5.0, 5.0, chain.nq)
+        nudot, lam = ch.forward_dynamics(chain, x, nu, tau)
+        ws = ch.chain_terms_at(chain, x, nu)
+        wb = chain.baumgarte
+        K = np.block([[ws.M, -ws.A.T], [ws.A, np.zeros((chain.nc, chain.nc))]])
+        rhs = np.r_[np.r_[tau, np.zeros(6)] - ws.h, -ws.adnu - 2 * wb * ws.vel - wb * wb * ws.g]
+        dense = np.linalg.solve(K, rhs)
+        # both are backward stable: they differ by about cond(K) eps; K's condition here is 1e2 to 1e3
+        # (observed differences below 1e-13)
+        assert np.linalg.cond(K) < 1e4
+        assert relative_error(nudot, dense[: chain.nv]) < 1e-12
+        assert relative_error(lam, dense[chain.nv :]) < 1e-12
+
+
 def test_rk4_steps_is_rk4_step_repeated():
     chain, x0 = _cc6_chain()
     (x, nu), = _consistent_states(np.random.default_rng(13), chain, x0, 1)
@@ -279,6 +342,29 @@ def test_a_passive_fall_under_gravity_stays_closed_with_projection():
     # the arms fall and whip (joint rates up to ~45 rad/s): RK4's error at 1 ms is then visible, observed
     # |dE| ~5e-6 of the largest kinetic energy (it falls ~8x with h = 0.5 ms)
     assert drift < 3e-4 * kinetic
+
+
+def test_a_passive_fall_stays_on_the_welds_with_the_default_step():
+    """The defaults (Baumgarte 20/s and a Newton correction after every RK4 step, no projection) keep max |g| under
+    1e-9 m over a 5 s fall under gravity, where the arms whip at up to ~45 rad/s; without the correction the same
+    fall drifts past that (observed 9.5e-9 m over 20 s in benchmarks/run.py)."""
+    chain, x0 = _cc6_chain(damping=False)
+    assert chain.weld_correction
+    (x, nu), = _consistent_states(np.random.default_rng(3), chain, x0, 1)
+    worst = {}
+    for correct in (True, False):
+        c = chain._replace(weld_correction=correct)
+        xs, nus = x.copy(), nu.copy()
+        ws, terms = ch.chain_workspace(c), ch.chain_workspace(c)
+        tau = np.zeros(c.nq)
+        res = 0.0
+        for _ in range(5000):
+            ch.rk4_step(c, xs, nus, tau, 1e-3, ws)
+            ch.chain_terms(c, xs, nus, terms)
+            res = max(res, float(np.max(np.abs(terms.g))))
+        worst[correct] = res
+    assert worst[True] < 1e-9  # [m or rad]
+    assert worst[False] > 10 * worst[True]
 
 
 # --- the planar model ---------------------------------------------------------------------------------------------

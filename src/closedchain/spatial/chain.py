@@ -50,17 +50,22 @@ from .arm import (DEFAULT_GRAVITY, SpatialArms, build_arms, check_inertia, check
 from .dynamics import (
     SpatialFrames,
     SpatialWork,
-    bias,
+    bias_and_grasp_bias,
     dynamics_workspace,
     forward_kinematics,
     frames_workspace,
-    grasp_bias_acceleration,
     grasp_jacobian,
     mass_matrix,
 )
 
 DEFAULT_BAUMGARTE = 20.0
 """Baumgarte rate w_b used when none is given [1/s] (the planar scenarios' default)."""
+DEFAULT_WELD_CORRECTION = True
+"""Whether RK4 steps end with Newton steps onto the welds when not said otherwise (:func:`correct_welds`)."""
+WELD_CORRECTION_TOL = 1e-10
+"""max |g| [-, m] below which :func:`correct_welds` stops: ten times under the 1e-9 m the step is held to."""
+WELD_CORRECTION_STEPS = 3
+"""Most Newton steps :func:`correct_welds` takes after one RK4 step (one or two are needed; observed)."""
 
 
 # --- data ---------------------------------------------------------------------------------------------------------
@@ -114,10 +119,13 @@ class SpatialChain(NamedTuple):
     """(n_arms, 3) p_O,Oa: its origin from the centre of mass, object axes [m]."""
     baumgarte: float
     """Baumgarte rate w_b (0 switches the stabilisation off) [1/s]."""
+    weld_correction: bool
+    """Whether each RK4 step ends with Newton steps of the configuration onto the welds (:func:`correct_welds`)."""
 
 
 def build_chain(arms, obj, grasps, gravity: Sequence[float] = DEFAULT_GRAVITY, *,
-                baumgarte: float = DEFAULT_BAUMGARTE) -> SpatialChain:
+                baumgarte: float = DEFAULT_BAUMGARTE,
+                weld_correction: bool = DEFAULT_WELD_CORRECTION) -> SpatialChain:
     """Validate and pack arms, an object and one weld per arm into a :class:`SpatialChain`.
 
     Args:
@@ -126,6 +134,7 @@ def build_chain(arms, obj, grasps, gravity: Sequence[float] = DEFAULT_GRAVITY, *
         grasps: one :class:`GraspSpec` (or dict) per arm, in the arms' order.
         gravity: (3,) gravitational acceleration in the world [m/s^2] (replaces that of a given SpatialArms).
         baumgarte: Baumgarte rate w_b >= 0 [1/s].
+        weld_correction: end each RK4 step with Newton steps of x onto the welds (:func:`correct_welds`).
 
     Raises:
         ValueError: naming the object or grasp and the field: non-positive mass, an inertia that is not symmetric
@@ -154,7 +163,8 @@ def build_chain(arms, obj, grasps, gravity: Sequence[float] = DEFAULT_GRAVITY, *
     n, nq = arms.n_arms, arms.nq
     return SpatialChain(arms=arms, n_arms=n, nq=nq, nx=nq + 7, nv=nq + 6, nc=6 * n, obj_mass=m,
                         obj_inertia=np.ascontiguousarray(inertia), grasp_R=np.ascontiguousarray(np.array(R)),
-                        grasp_p=np.ascontiguousarray(np.array(p)), baumgarte=wb)
+                        grasp_p=np.ascontiguousarray(np.array(p)), baumgarte=wb,
+                        weld_correction=bool(weld_correction))
 
 
 class ChainWork(NamedTuple):
@@ -167,7 +177,8 @@ class ChainWork(NamedTuple):
     R_WO: np.ndarray
     """(3, 3) object rotation [-]."""
     M: np.ndarray
-    """(nv, nv) mass matrix, then (lower triangle) its Cholesky factor [kg, kg m, kg m^2]."""
+    """(nv, nv) mass matrix; after :func:`kkt_factor` each arm's diagonal block holds (lower triangle) its
+    Cholesky factor, the object's block stays M [kg, kg m, kg m^2]."""
     h: np.ndarray
     """(nv,) bias [N m, N]."""
     J: np.ndarray
@@ -183,9 +194,9 @@ class ChainWork(NamedTuple):
     vel: np.ndarray
     """(nc,) A nu, the relative twists [rad/s, m/s]."""
     Y: np.ndarray
-    """(nc, nv) A L^-T, row by row (zero outside each weld's arm and the object)."""
+    """(nc, nq) J L^-T, weld a's rows in arm a's columns (L L^T = M_a; zero outside them)."""
     S: np.ndarray
-    """(nc, nc) A M^-1 A^T, then its Cholesky factor."""
+    """(nc, nc) A M^-1 A^T, then (lower triangle) its Cholesky factor."""
     f: np.ndarray
     """(nv,) S tau - h, then M^-1 of it."""
     c: np.ndarray
@@ -210,6 +221,14 @@ class ChainWork(NamedTuple):
     """(n_arms,) after :func:`rk4_step_kept`: each arm's conditioning at the step's start state (:func:`arm_conditioning`)."""
     JJ: np.ndarray
     """(6, 6) scratch of :func:`arm_conditioning`."""
+    r: np.ndarray
+    """(n_arms, 3) r_a = p_W,Oa - p_WO, each weld's lever arm from the centre of mass [m]."""
+    Iinv: np.ndarray
+    """(3, 3) after :func:`kkt_factor`: I_W^-1, the object's inverse inertia in world axes [1/(kg m^2)]."""
+    U: np.ndarray
+    """(n_arms, 3, 3) after :func:`kkt_factor`: I_W^-1 [r_a]x [1/(kg m)]."""
+    dinv: np.ndarray
+    """(nq,) after :func:`kkt_factor`: 1 / the diagonal of the arms' Cholesky factors."""
 
 
 def chain_workspace(chain: SpatialChain) -> ChainWork:
@@ -217,10 +236,11 @@ def chain_workspace(chain: SpatialChain) -> ChainWork:
     nv, nc, nx, nq = chain.nv, chain.nc, chain.nx, chain.nq
     return ChainWork(frames_workspace(chain.arms), dynamics_workspace(chain.arms), np.zeros((3, 3)),
                      np.zeros((nv, nv)), np.zeros(nv), np.zeros((nc, nq)), np.zeros(nc), np.zeros(nc),
-                     np.zeros((nc, nv)), np.zeros(nc), np.zeros(nc), np.zeros((nc, nv)), np.zeros((nc, nc)),
+                     np.zeros((nc, nv)), np.zeros(nc), np.zeros(nc), np.zeros((nc, nq)), np.zeros((nc, nc)),
                      np.zeros(nv), np.zeros(nc), np.zeros(nv), np.zeros(nx), np.zeros(nv), np.zeros((4, nx)),
                      np.zeros((4, nv)), np.zeros(nc), np.zeros(nc), np.zeros(2), np.zeros(chain.n_arms),
-                     np.zeros((6, 6)))
+                     np.zeros((6, 6)), np.zeros((chain.n_arms, 3)), np.zeros((3, 3)), np.zeros((chain.n_arms, 3, 3)),
+                     np.zeros(nq))
 
 
 # --- pose ---------------------------------------------------------------------------------------------------------
@@ -284,6 +304,44 @@ def integrate_pose(chain, x, nu, dt, out):
 # --- terms --------------------------------------------------------------------------------------------------------
 
 
+@inner_kernel
+def _lever_arm(chain, R, a):
+    """r_a = R p_O,Oa: weld a's object point from the centre of mass, world axes, for the object rotation R [m]."""
+    p = chain.grasp_p
+    return (R[0, 0] * p[a, 0] + R[0, 1] * p[a, 1] + R[0, 2] * p[a, 2],
+            R[1, 0] * p[a, 0] + R[1, 1] * p[a, 1] + R[1, 2] * p[a, 2],
+            R[2, 0] * p[a, 0] + R[2, 1] * p[a, 1] + R[2, 2] * p[a, 2])
+
+
+@inner_kernel
+def _weld_residual(chain, x, frames, R, g):
+    """g (nc,) at configuration x, from the arms' grasp frames (``frames`` at q) and the object rotation R (3, 3)
+    of x's quaternion."""
+    nq = chain.nq
+    for a in range(chain.n_arms):
+        r0 = 6 * a
+        r = _lever_arm(chain, R, a)
+        # E = R_W,Oa R_WG^T with R_W,Oa = R R_O,Oa; g_rot = vee of E's skew part, so only its off-diagonal
+        # entries are needed: E_ij = sum_k (R_W,Oa)_ik (R_WG)_jk
+        e01, e02, e10, e12, e20, e21 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        for k in range(3):
+            w0 = R[0, 0] * chain.grasp_R[a, 0, k] + R[0, 1] * chain.grasp_R[a, 1, k] + R[0, 2] * chain.grasp_R[a, 2, k]
+            w1 = R[1, 0] * chain.grasp_R[a, 0, k] + R[1, 1] * chain.grasp_R[a, 1, k] + R[1, 2] * chain.grasp_R[a, 2, k]
+            w2 = R[2, 0] * chain.grasp_R[a, 0, k] + R[2, 1] * chain.grasp_R[a, 1, k] + R[2, 2] * chain.grasp_R[a, 2, k]
+            g0, g1, g2 = frames.R_WG[a, 0, k], frames.R_WG[a, 1, k], frames.R_WG[a, 2, k]
+            e01 += w0 * g1
+            e02 += w0 * g2
+            e10 += w1 * g0
+            e12 += w1 * g2
+            e20 += w2 * g0
+            e21 += w2 * g1
+        g[r0] = 0.5 * (e21 - e12)
+        g[r0 + 1] = 0.5 * (e02 - e20)
+        g[r0 + 2] = 0.5 * (e10 - e01)
+        for i in range(3):
+            g[r0 + 3 + i] = x[nq + i] + r[i] - frames.p_WG[a, i]
+
+
 @kernel
 def chain_terms(chain, x, nu, ws):
     """M, h, g, A, Adot nu and A nu at (x, nu) into ws (a :class:`ChainWork`), the arms' frames once."""
@@ -295,25 +353,26 @@ def chain_terms(chain, x, nu, ws):
     mass_matrix(arms, ws.frames, ws.work, ws.M)  # zeroes all of M, writes the arms' block
     for i in range(nq, chain.nv):
         ws.h[i] = 0.0
-    bias(arms, ws.frames, qd, ws.work, ws.h)
+    bias_and_grasp_bias(arms, ws.frames, qd, ws.work, ws.h, ws.jdqd)
     grasp_jacobian(arms, ws.frames, ws.J)
-    grasp_bias_acceleration(arms, ws.frames, qd, ws.work, ws.jdqd)
     R = ws.R_WO
     quaternion_matrix(x, nq + 3, R)
     # object: M = blockdiag(m 1, R I R^T), h = [-m g; omega x I_W omega]
     m = chain.obj_mass
     I = chain.obj_inertia
+    o = nq + 3
+    T = ws.work.inertia  # (3, 3) scratch, free between the arm kernels: R I
     for i in range(3):
         ws.M[nq + i, nq + i] = m
         ws.h[nq + i] = -m * arms.gravity[i]
         for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                for l in range(3):
-                    acc += R[i, k] * I[k, l] * R[j, l]
-            ws.M[nq + 3 + i, nq + 3 + j] = acc
+            T[i, j] = R[i, 0] * I[0, j] + R[i, 1] * I[1, j] + R[i, 2] * I[2, j]
+    for i in range(3):
+        for j in range(i + 1):  # I_W is symmetric: the lower triangle, mirrored
+            v = T[i, 0] * R[j, 0] + T[i, 1] * R[j, 1] + T[i, 2] * R[j, 2]
+            ws.M[o + i, o + j] = v
+            ws.M[o + j, o + i] = v
     wx, wy, wz = nu[nq + 3], nu[nq + 4], nu[nq + 5]
-    o = nq + 3
     Iw0 = ws.M[o, o] * wx + ws.M[o, o + 1] * wy + ws.M[o, o + 2] * wz
     Iw1 = ws.M[o + 1, o] * wx + ws.M[o + 1, o + 1] * wy + ws.M[o + 1, o + 2] * wz
     Iw2 = ws.M[o + 2, o] * wx + ws.M[o + 2, o + 1] * wy + ws.M[o + 2, o + 2] * wz
@@ -321,31 +380,15 @@ def chain_terms(chain, x, nu, ws):
     ws.h[o + 1] = wz * Iw0 - wx * Iw2
     ws.h[o + 2] = wx * Iw1 - wy * Iw0
     # welds
+    _weld_residual(chain, x, ws.frames, R, ws.g)
     for a in range(chain.n_arms):
         r0 = 6 * a
-        # R_W,Oa = R R_O,Oa and r = R p_O,Oa
-        r = (R[0, 0] * chain.grasp_p[a, 0] + R[0, 1] * chain.grasp_p[a, 1] + R[0, 2] * chain.grasp_p[a, 2],
-             R[1, 0] * chain.grasp_p[a, 0] + R[1, 1] * chain.grasp_p[a, 1] + R[1, 2] * chain.grasp_p[a, 2],
-             R[2, 0] * chain.grasp_p[a, 0] + R[2, 1] * chain.grasp_p[a, 1] + R[2, 2] * chain.grasp_p[a, 2])
-        # E = R_W,Oa R_WG^T; g_rot = vee of its skew part
-        E = ws.work.inertia  # (3, 3) scratch, free between the arm kernels
-        for i in range(3):
-            for j in range(3):
-                acc = 0.0
-                for k in range(3):
-                    roa = R[i, 0] * chain.grasp_R[a, 0, k] + R[i, 1] * chain.grasp_R[a, 1, k] \
-                        + R[i, 2] * chain.grasp_R[a, 2, k]
-                    acc += roa * ws.frames.R_WG[a, j, k]
-                E[i, j] = acc
-        ws.g[r0] = 0.5 * (E[2, 1] - E[1, 2])
-        ws.g[r0 + 1] = 0.5 * (E[0, 2] - E[2, 0])
-        ws.g[r0 + 2] = 0.5 * (E[1, 0] - E[0, 1])
-        for i in range(3):
-            ws.g[r0 + 3 + i] = x[nq + i] + r[i] - ws.frames.p_WG[a, i]
+        r = _lever_arm(chain, R, a)
+        ws.r[a, 0], ws.r[a, 1], ws.r[a, 2] = r
         for row in range(r0, r0 + 6):
             for j in range(chain.nv):
                 ws.A[row, j] = 0.0
-            for j in range(nq):
+            for j in range(arms.arm_q0[a], arms.arm_q0[a] + arms.arm_nl[a]):
                 ws.A[row, j] = -ws.J[row, j]
         for i in range(3):
             ws.A[r0 + i, nq + 3 + i] = 1.0
@@ -366,119 +409,203 @@ def chain_terms(chain, x, nu, ws):
         ws.adnu[r0 + 3] = wy * c2 - wz * c1 - ws.jdqd[r0 + 3]
         ws.adnu[r0 + 4] = wz * c0 - wx * c2 - ws.jdqd[r0 + 4]
         ws.adnu[r0 + 5] = wx * c1 - wy * c0 - ws.jdqd[r0 + 5]
-    for row in range(chain.nc):
-        acc = 0.0
-        for j in range(chain.nv):
-            acc += ws.A[row, j] * nu[j]
-        ws.vel[row] = acc
+        # A nu = [omega - omega_G; v + omega x r - v_G], omega_G and v_G = J qd (the arm's columns only)
+        for i in range(6):
+            acc = 0.0
+            for j in range(arms.arm_q0[a], arms.arm_q0[a] + arms.arm_nl[a]):
+                acc += ws.J[r0 + i, j] * qd[j]
+            ws.vel[r0 + i] = (nu[o + i] if i < 3 else nu[nq + i - 3] + (c0 if i == 3 else (c1 if i == 4 else c2))) - acc
 
 
 # --- the KKT solve ------------------------------------------------------------------------------------------------
-
-
-@inner_kernel
-def _block(chain, k):
-    """(o, n, r0, nr): block k of M, rows and columns o ... o+n-1 (arm k's joints, or for k = n_arms the object's
-    six), and the constraint rows r0 ... r0+nr-1 whose A has entries in it (arm k's weld; every weld)."""
-    if k < chain.n_arms:
-        return chain.arms.arm_q0[k], chain.arms.arm_nl[k], 6 * k, 6
-    return chain.nq, 6, 0, chain.nc
+# M = blockdiag(M_1 ... M_n, M_o) and weld a's rows of A are [-J_a in arm a's columns | A_a,o in the object's], so
+# the Schur complement S = A M^-1 A^T is a sum of per-arm blocks and the object's:
+#     S = blockdiag_a(J_a M_a^-1 J_a^T) + A_o M_o^-1 A_o^T.
+# Arm a: M_a = L_a L_a^T (Cholesky), Y_a = J_a L_a^-T, J_a M_a^-1 J_a^T = Y_a Y_a^T. The object: M_o^-1 =
+# blockdiag(1/m, I_W^-1), and with A_a,o = [[0, 1], [1, -[r_a]x]] (columns v, omega) the (a, b) block of
+# A_o M_o^-1 A_o^T is, in closed form (U_a = I_W^-1 [r_a]x),
+#     [[I_W^-1, U_b], [U_a^T, 1/m + U_a^T [r_b]x]].
+# The solve: w_a = L_a^-1 f_a and u_o = M_o^-1 f_o; S lam = c + Y w - A_o u_o; then
+# nudot_a = L_a^-T (w_a - Y_a^T lam_a) and nudot_o = u_o + M_o^-1 A_o^T lam: one forward and one back substitution
+# per arm, no factorisation of the object's block.
 
 
 @kernel
 def kkt_factor(chain, ws):
-    """Factor ws.M (in place, L L^T = M) and the Schur complement ws.S = Y Y^T (Y = A L^-T, in ws.Y).
+    """Factor the arms' blocks of ws.M in place (L_a L_a^T = M_a), form Y (ws.Y), I_W^-1 (ws.Iinv), U (ws.U) and the
+    Schur complement ws.S = A M^-1 A^T, and factor it (lower triangle, in place).
 
-    M is block diagonal (each arm, then the object) and weld a's rows of A touch only arm a's joints and the
-    object, so the factor, Y and S are formed block by block, skipping the zeros (the same sums, in the same order,
-    as the dense factorisation; Y stays zero outside those blocks). Returns the smallest pivot of the two
-    factorisations; a pivot <= 0 (a singular arm, or welds that are not independent) leaves NaN in the factor, so
-    every solve with it gives NaN.
+    Returns the smallest pivot of the factorisations (the arms' and S's, and det I_W); a pivot <= 0 (a singular
+    arm, or welds that are not independent) leaves NaN in the factor, so every solve with it gives NaN.
     """
-    nv = chain.nv
+    arms = chain.arms
     nq = chain.nq
     piv = np.inf
-    for k in range(chain.n_arms + 1):
-        o, n, r0, nr = _block(chain, k)
-        piv = min(piv, cholesky_block(ws.M, o, n))  # the block, in place
-        # Y[r, block] = L_k^-1 A[r, block], column by column: the rows are independent, so their divisions overlap
+    for a in range(chain.n_arms):
+        o = arms.arm_q0[a]
+        n = arms.arm_nl[a]
+        piv = min(piv, cholesky_block(ws.M, o, n))
         for i in range(o, o + n):
-            for r in range(r0, r0 + nr):
-                t = ws.A[r, i]
-                for m in range(o, i):
-                    t -= ws.M[i, m] * ws.Y[r, m]
-                ws.Y[r, i] = t / ws.M[i, i]
-    # S = Y Y^T: rows of one weld share their arm's columns and the object's, rows of two welds only the object's
-    for r in range(chain.nc):
-        a = r // 6
-        qa = chain.arms.arm_q0[a]
-        na = chain.arms.arm_nl[a]
-        for s in range(r + 1):
-            acc = 0.0
-            if s // 6 == a:
-                for i in range(qa, qa + na):
+            ws.dinv[i] = 1.0 / ws.M[i, i]
+        # Y[r, arm] = (L^-1 J[r, arm]^T)^T, column by column: the six rows are independent, so their work overlaps
+        for i in range(o, o + n):
+            for r in range(6 * a, 6 * a + 6):
+                t = ws.J[r, i]
+                for k in range(o, i):
+                    t -= ws.M[i, k] * ws.Y[r, k]
+                ws.Y[r, i] = t * ws.dinv[i]
+    # the object's inverse inertia by cofactors (I_W is symmetric positive definite, 3 x 3)
+    b = nq + 3
+    i00, i01, i02 = ws.M[b, b], ws.M[b, b + 1], ws.M[b, b + 2]
+    i11, i12, i22 = ws.M[b + 1, b + 1], ws.M[b + 1, b + 2], ws.M[b + 2, b + 2]
+    c00 = i11 * i22 - i12 * i12
+    c01 = i02 * i12 - i01 * i22
+    c02 = i01 * i12 - i02 * i11
+    det = i00 * c00 + i01 * c01 + i02 * c02
+    piv = min(piv, det)
+    inv_det = 1.0 / det if det > 0.0 else np.nan
+    Iv = ws.Iinv
+    Iv[0, 0] = c00 * inv_det
+    Iv[0, 1] = Iv[1, 0] = c01 * inv_det
+    Iv[0, 2] = Iv[2, 0] = c02 * inv_det
+    Iv[1, 1] = (i00 * i22 - i02 * i02) * inv_det
+    Iv[1, 2] = Iv[2, 1] = (i01 * i02 - i00 * i12) * inv_det
+    Iv[2, 2] = (i00 * i11 - i01 * i01) * inv_det
+    for a in range(chain.n_arms):  # U_a = I_W^-1 [r_a]x
+        r0, r1, r2 = ws.r[a, 0], ws.r[a, 1], ws.r[a, 2]
+        for i in range(3):
+            ws.U[a, i, 0] = Iv[i, 1] * r2 - Iv[i, 2] * r1
+            ws.U[a, i, 1] = Iv[i, 2] * r0 - Iv[i, 0] * r2
+            ws.U[a, i, 2] = Iv[i, 0] * r1 - Iv[i, 1] * r0
+    # S, lower triangle, block (a, b) for b <= a: the object's closed form, plus Y_a Y_a^T on the diagonal blocks
+    inv_m = 1.0 / chain.obj_mass
+    S = ws.S
+    for a in range(chain.n_arms):
+        ra = 6 * a
+        for b in range(a + 1):
+            rb = 6 * b
+            s0, s1, s2 = ws.r[b, 0], ws.r[b, 1], ws.r[b, 2]
+            for i in range(3):
+                for j in range(3):
+                    S[ra + i, rb + j] = Iv[i, j]
+                    S[ra + i, rb + 3 + j] = ws.U[b, i, j]
+                    S[ra + 3 + i, rb + j] = ws.U[a, j, i]
+                # (U_a^T [r_b]x)[i, :], [r_b]x = [[0, -s2, s1], [s2, 0, -s0], [-s1, s0, 0]]
+                u0, u1, u2 = ws.U[a, 0, i], ws.U[a, 1, i], ws.U[a, 2, i]
+                S[ra + 3 + i, rb + 3] = u1 * s2 - u2 * s1
+                S[ra + 3 + i, rb + 4] = u2 * s0 - u0 * s2
+                S[ra + 3 + i, rb + 5] = u0 * s1 - u1 * s0
+                S[ra + 3 + i, rb + 3 + i] += inv_m
+        q0 = arms.arm_q0[a]
+        q1 = q0 + arms.arm_nl[a]
+        for r in range(ra, ra + 6):
+            for s in range(ra, r + 1):
+                acc = 0.0
+                for i in range(q0, q1):
                     acc += ws.Y[r, i] * ws.Y[s, i]
-            for i in range(nq, nv):
-                acc += ws.Y[r, i] * ws.Y[s, i]
-            ws.S[r, s] = acc
-    return min(piv, cholesky_inplace(ws.S, chain.nc))
+                S[r, s] += acc
+    return min(piv, cholesky_inplace(S, chain.nc))
 
 
 @inner_kernel
-def _solve_m(chain, ws, b):
-    """b <- M^-1 b with the block factor of :func:`kkt_factor` (forward, then back substitution per block)."""
-    for k in range(chain.n_arms + 1):
-        o, n, _, _ = _block(chain, k)
-        for i in range(o, o + n):
-            t = b[i]
-            for m in range(o, i):
-                t -= ws.M[i, m] * b[m]
-            b[i] = t / ws.M[i, i]
-        for i in range(o + n - 1, o - 1, -1):
-            t = b[i]
-            for m in range(i + 1, o + n):
-                t -= ws.M[m, i] * b[m]
-            b[i] = t / ws.M[i, i]
+def _object_accel(chain, ws, lam, out):
+    """out[nq:nv] += M_o^-1 A_o^T lam: the object's acceleration under the weld wrenches lam, whose net force is
+    F = sum_a f_a and moment about the centre of mass T = sum_a n_a + r_a x f_a."""
+    nq = chain.nq
+    F0, F1, F2, T0, T1, T2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for a in range(chain.n_arms):
+        n0, n1, n2 = lam[6 * a], lam[6 * a + 1], lam[6 * a + 2]
+        f0, f1, f2 = lam[6 * a + 3], lam[6 * a + 4], lam[6 * a + 5]
+        r0, r1, r2 = ws.r[a, 0], ws.r[a, 1], ws.r[a, 2]
+        F0 += f0
+        F1 += f1
+        F2 += f2
+        T0 += n0 + (r1 * f2 - r2 * f1)
+        T1 += n1 + (r2 * f0 - r0 * f2)
+        T2 += n2 + (r0 * f1 - r1 * f0)
+    inv_m = 1.0 / chain.obj_mass
+    Iv = ws.Iinv
+    out[nq] += F0 * inv_m
+    out[nq + 1] += F1 * inv_m
+    out[nq + 2] += F2 * inv_m
+    for i in range(3):
+        out[nq + 3 + i] += Iv[i, 0] * T0 + Iv[i, 1] * T1 + Iv[i, 2] * T2
 
 
 @kernel
 def kkt_solve(chain, ws, f, c, nudot, lam):
     """Solve [[M, -A^T], [A, 0]] [nudot; lam] = [f; c] with the factors of :func:`kkt_factor`; no allocation.
 
-    f (nv,) and c (nc,) are read; nudot (nv,) and lam (nc,) are written (they may not alias f, c or ws.t).
+    f (nv,) and c (nc,) are read; nudot (nv,) and lam (nc,) are written (they may not alias f or c).
     """
-    nv = chain.nv
+    arms = chain.arms
     nq = chain.nq
-    nc = chain.nc
-    for i in range(nv):  # u = M^-1 f, in nudot
-        nudot[i] = f[i]
-    _solve_m(chain, ws, nudot)
-    for r in range(nc):  # S lam = c - A u (A's nonzero columns: the weld's arm, then the object)
-        qa = chain.arms.arm_q0[r // 6]
-        acc = c[r]
-        for i in range(qa, qa + chain.arms.arm_nl[r // 6]):
-            acc -= ws.A[r, i] * nudot[i]
-        for i in range(nq, nv):
-            acc -= ws.A[r, i] * nudot[i]
-        lam[r] = acc
-    cholesky_solve(ws.S, nc, lam)
-    for a in range(chain.n_arms):  # nudot = u + M^-1 A^T lam
-        for i in range(chain.arms.arm_q0[a], chain.arms.arm_q0[a] + chain.arms.arm_nl[a]):
+    for a in range(chain.n_arms):  # w_a = L_a^-1 f_a, in nudot
+        o = arms.arm_q0[a]
+        for i in range(o, o + arms.arm_nl[a]):
+            t = f[i]
+            for k in range(o, i):
+                t -= ws.M[i, k] * nudot[k]
+            nudot[i] = t * ws.dinv[i]
+    inv_m = 1.0 / chain.obj_mass  # u_o = M_o^-1 f_o, in nudot
+    Iv = ws.Iinv
+    fw0, fw1, fw2 = f[nq + 3], f[nq + 4], f[nq + 5]
+    for i in range(3):
+        nudot[nq + i] = f[nq + i] * inv_m
+        nudot[nq + 3 + i] = Iv[i, 0] * fw0 + Iv[i, 1] * fw1 + Iv[i, 2] * fw2
+    uv0, uv1, uv2 = nudot[nq], nudot[nq + 1], nudot[nq + 2]
+    uw0, uw1, uw2 = nudot[nq + 3], nudot[nq + 4], nudot[nq + 5]
+    for a in range(chain.n_arms):  # S lam = c + Y w - A_o u_o, A_o u_o = [u_w; u_v + u_w x r_a]
+        r0, r1, r2 = ws.r[a, 0], ws.r[a, 1], ws.r[a, 2]
+        q0 = arms.arm_q0[a]
+        q1 = q0 + arms.arm_nl[a]
+        for i in range(6):
+            row = 6 * a + i
+            acc = 0.0
+            for k in range(q0, q1):
+                acc += ws.Y[row, k] * nudot[k]
+            if i == 0:
+                ao = uw0
+            elif i == 1:
+                ao = uw1
+            elif i == 2:
+                ao = uw2
+            elif i == 3:
+                ao = uv0 + (uw1 * r2 - uw2 * r1)
+            elif i == 4:
+                ao = uv1 + (uw2 * r0 - uw0 * r2)
+            else:
+                ao = uv2 + (uw0 * r1 - uw1 * r0)
+            lam[row] = c[row] + acc - ao
+    cholesky_solve(ws.S, chain.nc, lam)
+    _add_weld_accel(chain, ws, lam, nudot)
+
+
+@inner_kernel
+def _add_weld_accel(chain, ws, lam, nudot):
+    """nudot <- M^-1 (f + A^T lam), given nudot = [w_a = L_a^-1 f_a for each arm; u_o = M_o^-1 f_o] on entry:
+    nudot_a = L_a^-T (w_a - Y_a^T lam_a), nudot_o = u_o + M_o^-1 A_o^T lam."""
+    arms = chain.arms
+    for a in range(chain.n_arms):
+        o = arms.arm_q0[a]
+        n = arms.arm_nl[a]
+        for i in range(o, o + n):
             acc = 0.0
             for r in range(6 * a, 6 * a + 6):
-                acc += ws.A[r, i] * lam[r]
-            ws.t[i] = acc
-    for i in range(nq, nv):
-        acc = 0.0
-        for r in range(nc):
-            acc += ws.A[r, i] * lam[r]
-        ws.t[i] = acc
-    _solve_m(chain, ws, ws.t)
-    for i in range(nv):
-        nudot[i] += ws.t[i]
+                acc += ws.Y[r, i] * lam[r]
+            nudot[i] -= acc
+        for i in range(o + n - 1, o - 1, -1):
+            t = nudot[i]
+            for k in range(i + 1, o + n):
+                t -= ws.M[k, i] * nudot[k]
+            nudot[i] = t * ws.dinv[i]
+    _object_accel(chain, ws, lam, nudot)
 
 
-@kernel
+# Inlined into its callers (rk4_step_kept's stage loop, the loop's force sensor): compiled apart and called, it
+# measured 6.7 us against 5.3 us for the same four calls written out in the caller (two cc6 arms, a loaded
+# 2-core machine); inlined, 5.8 us, and the RK4 step 24 us instead of 29.
+@inner_kernel
 def kkt_accel(chain, x, nu, tau, ws, nudot, lam):
     """Accelerations and weld wrenches at (x, nu) under joint torques tau; no allocation.
 
@@ -540,6 +667,50 @@ def project_state(chain, x, nu, iterations, tol, ws):
     return res
 
 
+@inner_kernel
+def _residual_at(chain, x, ws):
+    """ws.g <- g(x) (the arms' frames at x into ws.frames; ws.work.inertia holds R_WO); returns max |g| [-, m]."""
+    nq = chain.nq
+    forward_kinematics(chain.arms, x[:nq], ws.frames)
+    R = ws.work.inertia  # (3, 3) scratch: the factors do not read it
+    quaternion_matrix(x, nq + 3, R)
+    _weld_residual(chain, x, ws.frames, R, ws.g)
+    res = 0.0
+    for r in range(chain.nc):
+        res = max(res, abs(ws.g[r]))
+    return res
+
+
+@kernel
+def correct_welds(chain, x, ws):
+    """Newton steps of the configuration x onto the welds, in place, with the factors already in ws.
+
+    Each step is x <- x (-) d, d = M^-1 A^T (A M^-1 A^T)^-1 g(x) (the M-smallest correction, as in
+    :func:`project_state`, applied with :func:`integrate_pose` at dt = -1), where g is taken at x and M, A and the
+    factors are those of the last :func:`kkt_accel` in ws. After an RK4 step that is its last stage, at
+    x_n + h k_3, which is O(h^2) away from x_{n+1}: one step shrinks g by about that distance times A's rate of
+    change (observed 1e-3 to 1e-5), so a step's own residual (up to 1e-7 m when the arms whip at 45 rad/s) needs
+    one or two. Steps are taken while max |g| > :data:`WELD_CORRECTION_TOL`, at most
+    :data:`WELD_CORRECTION_STEPS`. The velocity is left to the Baumgarte term. Uses ws.frames, ws.g (left at the
+    corrected x), ws.lam, ws.acc[0] and ws.work.inertia. Returns max |g| before the correction [-, m].
+    """
+    first = _residual_at(chain, x, ws)
+    res = first
+    steps = 0
+    while res > WELD_CORRECTION_TOL and steps < WELD_CORRECTION_STEPS:
+        for r in range(chain.nc):
+            ws.lam[r] = ws.g[r]
+        d = ws.acc[0]  # the KKT solve with f = 0, c = g: lam = S^-1 g, d = M^-1 A^T lam
+        for i in range(chain.nv):
+            d[i] = 0.0
+        cholesky_solve(ws.S, chain.nc, ws.lam)
+        _add_weld_accel(chain, ws, ws.lam, d)
+        integrate_pose(chain, x, d, -1.0, x)
+        res = _residual_at(chain, x, ws)
+        steps += 1
+    return first
+
+
 @kernel
 def arm_conditioning(chain, ws, a):
     """Arm a's conditioning from the grasp Jacobian in ws: det(J J^T) / prod |row of J|^2 of its 6 x n block
@@ -586,7 +757,8 @@ def rk4_step(chain, x, nu, tau, h, ws):
     """One classical RK4 step of size h [s] of (x, nu) in place under the constant torque tau.
 
     The configuration's rate is :func:`configuration_rate` (the quaternion as four numbers, renormalised after
-    the step). Returns the smallest Cholesky pivot met (<= 0: the step is NaN).
+    the step). With ``chain.weld_correction`` the step ends with :func:`correct_welds`. Returns the smallest
+    Cholesky pivot met (<= 0: the step is NaN).
     """
     return rk4_step_kept(chain, x, nu, tau, h, ws, False)
 
@@ -616,6 +788,8 @@ def rk4_step_kept(chain, x, nu, tau, h, ws, keep):
     norm = np.sqrt(x[k] * x[k] + x[k + 1] * x[k + 1] + x[k + 2] * x[k + 2] + x[k + 3] * x[k + 3])
     for i in range(k, k + 4):
         x[i] /= norm
+    if chain.weld_correction:
+        correct_welds(chain, x, ws)
     return piv
 
 

@@ -346,6 +346,26 @@ def bias(arms, frames, qd, work, h):
 
 
 @kernel
+def bias_and_grasp_bias(arms, frames, qd, work, h, jdqd):
+    """:func:`bias` into h and :func:`grasp_bias_acceleration` into jdqd from one forward pass per arm.
+
+    Both passes carry the same omega and alpha; the link origins' accelerations differ only by the base's, -g in
+    the bias's pass, so Jdot qd adds g back at the last link (equal to the separate kernels to rounding).
+    """
+    _newton_euler(arms, frames, qd, qd, False, work, h)
+    g = (arms.gravity[0], arms.gravity[1], arms.gravity[2])
+    for a in range(arms.n_arms):
+        last = arms.arm_q0[a] + arms.arm_nl[a] - 1
+        w = _row(work.omega, last)
+        al = _row(work.alpha, last)
+        r = _sub(_row(frames.p_WG, a), _row(frames.p_WL, last))
+        acc = _add(_add(_row(work.acc, last), g), _add(_cross(al, r), _cross(w, _cross(w, r))))
+        for i in range(3):
+            jdqd[6 * a + i] = al[i]
+            jdqd[6 * a + 3 + i] = acc[i]
+
+
+@kernel
 def mass_matrix(arms, frames, work, M):
     """Joint-space mass matrix by the composite-rigid-body algorithm (block diagonal over arms).
 
@@ -383,11 +403,15 @@ def mass_matrix(arms, frames, work, M):
             m = arms.link_mass[i]
             c = _sub(_add(_row(frames.p_WL, i), _rotate(frames.R_WL, i, _row(arms.link_com, i))), o)
             cc = _dot(c, c)
-            for col in range(3):  # I_o += R I R^T + m (|c|^2 1 - c c^T), one column at a time
-                e = (1.0 if col == 0 else 0.0, 1.0 if col == 1 else 0.0, 1.0 if col == 2 else 0.0)
-                t = _inertia_times(frames.R_WL, arms.link_inertia, i, e)
-                for r in range(3):
-                    Ic[r, col] += t[r] + m * ((cc if r == col else 0.0) - c[r] * c[col])
+            R = frames.R_WL
+            I = arms.link_inertia
+            for r in range(3):  # I_o += R I R^T + m (|c|^2 1 - c c^T), row r of R I, then its products with R's rows
+                t0 = R[i, r, 0] * I[i, 0, 0] + R[i, r, 1] * I[i, 1, 0] + R[i, r, 2] * I[i, 2, 0]
+                t1 = R[i, r, 0] * I[i, 0, 1] + R[i, r, 1] * I[i, 1, 1] + R[i, r, 2] * I[i, 2, 1]
+                t2 = R[i, r, 0] * I[i, 0, 2] + R[i, r, 1] * I[i, 1, 2] + R[i, r, 2] * I[i, 2, 2]
+                for col in range(3):
+                    t = t0 * R[i, col, 0] + t1 * R[i, col, 1] + t2 * R[i, col, 2]
+                    Ic[r, col] += t + m * ((cc if r == col else 0.0) - c[r] * c[col])
             mc += m
             h = _add(h, _scale(m, c))
             w = (S[i, 0], S[i, 1], S[i, 2])

@@ -225,6 +225,8 @@ class SpatialSimulation(_Strict):
     dt_ctrl: _quantity(ge=1e-7, le=10.0) = Field(
         1e-2, description="control interval, zero-order hold [s]; a whole number of plant steps")
     baumgarte: NonNegative = Field(20.0, description="Baumgarte rate [1/s]; 0 switches stabilisation off")
+    weld_correction: bool = Field(True, description="end each RK4 step with Newton steps of the configuration onto "
+                                  "the welds (max |g| <= 1e-10), with the step's last KKT factor")
     project: bool = Field(False, description="project onto the welds after each control interval")
     on_event: Literal["continue", "stop"] = Field("continue", description="what an event does to the run")
     residual_tol: _quantity(gt=0.0, le=1.0) = Field(
@@ -412,7 +414,8 @@ def compile_spatial(scenario: SpatialScenario) -> SpatialSystem:
     grasps = [GraspSpec(rotation=R_WO.T @ f.R_WG[a], position=R_WO.T @ (f.p_WG[a] - p_WO)) for a in range(arms.n_arms)]
     inertia = np.diag(box.inertia) if box.inertia is not None else _box_inertia(box.mass, box.size)
     st = scenario.simulation
-    chain = build_chain(arms, ObjectSpec(mass=box.mass, inertia=inertia), grasps, g, baumgarte=st.baumgarte)
+    chain = build_chain(arms, ObjectSpec(mass=box.mass, inertia=inertia), grasps, g, baumgarte=st.baumgarte,
+                        weld_correction=st.weld_correction)
     x0 = np.r_[q0, p_WO, quaternion_of(R_WO)]
 
     tr = scenario.trajectory
