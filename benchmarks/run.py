@@ -482,6 +482,21 @@ def _spatial_stages(chain, x, nu, tau, n, ws, nudot, lam, stage):
 
 
 def spatial_step_against_mujoco(n: int = 20000, repeats: int = 7) -> dict:
+    """:func:`_spatial_step_against_mujoco` with every kernel compiled: called from Python, a kernel not yet compiled
+    in this process would otherwise run its first calls interpreted (the two tiers of closedchain._jit), which
+    made one round's 20,000 steps take minutes."""
+    previous = os.environ.get("CLOSEDCHAIN_EXECUTION")
+    os.environ["CLOSEDCHAIN_EXECUTION"] = "compiled"
+    try:
+        return _spatial_step_against_mujoco(n, repeats)
+    finally:
+        if previous is None:
+            del os.environ["CLOSEDCHAIN_EXECUTION"]
+        else:
+            os.environ["CLOSEDCHAIN_EXECUTION"] = previous
+
+
+def _spatial_step_against_mujoco(n: int, repeats: int) -> dict:
     """Two cc6 arms and a box falling from rest for 20 s under gravity (zero torque): our RK4 step at 1 ms (a
     compiled loop of rk4_step) with the chain's defaults (Baumgarte and the weld correction after every step,
     ``simulation.weld_correction``), with Baumgarte only, and projected after every step, against MuJoCo's RK4
