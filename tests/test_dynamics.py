@@ -55,7 +55,7 @@ def test_elimination_matches_lapack():
         K = rng.normal(size=(n, n)) + n * np.eye(n) * rng.uniform(0.1, 1.0)
         b = rng.normal(size=n)
         x = b.copy()
-        piv = solve_inplace(K.copy(), x)
+        piv = solve_inplace(K.copy(), x, np.zeros(len(x), dtype=np.int64))
         # a well-conditioned random system: agreement to a few ulps of its condition number
         np.testing.assert_allclose(x, np.linalg.solve(K, b), rtol=1e-11, atol=1e-12)
         assert piv > 0

@@ -278,7 +278,7 @@ def test_run_writes_the_weights_into_the_run_folder(tmp_path, kind):
     (["train", SCENARIO, "--learner", "lewis", "--set", "controller.lewis.kappa=-0.1"], "controller.lewis.kappa"),
     (["run", SCENARIO, "--set", LEWIS, "--set", "controller.lewis.bogus=1"], "controller.lewis.bogus"),
     (["train", SCENARIO, "--learner", "lewis", "--set", RC], "--learner lewis trains"),
-    (["train", SCENARIO, "--learner", "bogus"], "allowed are nn, rc, lewis"),
+    (["train", SCENARIO, "--learner", "bogus"], "allowed are nn, adaptive, rc, lewis, ilc"),
 ])
 def test_bad_settings_are_refused_by_name_with_exit_2_and_no_files(tmp_path, args, words):
     done = _invoke(*args, "--out", str(tmp_path / "out"))
