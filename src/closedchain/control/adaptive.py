@@ -377,22 +377,28 @@ def adaptive_force(est, phi, k_gain, zd, w):
 @inner_kernel
 def adapt(est, gain, y_scale, min_fraction, dt, phi, w):
     """phi <- max(phi - dt gamma (J^T Y)^T s / (1 + |J^T Y|^2 / Y_0^2), min_fraction): the normalised gradient step."""
-    nz = est.nz
-    n = est.n_task
+    normalised_step(w.J, w.Y, w.s, w.Yx, gain, y_scale, min_fraction, dt, phi)
+
+
+@inner_kernel
+def normalised_step(J, Y, s, Yx, gain, y_scale, min_fraction, dt, phi):
+    """phi (n_p,) <- max(phi - dt gamma Yx^T s / (1 + |Yx|^2 / Y_0^2), min_fraction), Yx = J^T Y (n, n_p) written:
+    the update of the estimates for a task-space map J (rows, n) of the regressor Y (rows, n_p) and the sliding
+    variable s (n,). The planar law's map is [A; P]^-1 [0; I]; the spatial law's the object-twist map T."""
     n_p = phi.shape[0]
     total = 0.0
-    for r in range(n):
+    for r in range(J.shape[1]):
         for p in range(n_p):
             acc = 0.0
-            for i in range(nz):
-                acc += w.J[i, r] * w.Y[i, p]
-            w.Yx[r, p] = acc
+            for i in range(J.shape[0]):
+                acc += J[i, r] * Y[i, p]
+            Yx[r, p] = acc
             total += acc * acc
     step = dt * gain / (1.0 + total / (y_scale * y_scale))
     for p in range(n_p):
         grad = 0.0
-        for r in range(n):
-            grad += w.Yx[r, p] * w.s[r]
+        for r in range(J.shape[1]):
+            grad += Yx[r, p] * s[r]
         phi[p] = max(phi[p] - step * grad, min_fraction)
 
 

@@ -46,7 +46,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import inner_kernel, kernel
-from ..control.adaptive import AdaptiveComputedTorque, gain_pair, load_estimates
+from ..control.adaptive import AdaptiveComputedTorque, gain_pair, load_estimates, normalised_step
 from ..loop import register_step
 from ..scenario.load import ScenarioError
 from .arm import SpatialArms
@@ -434,23 +434,9 @@ def adaptive_torque(est, phi, k_gain, y_d, nu, w, tau, lam):
 
 @inner_kernel
 def adapt(est, gain, y_scale, min_fraction, dt, phi, w):
-    """phi <- max(phi - dt gamma (T^T Y)^T s / (1 + |T^T Y|^2 / Y_0^2), min_fraction): the normalised gradient step."""
-    nv = est.nv
-    n_p = phi.shape[0]
-    total = 0.0
-    for r in range(6):
-        for p in range(n_p):
-            acc = 0.0
-            for i in range(nv):
-                acc += w.T[i, r] * w.Y[i, p]
-            w.Yx[r, p] = acc
-            total += acc * acc
-    step_size = dt * gain / (1.0 + total / (y_scale * y_scale))
-    for p in range(n_p):
-        grad = 0.0
-        for r in range(6):
-            grad += w.Yx[r, p] * w.s[r]
-        phi[p] = max(phi[p] - step_size * grad, min_fraction)
+    """phi <- max(phi - dt gamma (T^T Y)^T s / (1 + |T^T Y|^2 / Y_0^2), min_fraction): the planar law's normalised
+    step (:func:`closedchain.control.adaptive.normalised_step`) through the twist map T."""
+    normalised_step(w.T, w.Y, w.s, w.Yx, gain, y_scale, min_fraction, dt, phi)
 
 
 @inner_kernel
