@@ -67,3 +67,31 @@ def test_every_scenario_controller_is_registered_compiled_and_has_its_loop():
         system = compile_scenario(load_scenario("paper", [f"controller.type='{name}'", "simulation.duration=0.02"]))
         ctrl = CONTROLLERS[name](system)
         assert isinstance(ctrl, CompiledController) and type(ctrl.settings) in LOOPS
+
+
+NUMPY_MATH = {"exp", "log", "log2", "log10", "expm1", "log1p", "sin", "cos", "tan", "arcsin", "arccos", "arctan",
+              "arctan2", "sinh", "cosh", "tanh", "hypot", "power", "cbrt"}
+"""numpy functions with a math twin: numpy's own implementations (SIMD, SVML on AVX-512 machines) differ from the
+C library's in the last bit for some arguments, and numba compiles both spellings to the C library's."""
+
+
+def _is_kernel(decorator: ast.expr) -> bool:
+    target = decorator.func if isinstance(decorator, ast.Call) else decorator
+    return isinstance(target, ast.Name) and target.id in {"kernel", "inner_kernel", "loop_kernel"}
+
+
+def test_kernels_take_transcendental_functions_from_math_so_both_tiers_give_the_same_bits():
+    """A kernel runs compiled or as Python (the interpreted tier), with the same results to the last bit. numba turns
+    ``np.exp(x)`` of a scalar into the C library's exp, while Python's ``np.exp`` runs numpy's own, which on an AVX-512
+    machine (an AMD EPYC here) differs for about 5 % of arguments: so kernels spell it ``math.exp``."""
+    found = []
+    for path in sorted(ROOT.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for fn in ast.walk(tree):
+            if not isinstance(fn, ast.FunctionDef) or not any(_is_kernel(d) for d in fn.decorator_list):
+                continue
+            for node in ast.walk(fn):
+                if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in NUMPY_MATH
+                        and isinstance(node.func.value, ast.Name) and node.func.value.id == "np"):
+                    found.append(f"{path.relative_to(ROOT)}:{node.lineno} {fn.name}: np.{node.func.attr}")
+    assert not found, "use math.* for scalars inside kernels:\n" + "\n".join(found)

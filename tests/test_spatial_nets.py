@@ -28,6 +28,7 @@ from closedchain.spatial.controllers import spatial_controller
 from closedchain.spatial.lewis import SpatialLewisComputedTorque
 from closedchain.spatial.reference_compensation import SpatialRCComputedTorque
 from closedchain.spatial.run import simulate_spatial
+from test_spatial_nn import tiers_agree
 
 pytestmark = pytest.mark.xdist_group("spatial-nets")  # their loops compile once, on one worker (Makefile)
 
@@ -198,16 +199,7 @@ def test_lewis_filtered_error_is_the_rate_error_plus_lambda_times_the_pose_error
 
 @KINDS
 def test_the_interpreted_tier_gives_the_compiled_run_to_the_last_bit(monkeypatch, system_of, kind):
-    system = system_of(SCENARIO, HALF, kind, "simulation.duration=0.05")
-    runs = {}
-    for mode in ("interpreted", "compiled"):
-        monkeypatch.setenv("CLOSEDCHAIN_EXECUTION", mode)
-        runs[mode] = simulate_spatial(system.chain, spatial_controller(system), system.x0, system.nu0,
-                                      system.settings)
-    a, b = runs["interpreted"], runs["compiled"]
-    for field in a.rec._fields:
-        assert np.array_equal(getattr(a.rec, field), getattr(b.rec, field), equal_nan=True), field
-    assert np.array_equal(a.ctrl_state.W1, b.ctrl_state.W1) and np.array_equal(a.ctrl_state.W2, b.ctrl_state.W2)
+    tiers_agree(monkeypatch, system_of(SCENARIO, HALF, kind, "simulation.duration=0.05"))
 
 
 @KINDS

@@ -207,8 +207,9 @@ def test_weights_that_do_not_fit_the_net_are_refused_by_name(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_the_interpreted_tier_gives_the_compiled_run_to_the_last_bit(monkeypatch):
-    system = _system(HALF, NN, "simulation.duration=0.05")
+def tiers_agree(monkeypatch, system):
+    """A spatial net controller's run, interpreted and compiled: the same records, weights and updates, bit for bit;
+    returns the compiled run."""
     runs = {}
     for mode in ("interpreted", "compiled"):
         monkeypatch.setenv("CLOSEDCHAIN_EXECUTION", mode)
@@ -218,7 +219,13 @@ def test_the_interpreted_tier_gives_the_compiled_run_to_the_last_bit(monkeypatch
     for field in a.rec._fields:
         assert np.array_equal(getattr(a.rec, field), getattr(b.rec, field), equal_nan=True), field
     assert np.array_equal(a.ctrl_state.W1, b.ctrl_state.W1) and np.array_equal(a.ctrl_state.W2, b.ctrl_state.W2)
-    assert a.ctrl_state.n_updates == b.ctrl_state.n_updates == system.settings.n_ctrl - 1
+    assert a.ctrl_state.n_updates == b.ctrl_state.n_updates
+    return b
+
+
+def test_the_interpreted_tier_gives_the_compiled_run_to_the_last_bit(monkeypatch):
+    system = _system(HALF, NN, "simulation.duration=0.05")
+    assert tiers_agree(monkeypatch, system).ctrl_state.n_updates == system.settings.n_ctrl - 1
 
 
 @pytest.mark.parametrize("error, reads_sensor", [("feedback", True), ("motion", False), ("force", True)])

@@ -17,6 +17,7 @@ the object at its grasp point, in world axes; the arm receives -lam_i.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -85,8 +86,8 @@ def weld_terms_of_frames(model, z, zd, a, theta, omega, P, g, A, adzd):
     r0 = model.grasp_row0[a]
     psi = z[nq + 2]
     psid = zd[nq + 2]
-    cp = np.cos(psi)
-    sp = np.sin(psi)
+    cp = math.cos(psi)
+    sp = math.sin(psi)
     rwx = cp * model.weld_r[a, 0] - sp * model.weld_r[a, 1]
     rwy = sp * model.weld_r[a, 0] + cp * model.weld_r[a, 1]
     tx, ty = link_point_xy(model, a, nl - 1, model.weld_tip[a, 0], model.weld_tip[a, 1], P)
@@ -141,9 +142,9 @@ def grasp_point_xy(model, z, a):
         for j in range(model.arm_nl[a]):
             phi += z[q0 + j]
         rs = model.obj_radius * model.palm_sigma[a]
-        return ox + rs * np.sin(phi), oy - rs * np.cos(phi)
-    cp = np.cos(z[nq + 2])
-    sp = np.sin(z[nq + 2])
+        return ox + rs * math.sin(phi), oy - rs * math.cos(phi)
+    cp = math.cos(z[nq + 2])
+    sp = math.sin(z[nq + 2])
     rx = model.weld_r[a, 0]
     ry = model.weld_r[a, 1]
     return ox + cp * rx - sp * ry, oy + sp * rx + cp * ry
@@ -359,8 +360,8 @@ def contact_quantities(model, z, lam, out):
         r0 = model.grasp_row0[a]
         lx = lam[r0]
         ly = lam[r0 + 1]
-        cu = np.cos(phi)
-        su = np.sin(phi)
+        cu = math.cos(phi)
+        su = math.sin(phi)
         out[a, 0] = sg * (-su * lx + cu * ly)
         out[a, 1] = cu * lx + su * ly
         out[a, 2] = model.palm_c[a] + model.obj_radius * sg * (phi - psi)

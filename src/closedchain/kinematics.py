@@ -24,6 +24,8 @@ The module ends with the small dense Cholesky kernels that :mod:`closedchain.con
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._jit import inner_kernel, kernel
@@ -55,8 +57,8 @@ def arm_frames(model, z, zd, a, theta, omega, P):
         omega[k] = angd
         P[k, 0] = px
         P[k, 1] = py
-        px += model.link_len[q0 + k] * np.cos(ang)
-        py += model.link_len[q0 + k] * np.sin(ang)
+        px += model.link_len[q0 + k] * math.cos(ang)
+        py += model.link_len[q0 + k] * math.sin(ang)
     P[nl, 0] = px
     P[nl, 1] = py
 

@@ -28,6 +28,7 @@ Python-level loop that drives MuJoCo or a controller written in Python) hands ea
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -222,8 +223,8 @@ def _squeeze(arm_base_angle, arm_q0, arm_nl, palm_sigma, radius, grasp_row0, nq,
             phi += z[arm_q0[a] + j]
         rs = radius * palm_sigma[a]
         sign = 1.0 if a == 1 else -1.0  # e12 points from contact 1 to contact 2
-        ex += sign * (z[nq] + rs * np.sin(phi))
-        ey += sign * (z[nq + 1] - rs * np.cos(phi))
+        ex += sign * (z[nq] + rs * math.sin(phi))
+        ey += sign * (z[nq + 1] - rs * math.cos(phi))
     norm = np.sqrt(ex * ex + ey * ey)
     ex /= norm
     ey /= norm

@@ -14,6 +14,7 @@ both gradient steps on 0.5 |t - y|^2 for the target t = y + eps (W2 taken before
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 from pathlib import Path
 from typing import NamedTuple
@@ -52,7 +53,7 @@ def forward(W1, W2, X, a, S, y):
         for j in range(n_in):
             acc += W1[i, j] * X[j]
         a[i] = acc
-        S[i] = 0.9 * (2.0 / (1.0 + np.exp(-acc)) - 1.0)
+        S[i] = 0.9 * (2.0 / (1.0 + math.exp(-acc)) - 1.0)
     for o in range(W2.shape[0]):
         acc = W2[o, n_h]
         for i in range(n_h):
@@ -70,7 +71,7 @@ def backprop_at(W1, W2, X, a, S, eps, eta, back):
         acc = 0.0
         for o in range(W2.shape[0]):
             acc += W2[o, i] * eps[o]
-        ell = 1.0 / (1.0 + np.exp(-a[i]))
+        ell = 1.0 / (1.0 + math.exp(-a[i]))
         back[i] = acc * 1.8 * ell * (1.0 - ell)
     for o in range(W2.shape[0]):
         for i in range(n_h):

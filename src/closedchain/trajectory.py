@@ -8,6 +8,7 @@ first form with one sine term in x and y.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -77,9 +78,9 @@ def desired_at(offset, sines, minjerk, is_minjerk, t, p, pd, pdd):
             amp = sines[k, j, 0]
             w = sines[k, j, 1]
             arg = w * t + sines[k, j, 2]
-            acc_p += amp * np.sin(arg)
-            acc_v += amp * w * np.cos(arg)
-            acc_a -= amp * w * w * np.sin(arg)
+            acc_p += amp * math.sin(arg)
+            acc_v += amp * w * math.cos(arg)
+            acc_a -= amp * w * w * math.sin(arg)
         p[k] = acc_p
         pd[k] = acc_v
         pdd[k] = acc_a

@@ -22,6 +22,7 @@ See docs/controllers.md.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -109,7 +110,7 @@ def tuning_step(W1, W2, X, a, S, r, F_dt, G_dt, kappa, back):
         acc = 0.0
         for o in range(W2.shape[0]):
             acc += W2[o, i] * r[o]
-        ell = 1.0 / (1.0 + np.exp(-a[i]))
+        ell = 1.0 / (1.0 + math.exp(-a[i]))
         back[i] = 1.8 * ell * (1.0 - ell)
         a[i] = back[i] * a[i]  # S'(a) * a, for the output law
         back[i] = back[i] * acc

@@ -152,6 +152,15 @@ class NNSettings(NamedTuple):
     force_sensor: bool
 
 
+STATE_WEIGHTS = property(lambda state: Weights(state.W1.copy(), state.W2.copy()),
+                         doc="The current weights (copies) of a net controller's state (its W1, W2).")
+"""``weights`` of every net controller's state, planar and spatial."""
+
+UPDATES_SO_FAR = property(lambda state: int(state.counts[1]),
+                          doc="The updates so far of a learning controller's state (its ``counts[1]``).")
+"""``n_updates`` of every learning controller's state that counts its updates in ``counts[1]``."""
+
+
 class NNState(NamedTuple):
     """What the compensator carries between samples (arrays, updated in place by the step).
 
@@ -179,14 +188,8 @@ class NNState(NamedTuple):
     delta: np.ndarray
     counts: np.ndarray
 
-    @property
-    def weights(self) -> Weights:
-        """The current weights (copies)."""
-        return Weights(self.W1.copy(), self.W2.copy())
-
-    @property
-    def n_updates(self) -> int:
-        return int(self.counts[1])
+    weights = STATE_WEIGHTS
+    n_updates = UPDATES_SO_FAR
 
 
 @inner_kernel

@@ -37,6 +37,7 @@ grasp frame; see :mod:`closedchain.spatial.arm` for the arms' letters.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -289,8 +290,8 @@ def integrate_pose(chain, x, nu, dt, out):
     wx, wy, wz = dt * nu[nq + 3], dt * nu[nq + 4], dt * nu[nq + 5]
     angle = np.sqrt(wx * wx + wy * wy + wz * wz)
     # sin(angle/2)/angle, by its series where the division would lose digits
-    s = np.sin(0.5 * angle) / angle if angle > 1e-8 else 0.5 - angle * angle / 48.0
-    dw, dx, dy, dz = np.cos(0.5 * angle), s * wx, s * wy, s * wz
+    s = math.sin(0.5 * angle) / angle if angle > 1e-8 else 0.5 - angle * angle / 48.0
+    dw, dx, dy, dz = math.cos(0.5 * angle), s * wx, s * wy, s * wz
     k = nq + 3
     qw, qx, qy, qz = x[k], x[k + 1], x[k + 2], x[k + 3]
     nw = dw * qw - dx * qx - dy * qy - dz * qz

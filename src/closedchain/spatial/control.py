@@ -34,6 +34,7 @@ Legend of frame letters: W world, O object (its centre of mass), G an arm's gras
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -200,7 +201,7 @@ def rotation_error(R_d, R):
     wz = 0.5 * (E10 - E01)
     s = np.sqrt(wx * wx + wy * wy + wz * wz)
     c = 0.5 * (E00 + E11 + E22 - 1.0)
-    angle = np.arctan2(s, c)
+    angle = math.atan2(s, c)
     if c > -0.9:
         # angle / sin(angle), by its series where the division would lose digits
         f = angle / s if s > 1e-6 else 1.0 + s * s / 6.0

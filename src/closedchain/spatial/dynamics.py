@@ -23,6 +23,7 @@ Names follow :mod:`closedchain.spatial.arm` (W world, L link, G grasp); docs/spa
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -183,8 +184,8 @@ def forward_kinematics(arms, q, frames):
             u = _row(arms.joint_axis, k)
             if arms.joint_type[k] == REVOLUTE:
                 # R_WL <- R_WJ Rot(u, q), Rot = c 1 + s [u]x + (1 - c) u u^T (Rodrigues), row by row in place
-                c = np.cos(q[k])
-                s = np.sin(q[k])
+                c = math.cos(q[k])
+                s = math.sin(q[k])
                 t = 1.0 - c
                 r00, r01, r02 = c + t * u[0] * u[0], t * u[0] * u[1] - s * u[2], t * u[0] * u[2] + s * u[1]
                 r10, r11, r12 = t * u[1] * u[0] + s * u[2], c + t * u[1] * u[1], t * u[1] * u[2] - s * u[0]

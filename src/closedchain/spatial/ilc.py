@@ -24,7 +24,7 @@ import numpy as np
 
 from .._jit import inner_kernel
 from ..control.ilc import ILCComputedTorque, initial_table
-from ..control.neural import TRAINING_ERRORS
+from ..control.neural import TRAINING_ERRORS, UPDATES_SO_FAR
 from ..loop import register_step
 from .chain import SpatialChain
 from .control import SpatialCTSettings, SpatialCTState, SpatialLinearWork, spatial_ct_state, spatial_linear_work
@@ -83,9 +83,7 @@ class SpatialILCState(NamedTuple):
         """The table as it ended (a copy)."""
         return self.ff.copy()
 
-    @property
-    def n_updates(self) -> int:
-        return int(self.counts[1])
+    n_updates = UPDATES_SO_FAR
 
 
 @inner_kernel

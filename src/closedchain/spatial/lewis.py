@@ -27,7 +27,7 @@ import numpy as np
 
 from .._jit import inner_kernel
 from ..control.lewis import tuning_step
-from ..control.neural import NNComputedTorque, net_weights
+from ..control.neural import STATE_WEIGHTS, UPDATES_SO_FAR, NNComputedTorque, net_weights
 from ..loop import register_step
 from ..nn import Weights, forward
 from ..scenario.load import ScenarioError
@@ -87,14 +87,8 @@ class SpatialLewisState(NamedTuple):
     u_nom: np.ndarray
     counts: np.ndarray
 
-    @property
-    def weights(self) -> Weights:
-        """The current weights (copies)."""
-        return Weights(self.W1.copy(), self.W2.copy())
-
-    @property
-    def n_updates(self) -> int:
-        return int(self.counts[1])
+    weights = STATE_WEIGHTS
+    n_updates = UPDATES_SO_FAR
 
 
 @inner_kernel

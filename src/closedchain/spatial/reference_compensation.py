@@ -30,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import inner_kernel
-from ..control.neural import TRAINING_ERRORS, NNComputedTorque, net_weights
+from ..control.neural import STATE_WEIGHTS, TRAINING_ERRORS, UPDATES_SO_FAR, NNComputedTorque, net_weights
 from ..loop import register_step
 from ..nn import Weights, backprop_at, forward
 from .control import (
@@ -100,14 +100,8 @@ class SpatialRCState(NamedTuple):
     eps: np.ndarray
     counts: np.ndarray
 
-    @property
-    def weights(self) -> Weights:
-        """The current weights (copies)."""
-        return Weights(self.W1.copy(), self.W2.copy())
-
-    @property
-    def n_updates(self) -> int:
-        return int(self.counts[1])
+    weights = STATE_WEIGHTS
+    n_updates = UPDATES_SO_FAR
 
 
 @inner_kernel

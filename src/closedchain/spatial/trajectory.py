@@ -16,6 +16,7 @@ states the definition and its conventions.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -147,9 +148,9 @@ def sine_sum(terms, t):
         amp = terms[j, 0]
         w = terms[j, 1]
         arg = w * t + terms[j, 2]
-        sn = np.sin(arg)
+        sn = math.sin(arg)
         f += amp * sn
-        fd += amp * w * np.cos(arg)
+        fd += amp * w * math.cos(arg)
         fdd -= amp * w * w * sn
     return f, fd, fdd
 
@@ -184,8 +185,8 @@ def desired_pose(traj, t, p, R, v, omega, a, alpha):
     else:
         th, thd, thdd = sine_sum(traj.theta_sines, t)
     k = traj.axis
-    c = np.cos(th)
-    sn = np.sin(th)
+    c = math.cos(th)
+    sn = math.sin(th)
     cc = 1.0 - c
     # Rot(k, theta) = c 1 + s [k]x + (1 - c) k k^T (Rodrigues), then R = R0 Rot
     r00, r01, r02 = c + cc * k[0] * k[0], cc * k[0] * k[1] - sn * k[2], cc * k[0] * k[2] + sn * k[1]
