@@ -42,8 +42,8 @@ from .output import (
 from .plants.mjcf import MARKER as MJCF_MARKER
 from .plants.mjcf import export_mjcf
 from .report_figures import plot_learning_curve
-from .report import run_labels
-from .reproduce import FIGURES_WEIGHT, reproduce_paper, stages
+from .report import run_labels, spatial_run_labels
+from .reproduce import FIGURES_WEIGHT, SPATIAL_BEYOND, TARGETS, reproduce_paper, reproduce_spatial, stages
 from .rundir import load_run, run_folder_system
 from .scenario import ScenarioError, builtin_names, compile_scenario, load_scenario, raw_scenario
 from .sim import replay as replay_run
@@ -181,8 +181,9 @@ def _check_spatial_net(system) -> None:
 
 
 SPATIAL_COMMANDS = ("run", "train", "sweep", "show", "list", "fields", "compare-plants", "compare-controllers",
-                    "export-mjcf", "animate", "replay", "plot")
-"""The commands that take spatial scenarios (kind = "spatial") or their run folders so far."""
+                    "export-mjcf", "animate", "replay", "plot", "reproduce spatial")
+"""The commands that take spatial scenarios (kind = "spatial") or their run folders so far (``reproduce spatial``
+runs the built-in spatial-two-arm)."""
 
 
 def _refuse_spatial(name: str) -> None:
@@ -552,15 +553,21 @@ def _train_spatial(scenario: str, trials: int, set_: list[str] | None, out: Path
         _fail(str(exc))
     learned, out = _train_trials(system, controller, trials, out, overwrite, quiet, write_spatial_trials,
                                  _learning_curve_figure)
-    tab = Table(title=f"learning curve of {system.scenario.name} (maxima over each trial)", box=box.SIMPLE_HEAD)
-    for col in ("trial", "e_p mm", "e_R mrad", "y-y_d N, N m", "held"):
-        tab.add_column(col, justify="right", no_wrap=True)
-    for k, m in enumerate(learned.metrics, start=1):
-        force = m["max_abs_internal_force_error"]
-        tab.add_row(str(k), f"{m['max_position_error'] * 1e3:.3f}", f"{m['max_orientation_error'] * 1e3:.3f}",
-                    "-" if force is None else f"{force:.4f}", "yes" if m["contact_held"] else "no")
-    console.print(tab)
+    rows = [(str(k), m) for k, m in enumerate(learned.metrics, start=1)]
+    console.print(_spatial_table(f"learning curve of {system.scenario.name} (maxima over each trial)", "trial", rows))
     console.print(f"trained {controller.learned_what} -> {out / controller.learned_file}", highlight=False)
+
+
+def _spatial_table(title: str, first_column: str, rows: list[tuple[str, dict]]) -> Table:
+    """Spatial runs' metrics, one row each: position and orientation error, internal wrench error, grasp held."""
+    tab = Table(title=title, box=box.SIMPLE_HEAD)
+    for col in (first_column, "e_p mm", "e_R mrad", "y-y_d N, N m", "held"):
+        tab.add_column(col, justify="right", no_wrap=True)
+    for label, m in rows:
+        force = m["max_abs_internal_force_error"]
+        tab.add_row(label, f"{m['max_position_error'] * 1e3:.3f}", f"{m['max_orientation_error'] * 1e3:.3f}",
+                    "-" if force is None else f"{force:.4f}", "yes" if m["contact_held"] else "no")
+    return tab
 
 
 @app.command()
@@ -596,10 +603,11 @@ def train(
 
 @app.command()
 def reproduce(
-    target: Annotated[str, typer.Argument(help="what to reproduce: paper")],
+    target: Annotated[str, typer.Argument(help="what to reproduce: paper (the planar paper) or spatial (its general "
+                                          "case: two 6-joint arms in space, spatial-two-arm)")],
     trials: Annotated[int, typer.Option("--trials", "-n", min=1, help="NN trials")] = 10,
     duration: Annotated[float | None, typer.Option("--duration", help="simulated time per run [s]")] = None,
-    out: Annotated[Path, typer.Option("--out", "-o", help="output folder")] = Path("results/paper"),
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="output folder (default results/<target>)")] = None,
     plant: PlantOption = None,
     mujoco_check: Annotated[
         bool, typer.Option("--mujoco/--no-mujoco", help="also run every run (both CT runs and the NN trials) on MuJoCo")
@@ -607,12 +615,18 @@ def reproduce(
     overwrite: OverwriteOption = False,
     quiet: QuietOption = False,
 ) -> None:
-    """Reproduce the paper: CT perfect and half model, then half model + NN over trials, with report.md."""
-    if target != "paper":
-        _fail(f"unknown target {target!r}: only 'paper' can be reproduced")
+    """Reproduce the paper: CT perfect and half model, then half model + NN over trials, with report.md (target
+    paper; spatial: the same on two 6-joint arms in space, plus iterative learning control beyond the paper)."""
+    if target not in TARGETS:
+        _fail(f"unknown target {target!r}: allowed are {', '.join(TARGETS)}")
+    spatial = target == "spatial"
+    if spatial and plant is not None:
+        _fail("--plant: the spatial reproduction runs on our chain and, with --mujoco (the default), again on MuJoCo; "
+              "--plant is for the target paper")
+    out = Path("results") / target if out is None else out
     overrides = _plant_overrides(plant)
     bar = _LazyProgress("reproduction", quiet)
-    labels = stages(trials, mujoco_check)
+    labels = stages(trials, mujoco_check, target=target)
     total = len(labels) - 1 + FIGURES_WEIGHT  # the figures and the animation weigh like a few runs
 
     def report_progress(label: str, fraction: float) -> None:
@@ -620,7 +634,7 @@ def reproduce(
         bar((i + fraction * (FIGURES_WEIGHT if label == "figures" else 1.0)) / total)
 
     try:
-        report = reproduce_paper(
+        report = (reproduce_spatial if spatial else reproduce_paper)(
             out, trials=trials, duration=duration, overrides=overrides, mujoco_check=mujoco_check,
             overwrite=overwrite, progress=report_progress,
         )
@@ -628,8 +642,14 @@ def reproduce(
         _fail(str(exc))
     finally:
         bar.close()
-    rows = [(label, json.loads((out / key / "metrics.json").read_text())) for key, label in run_labels(trials)]
-    console.print(_metrics_table("reproduction of Pajaziti & Kopacek (1998): maxima over each run", "run", rows))
+    if spatial:
+        rows = [(label, json.loads((out / key / "metrics.json").read_text()))
+                for key, label in spatial_run_labels(trials, SPATIAL_BEYOND)]
+        console.print(_spatial_table("reproduction of the paper's general case in space: maxima over each run", "run",
+                                     rows))
+    else:
+        rows = [(label, json.loads((out / key / "metrics.json").read_text())) for key, label in run_labels(trials)]
+        console.print(_metrics_table("reproduction of Pajaziti & Kopacek (1998): maxima over each run", "run", rows))
     console.print(f"report -> {report}", highlight=False)
 
 

@@ -58,6 +58,7 @@ def run_trials(
     n_trials: int,
     *,
     plant=None,
+    plant_fn: Callable[[], object] | None = None,
     progress: Callable[[int, float], None] | None = None,
 ) -> TrialsResult:
     """Run ``n_trials`` trials of the scenario, each from its initial state, carrying what was learned over.
@@ -69,10 +70,14 @@ def run_trials(
             compensator, ILC, adaptive computed torque); its ``initial`` weights, table or estimates start trial 1.
         n_trials: number of trials (>= 1).
         plant: the plant to drive (default the scenario's; for a spatial scenario our chain in the compiled loop).
+        plant_fn: instead of ``plant``, called for a fresh plant before each trial (a MuJoCo plant's time, warm
+            start and running maxima then start anew with each trial, as a planar scenario's own plant does).
         progress: called with (trial, fraction of that trial done).
     """
     if n_trials < 1:
         raise ValueError(f"--trials must be at least 1 (got {n_trials})")
+    if plant is not None and plant_fn is not None:
+        raise ValueError("run_trials: give plant or plant_fn, not both")
     spatial = getattr(system.scenario, "kind", "planar") == "spatial"
     results: list[SimResult] = []
     controllers: list[NNComputedTorque] = []
@@ -80,8 +85,9 @@ def run_trials(
     with planned_steps(n_trials * system.settings.n_steps):
         for k in range(1, n_trials + 1):
             report = (lambda f, k=k: progress(k, f)) if progress else None
-            result = _spatial_trial(system, ctrl, plant, report) if spatial else run_system(
-                system, controller=ctrl, plant=plant, progress=report)
+            trial_plant = plant_fn() if plant_fn is not None else plant
+            result = _spatial_trial(system, ctrl, trial_plant, report) if spatial else run_system(
+                system, controller=ctrl, plant=trial_plant, progress=report)
             controllers.append(ctrl)
             results.append(result)
             ctrl = ctrl.starting_from(ctrl.learned(result.ctrl_state))

@@ -1,5 +1,6 @@
-"""The reproduction report (``report.md``): what was run, a table of every run's metrics next to the
-paper's claims, and the figures. Every number is read from the metrics.json files in the same folder."""
+"""The reproduction reports (``report.md``): what was run, a table of every run's metrics next to the
+paper's claims, and the figures; for the planar paper (:func:`write_report`) and for its general case in space
+(:func:`write_spatial_report`). Every number is read from the metrics.json files in the same folder."""
 
 from __future__ import annotations
 
@@ -146,8 +147,8 @@ def _metric_cells(m: dict) -> list[str]:
             _num(m["min_normal_force"]), _num(m["min_friction_margin"])]
 
 
-def _header(first: str, extra: list[str]) -> str:
-    return "| " + " | ".join([first, *METRIC_COLUMNS, *extra]) + " |"
+def _header(first: str, extra: list[str], columns: tuple[str, ...] = METRIC_COLUMNS) -> str:
+    return "| " + " | ".join([first, *columns, *extra]) + " |"
 
 
 def _row(label: str, cells: list[str]) -> str:
@@ -364,4 +365,264 @@ def _assessment(runs: list[tuple[str, str]], metrics: dict, claim_pos: float, cl
                 f"{mass * accel:.1f} N), so its error ({f2:.3f} N) cannot be small for any controller: F12, the "
                 "critical force of the model, is what is controlled."
             )
+    return out
+
+
+# --- the paper's general case in space (closedchain reproduce spatial) -----------------------------------------------
+
+SPATIAL_FIGURE_RUNS = "figures"
+"""The folder of the spatial reproduction's run figures, one folder per drawn run (its key, e.g. ``ct-half``)."""
+SPATIAL_LEARNING_CURVES = {"nn": "learning_curve.png", "beyond": "beyond_learning_curve.png"}
+"""The spatial reproduction's learning-curve figures: the paper's net and the learner beyond it."""
+
+SPATIAL_COLUMNS = ("max position error [mm]", "max orientation error [mrad]", "RMS e_x [mm]", "RMS e_y [mm]",
+                   "RMS e_z [mm]", "max abs(y - y_d) [N, N m]", "max abs(y - y_d), interval means [N, N m]",
+                   "max weld residual abs(g) [m, rad]", "max abs(A nu) [m/s, rad/s]", "completed", "grasp held")
+"""The columns of every spatial run table (cells: :func:`_spatial_cells`)."""
+
+
+def spatial_beyond_key(learner: str) -> str:
+    """The folder under ``beyond/`` of a spatial learner's last trial on the half model, e.g. ``ilc-half``."""
+    return f"{learner}-half"
+
+
+def spatial_run_labels(trials: int, learner: str) -> list[tuple[str, str]]:
+    """(folder, label) of every run of the spatial reproduction on our chain, in the report's order (the folders
+    of the MuJoCo runs are the first ``2 + trials`` under ``mujoco/``)."""
+    return run_labels(trials) + [(f"{BEYOND}/{spatial_beyond_key(learner)}", f"CT + {learner.upper()}, trial {trials}")]
+
+
+def _spatial_cells(m: dict) -> list[str]:
+    """A spatial run's :data:`SPATIAL_COLUMNS`, read from its metrics.json."""
+    r = m["rms_error"]
+    return [_mm(m["max_position_error"]), _mm(m["max_orientation_error"]), _mm(r["x"]), _mm(r["y"]), _mm(r["z"]),
+            _num(m["max_abs_internal_force_error"]), _num(m["max_abs_internal_force_error_interval"]),
+            _num(m["max_constraint_residual"]), _num(m["max_velocity_residual"]), _yes(m["completed"]),
+            _yes(m["contact_held"])]
+
+
+def _spatial_table(first: str, rows: list[tuple[str, dict]]) -> list[str]:
+    return [_header(first, [], SPATIAL_COLUMNS), "|---|" + "---:|" * (len(SPATIAL_COLUMNS) - 2) + "---|---|",
+            *(_row(label, _spatial_cells(m)) for label, m in rows)]
+
+
+def _sines(terms: list[dict], unit: str) -> str:
+    return " + ".join(f"{t['amplitude']:g} {unit} sin({t['omega']:.4g} t + {t['phase']:.4g})" for t in terms) or "0"
+
+
+def _amplitude(terms: list[dict]) -> float:
+    """The largest value a sum of sine terms can reach [m or rad]: the sum of their amplitudes."""
+    return sum(abs(t["amplitude"]) for t in terms)
+
+
+def _spatial_setup(sc: dict, trials: int, learner: str, learner_sc: dict | None, nn_sc: dict | None) -> list[str]:
+    """The "What was run" lines, from the perfect-model run's scenario.toml (and the learners')."""
+    ctrl, sim, obj, tr = sc["controller"], sc["simulation"], sc["object"], sc["trajectory"]
+    arms = sc["arms"]
+    out = [f"* Scenario `{sc['name']}` ({sc['description']}); gravity {sc['gravity']} m/s^2."]
+    for a, arm in enumerate(arms, start=1):
+        out.append(f"* Arm {a}: `{arm.get('urdf', 'joints')}`, {len(arm['q0'])} joints, base at "
+                   f"{arm['base_position']} m, base roll-pitch-yaw {[round(v, 4) for v in arm['base_rpy']]} rad, "
+                   f"start q0 {arm['q0']}.")
+    out.append(f"* Object: a box of {obj['mass']:g} kg, edges {obj['size']} m, welded to both arms' last links "
+               f"(6 constraint rows each: {6 * len(arms)} in all, 6 of them for the object's motion, "
+               f"{6 * len(arms) - 6} internal wrench coordinates y = C^T lam).")
+    if tr.get("move") is None and tr.get("turn") is None:
+        out.append(f"* Trajectory, relative to the start pose: x = {_sines(tr['x'], 'm')}, y = {_sines(tr['y'], 'm')}, "
+                   f"z = {_sines(tr['z'], 'm')}; a turn about the world axis {tr['axis']} by "
+                   f"{_sines(tr['angle'], 'rad')}.")
+    out.append(f"* Control: object-space computed torque, Kp {ctrl['kp_pos']:g} 1/s^2 and Kd {ctrl['kd_pos']:g} 1/s "
+               f"(position), {ctrl['kp_rot']:g} and {ctrl['kd_rot']:g} (orientation); desired internal wrenches "
+               f"y_d = {ctrl['y_d']} [N, N m] (the 4th the squeeze along the grasp line); every {sim['dt_ctrl']:g} s "
+               f"({sim['dt_ctrl'] * 1e3:g} ms, the torque held over each interval); plant RK4 at h = {sim['h']:g} s "
+               f"for {sim['duration']:g} s.")
+    out.append("* Runs: `ct-perfect` (est_scale 1), `ct-half` (every inertial parameter of the model at half its "
+               f"true value, est_scale 0.5), `nn-trial-1` ... `nn-trial-{trials}` (the half model plus the paper's "
+               f"online-trained net, weights kept from trial to trial), `{BEYOND}/{spatial_beyond_key(learner)}` "
+               f"(the last of {trials} trials of the half model plus {learner.upper()}).")
+    if nn_sc is not None:
+        nn = nn_sc["controller"]["nn"]
+        out.append(f"* The net (`nn-trial-1/scenario.toml`): {nn['hidden']} hidden units, eta {nn['eta']:g}, tau_s "
+                   f"{nn['tau_scale']:g} N m, seed {nn['seed']}, inputs {nn['inputs']} and the force error "
+                   f"{'on' if nn['force_input'] else 'off'}, training error `{nn['training_error']}`.")
+    if learner_sc is not None and learner == "ilc":
+        out.append(f"* ILC (`{BEYOND}/{spatial_beyond_key(learner)}/scenario.toml`): a feed-forward torque per "
+                   f"control sample, learned over the trials with gain {learner_sc['controller']['ilc']['gain']:g} "
+                   "(docs/spatial.md).")
+    return out
+
+
+def _read(folder: Path, key: str) -> dict | None:
+    path = folder / key / "metrics.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _toml(folder: Path, key: str) -> dict | None:
+    path = folder / key / "scenario.toml"
+    return tomllib.loads(path.read_text()) if path.is_file() else None
+
+
+def write_spatial_report(folder: Path, *, trials: int, learner: str) -> Path:
+    """Write ``folder/report.md`` of the spatial reproduction from the run folders and figures in ``folder``."""
+    folder = Path(folder)
+    runs = [(key, label, m) for key, label in spatial_run_labels(trials, learner)
+            if (m := _read(folder, key)) is not None]
+    metrics = {key: m for key, _, m in runs}
+    sc = _toml(folder, "ct-perfect") or _toml(folder, runs[0][0])
+    beyond_key = f"{BEYOND}/{spatial_beyond_key(learner)}"
+    lines = [
+        "# The paper's general case in space: two 6-joint arms holding one box", "",
+        "Pajaziti & Kopacek (1998) state their controller for arms in space: each arm holds the object with six",
+        "constraints, two 6-joint arms give 12 torques for the object's 6 coordinates, and the 6 surplus inputs set",
+        "the internal forces. Their simulation, and `closedchain reproduce paper`, specialise it to two planar arms.",
+        "This report runs the general case (`closedchain reproduce spatial`) with the paper's three controllers and",
+        "one learner beyond them. Every number here is read from the `metrics.json` of the run it names, the",
+        "definitions those runs wrote (docs/spatial.md): the position error is the largest |p_d - p| component, the",
+        "orientation error the largest component of log(R_d R^T), the internal-wrench error the largest",
+        "|y - y_d| over the six coordinates; a weld cannot slip, so *grasp held* is *completed* (the run reached its",
+        "end with finite states and no event).", "",
+        "## What was run", "",
+    ]
+    if sc is not None:
+        lines += _spatial_setup(sc, trials, learner, _toml(folder, beyond_key), _toml(folder, "nn-trial-1"))
+    lines += ["", "## Results on our plant", ""]
+    lines += _spatial_table("run", [(label, m) for _, label, m in runs])
+    lines += _spatial_learning_lines(folder, trials, learner, metrics)
+    lines += _spatial_beyond_lines(metrics, trials, learner)
+    lines += _spatial_claims(metrics, sc, trials, learner)
+    lines += _spatial_mujoco_lines(folder, trials, metrics)
+    lines += ["", "## Figures", ""]
+    for name, caption in ((SPATIAL_LEARNING_CURVES["nn"], "learning curve of the paper's net (half model)"),
+                          (SPATIAL_LEARNING_CURVES["beyond"], f"learning curve of {learner.upper()} (half model)")):
+        if (folder / name).is_file():
+            lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
+    labels = dict(spatial_run_labels(trials, learner)) | {f"mujoco/nn-trial-{trials}": f"CT + NN, trial {trials}, MuJoCo"}
+    for key, label in labels.items():
+        for file, what in (("task_errors.png", "position and orientation errors"),
+                           ("internal_wrenches.png", "internal wrenches y against y_d"),
+                           ("snapshots.png", "the arms and the box at five instants")):
+            path = f"{SPATIAL_FIGURE_RUNS}/{key}/{file}"
+            if (folder / path).is_file():
+                lines += [f"![{label}: {what}]({path})", "", f"*{label}: {what}*", ""]
+    lines += [
+        "Data: every run folder holds `trajectory.csv` (every plant step), `metrics.json` and the resolved",
+        "`scenario.toml` (with what a learner started from: `closedchain run <folder>/scenario.toml` reruns it);",
+        "`learning_curve.csv` and `beyond/*-learning_curve.csv` list each trial's max and RMS errors.", "",
+    ]
+    path = folder / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _spatial_learning_lines(folder: Path, trials: int, learner: str, metrics: dict) -> list[str]:
+    """The learning curves: the net's trials are rows of the table above; the learner's, from its CSV."""
+    key = spatial_beyond_key(learner)
+    csv_path = folder / BEYOND / f"{key}-learning_curve.csv"
+    out = ["", "## Learning over trials", ""]
+    first, last = metrics.get("nn-trial-1"), metrics.get(f"nn-trial-{trials}")
+    if first and last:
+        out.append(f"The paper's net: {_mm(first['max_position_error'])} mm in trial 1, "
+                   f"{_mm(last['max_position_error'])} mm in trial {trials} (the `nn-trial-<k>` rows above).")
+    if csv_path.is_file():
+        rows = [line.split(",") for line in csv_path.read_text().splitlines()]
+        head, body = rows[0], rows[1:]
+        names = [n for n in head if n.startswith("max_")]
+        out += ["", f"{learner.upper()} on the half model, per trial (`{BEYOND}/{key}-learning_curve.csv`, the maxima "
+                "each trial's metrics hold; lengths in mm, angles in mrad):", "",
+                "| trial | " + " | ".join(f"max abs e_{n[4:]}" for n in names) + " |",
+                "|---:|" + "---:|" * len(names)]
+        for row in body:
+            cells = dict(zip(head, row, strict=True))
+            out.append(_row(cells["trial"], [_mm(float(cells[n])) for n in names]))
+    return out
+
+
+def _spatial_beyond_lines(metrics: dict, trials: int, learner: str) -> list[str]:
+    """The learner beyond the paper against the paper's net, both after ``trials`` trials on the half model."""
+    key = f"{BEYOND}/{spatial_beyond_key(learner)}"
+    mine, net, half = metrics.get(key), metrics.get(f"nn-trial-{trials}"), metrics.get("ct-half")
+    if mine is None:
+        return []
+    out = ["", f"## Beyond the paper: {learner.upper()} on the half model", "",
+           f"`{key}/` is the last of {trials} trials of `closedchain train --learner {learner}` on the half model,",
+           "the spatial learner whose last trial came closest to the desired motion when the learners were measured",
+           "against each other (docs/spatial.md, \"closedchain reproduce spatial\").", "",
+           f"* {learner.upper()}, trial {trials}: {_mm(mine['max_position_error'])} mm and "
+           f"{_mm(mine['max_orientation_error'])} mrad, internal wrenches within "
+           f"{_num(mine['max_abs_internal_force_error'])} of y_d; grasp {'held' if mine['contact_held'] else 'not held'}."]
+    if net is not None and mine["max_position_error"] > 0:
+        ratio = net["max_position_error"] / mine["max_position_error"]
+        out.append(f"* The paper's net, trial {trials}: {_mm(net['max_position_error'])} mm, "
+                   + (f"{ratio:.1f} times {learner.upper()}'s." if ratio >= 1 else
+                      f"{1 / ratio:.1f} times below {learner.upper()}'s."))
+    if half is not None and mine["max_position_error"] > 0:
+        out.append(f"* The half model alone: {_mm(half['max_position_error'])} mm, "
+                   f"{half['max_position_error'] / mine['max_position_error']:.1f} times {learner.upper()}'s last trial.")
+    return out
+
+
+def _spatial_claims(metrics: dict, sc: dict | None, trials: int, learner: str) -> list[str]:
+    """The comparison with the planar paper's claims as relative numbers, said as a comparison."""
+    if sc is None:
+        return []
+    tr, ctrl = sc["trajectory"], sc["controller"]
+    out = ["", "## Against the planar paper's claims, as relative numbers", "",
+           f"The paper claims, for its planar case, position errors of about {paper.POSITION_FRACTION * 100:.1f} % of "
+           f"the motion's amplitude and contact-force errors of about {paper.FORCE_FRACTION * 100:.1f} % of the "
+           "desired force. It makes no claim for the spatial case; the numbers below apply its fractions to this "
+           "motion as a comparison, not as the paper's result."]
+    amplitude = max((_amplitude(tr[axis]), axis) for axis in ("x", "y", "z")) if tr.get("move") is None else None
+    turn = _amplitude(tr["angle"]) if tr.get("turn") is None else 0.0
+    squeeze = max(abs(v) for v in ctrl["y_d"]) if ctrl.get("y_d") else 0.0
+    if amplitude is not None and amplitude[0] > 0:
+        a, axis = amplitude
+        out.append("")
+        out.append(f"* Position: the largest amplitude of the centre's motion is {a:g} m (along {axis}); "
+                   f"{paper.POSITION_FRACTION * 100:.1f} % of it is {_mm(paper.POSITION_FRACTION * a)} mm."
+                   + (f" For the turn of {turn:g} rad the same fraction is {_mm(paper.POSITION_FRACTION * turn)} mrad."
+                      if turn > 0 else ""))
+    if squeeze > 0:
+        out.append(f"* Force: the desired squeeze is {squeeze:g} N; {paper.FORCE_FRACTION * 100:.1f} % of it is "
+                   f"{_g(paper.FORCE_FRACTION * squeeze)} N. The internal-wrench error is the largest over all six "
+                   "coordinates, the moments and shears whose desired value is 0 among them.")
+    out += ["", "| run | position error / amplitude [%] | orientation error / turn [%] | "
+            "internal-wrench error / squeeze [%] | grasp held |", "|---|---:|---:|---:|---|"]
+    for key, label in [("ct-perfect", "CT, perfect model"), ("ct-half", "CT, half model"),
+                       (f"nn-trial-{trials}", f"CT + NN, trial {trials}"),
+                       (f"{BEYOND}/{spatial_beyond_key(learner)}", f"CT + {learner.upper()}, trial {trials}")]:
+        m = metrics.get(key)
+        if m is None:
+            continue
+        pos = f"{m['max_position_error'] / amplitude[0] * 100:.2f}" if amplitude and amplitude[0] > 0 else "-"
+        rot = f"{m['max_orientation_error'] / turn * 100:.2f}" if turn > 0 else "-"
+        force = m["max_abs_internal_force_error"]
+        rel = f"{force / squeeze * 100:.2f}" if squeeze > 0 and force is not None else "-"
+        out.append(_row(label, [pos, rot, rel, _yes(m["contact_held"])]))
+    if amplitude and amplitude[0] > 0 and squeeze > 0:
+        out.append("")
+        for key, label in [(f"nn-trial-{trials}", "The paper's net"),
+                           (f"{BEYOND}/{spatial_beyond_key(learner)}", learner.upper())]:
+            m = metrics.get(key)
+            if m is None or m["max_abs_internal_force_error"] is None:
+                continue
+            pos_ok = m["max_position_error"] <= paper.POSITION_FRACTION * amplitude[0]
+            force_ok = m["max_abs_internal_force_error"] <= paper.FORCE_FRACTION * squeeze
+            out.append(f"* {label}, trial {trials}: the position error is {'within' if pos_ok else 'above'} "
+                       f"{paper.POSITION_FRACTION * 100:.1f} % of the amplitude, the internal-wrench error "
+                       f"{'within' if force_ok else 'above'} {paper.FORCE_FRACTION * 100:.1f} % of the squeeze.")
+    return out
+
+
+def _spatial_mujoco_lines(folder: Path, trials: int, metrics: dict) -> list[str]:
+    """The same computed-torque runs and net trials with MuJoCo as the plant (``mujoco/``)."""
+    rows = [(f"{label} (MuJoCo)", m) for key, label in run_labels(trials)
+            if (m := _read(folder / "mujoco", key)) is not None]
+    if not rows:
+        return []
+    out = ["", "## The same runs on MuJoCo", "",
+           "Both computed-torque runs and the net's trials again, with MuJoCo as the plant (`mujoco/`): the chain",
+           "exported to MJCF, the grasps as MuJoCo's soft welds (docs/spatial.md, \"MuJoCo\"), a fresh MuJoCo model",
+           "for each run and trial, the same controllers at the same control rate. The weld residual is ours, |g|",
+           "at MuJoCo's states: how far its soft welds give.", ""]
+    out += _spatial_table("run", rows)
     return out

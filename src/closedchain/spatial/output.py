@@ -116,6 +116,19 @@ def _save_figures(result: SpatialResult, system: SpatialSystem, folder: Path, ta
     save_spatial_figures(system, result.t, result.rec.z, e, desired, result.rec.f_int, result.y_d, folder)
 
 
+def figures_job(result: SpatialResult, system: SpatialSystem, folder: Path):
+    """A job (see :mod:`closedchain.drawing`) that draws the run's figures (:func:`figure_files`) into ``folder``
+    (made if missing), from the errors the run folder's ``trajectory.csv`` holds (:func:`desired_and_errors`);
+    returns their paths."""
+    def job() -> list[Path]:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        desired, e = desired_and_errors(result)
+        return save_spatial_figures(system, result.t, result.rec.z, e, desired, result.rec.f_int, result.y_d,
+                                    Path(folder))
+
+    return job
+
+
 def figure_files(system: SpatialSystem) -> list[str]:
     """The figures :func:`save_spatial_figures` draws for a run of ``system``, in :data:`FIGURES`' order (the internal
     wrenches only where the chain has internal wrench coordinates)."""
