@@ -150,35 +150,44 @@ def test_an_error_while_writing_leaves_nothing_behind(tmp_path, monkeypatch):
     import closedchain.reproduce as reproduce
 
     def broken(*args, **kwargs):
-        raise RuntimeError("the report could not be written")
+        raise RuntimeError("the figures could not be drawn")
 
-    monkeypatch.setattr(reproduce, "write_spatial_report", broken)
-    with pytest.raises(RuntimeError, match="could not be written"):
+    monkeypatch.setattr(reproduce, "draw_all", broken)  # after every run folder is written
+    with pytest.raises(RuntimeError, match="could not be drawn"):
         reproduce_spatial(tmp_path / "spatial", trials=1, duration=0.1, mujoco_check=False)
     assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.slow
 def test_with_mujoco_the_runs_are_repeated_on_it_and_progress_ends_with_the_report(tmp_path):
+    from closedchain.compare import spatial_mujoco_plant
+    from closedchain.spatial.controllers import simulate_system
+    from closedchain.spatial.output import load_spatial_run, reproduction
+
     out = tmp_path / "spatial"
     calls = []
 
     def progress(label, fraction):
         calls.append((label, fraction, (out / "report.md").exists()))
 
-    reproduce_spatial(out, trials=1, duration=0.1, progress=progress)
-    labels = stages(1, True, target="spatial")
+    reproduce_spatial(out, trials=2, duration=0.1, progress=progress)
+    labels = stages(2, True, target="spatial")
     order = [labels.index(label) for label, _, _ in calls]
     assert order == sorted(order) and set(order) == set(range(len(labels)))  # every stage, in order
     assert calls[-1][:2] == ("figures", 1.0) and calls[-1][2]  # the end comes once the report is written
     assert not any(written for _, _, written in calls[:-1])
     report = (out / "report.md").read_text()
-    labels = {"ct-perfect": "CT, perfect model (MuJoCo)", "ct-half": "CT, half model (MuJoCo)",
-              "nn-trial-1": "CT + NN, trial 1 (MuJoCo)"}
+    labels = {key: f"{label} (MuJoCo)" for key, label in
+              [("ct-perfect", "CT, perfect model"), ("ct-half", "CT, half model"), ("nn-trial-1", "CT + NN, trial 1"),
+               ("nn-trial-2", "CT + NN, trial 2")]}
     rows = _table_rows(report, list(labels.values()))
     for key, label in labels.items():
         m = json.loads((out / "mujoco" / key / "metrics.json").read_text())
         _assert_cells_are_metrics(rows[label], m)
         assert m["contact_held"]
         assert m["max_constraint_residual"] < 1e-6  # MuJoCo's soft welds give by nanometres (docs/spatial.md)
-    assert (out / "figures" / "mujoco" / "nn-trial-1" / "task_errors.png").is_file()
+    assert (out / "figures" / "mujoco" / "nn-trial-2" / "task_errors.png").is_file()
+    # each MuJoCo trial had a fresh plant: the second trial's folder reruns alone on a new one to the last bit
+    run = load_spatial_run(out / "mujoco" / "nn-trial-2")
+    again, _ = simulate_system(run.system, plant=spatial_mujoco_plant(run.system))
+    assert reproduction(again, run)["identical"]

@@ -496,7 +496,8 @@ def write_spatial_report(folder: Path, *, trials: int, learner: str) -> Path:
                           (SPATIAL_LEARNING_CURVES["beyond"], f"learning curve of {learner.upper()} (half model)")):
         if (folder / name).is_file():
             lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
-    labels = dict(spatial_run_labels(trials, learner)) | {f"mujoco/nn-trial-{trials}": f"CT + NN, trial {trials}, MuJoCo"}
+    labels = dict(spatial_run_labels(trials, learner))
+    labels[f"mujoco/nn-trial-{trials}"] = f"CT + NN, trial {trials}, MuJoCo"
     for key, label in labels.items():
         for file, what in (("task_errors.png", "position and orientation errors"),
                            ("internal_wrenches.png", "internal wrenches y against y_d"),
@@ -544,20 +545,23 @@ def _spatial_beyond_lines(metrics: dict, trials: int, learner: str) -> list[str]
     if mine is None:
         return []
     out = ["", f"## Beyond the paper: {learner.upper()} on the half model", "",
-           f"`{key}/` is the last of {trials} trials of `closedchain train --learner {learner}` on the half model,",
-           "the spatial learner whose last trial came closest to the desired motion when the learners were measured",
-           "against each other (docs/spatial.md, \"closedchain reproduce spatial\").", "",
+           f"`{key}/` is the last of {trials} trials of {learner.upper()} on the half model, run as `closedchain train "
+           f"--learner {learner}` runs them: the spatial learner whose last trial came closest to the desired motion",
+           "when the learners were measured against each other (docs/spatial.md, \"closedchain reproduce spatial\").",
+           "",
            f"* {learner.upper()}, trial {trials}: {_mm(mine['max_position_error'])} mm and "
            f"{_mm(mine['max_orientation_error'])} mrad, internal wrenches within "
-           f"{_num(mine['max_abs_internal_force_error'])} of y_d; grasp {'held' if mine['contact_held'] else 'not held'}."]
+           f"{_num(mine['max_abs_internal_force_error'])} N, N m of y_d; "
+           f"grasp {'held' if mine['contact_held'] else 'not held'}."]
     if net is not None and mine["max_position_error"] > 0:
         ratio = net["max_position_error"] / mine["max_position_error"]
         out.append(f"* The paper's net, trial {trials}: {_mm(net['max_position_error'])} mm, "
                    + (f"{ratio:.1f} times {learner.upper()}'s." if ratio >= 1 else
-                      f"{1 / ratio:.1f} times below {learner.upper()}'s."))
+                      f"{learner.upper()}'s is {1 / ratio:.1f} times this."))
     if half is not None and mine["max_position_error"] > 0:
         out.append(f"* The half model alone: {_mm(half['max_position_error'])} mm, "
-                   f"{half['max_position_error'] / mine['max_position_error']:.1f} times {learner.upper()}'s last trial.")
+                   f"{half['max_position_error'] / mine['max_position_error']:.1f} times {learner.upper()}'s last "
+                   "trial.")
     return out
 
 

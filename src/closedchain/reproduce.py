@@ -14,10 +14,9 @@ from typing import Any, NamedTuple
 
 from ._jit import planned_steps
 from .control.registry import build_controller
-from .drawing import draw_all
+from .drawing import draw_all, figure_job
 from .leaderboard import CONTROLLERS
 from .learning import run_trials
-from .drawing import figure_job
 from .output import staged_folder, write_learning_curve, write_run, write_trials
 from .report import (BEYOND, BEYOND_RUNS, SPATIAL_FIGURE_RUNS, SPATIAL_LEARNING_CURVES, spatial_beyond_key,
                      write_report, write_spatial_report)
@@ -74,8 +73,13 @@ class _Runner(NamedTuple):
 _PLANAR = _Runner(lambda system, report: run_system(system, progress=report), build_controller, write_run)
 
 
+def _sets(duration: float | None, overrides: list[str]) -> list[str]:
+    """The overrides of every run: ``--duration`` (where given), then ``overrides``."""
+    return ([f"simulation.duration={duration}"] if duration is not None else []) + list(overrides)
+
+
 def _systems(duration: float | None, overrides: list[str]) -> dict[str, System]:
-    sets = ([f"simulation.duration={duration}"] if duration is not None else []) + list(overrides)
+    sets = _sets(duration, overrides)
     return {
         "ct-perfect": compile_scenario(load_scenario("paper", sets)),
         "ct-half": compile_scenario(load_scenario("paper-half-model", sets)),
@@ -117,7 +121,7 @@ def _last_trial(system, trials: int, folder: Path, key: str, label: str,
 def _beyond(duration: float | None, overrides: list[str], trials: int, folder: Path,
             progress: Callable[[str, float], None] | None) -> dict[str, SimResult]:
     """The hold-aware runs of ``beyond/``: written to their folders, returned by their key."""
-    sets = ([f"simulation.duration={duration}"] if duration is not None else []) + list(overrides)
+    sets = _sets(duration, overrides)
     perfect_key, ilc_key = BEYOND_RUNS
     perfect_sys = compile_scenario(load_scenario("paper-hold-aware", sets))
     report = (lambda f: progress(f"{BEYOND}/{perfect_key}", f)) if progress else None
@@ -193,7 +197,7 @@ def _spatial_systems(duration: float | None, overrides: list[str]) -> dict:
     model, the half model with the paper's net ("nn"), and with the learner of ``beyond/`` ("beyond")."""
     from .spatial.controllers import SPATIAL_LEARNERS
 
-    sets = ([f"simulation.duration={duration}"] if duration is not None else []) + list(overrides)
+    sets = _sets(duration, overrides)
     learner = f"controller.type='{SPATIAL_LEARNERS[SPATIAL_BEYOND]}'"
     variants = {"ct-perfect": [], "ct-half": [SPATIAL_HALF],
                 "nn": [SPATIAL_HALF, f"controller.type='{SPATIAL_LEARNERS['nn']}'"], "beyond": [SPATIAL_HALF, learner]}
