@@ -250,7 +250,7 @@ def reproduce_spatial(
     out_dir = Path(out_dir)
     rigid = _spatial_runner(mujoco=False)
     steps = systems["ct-perfect"].settings.n_steps
-    plan = steps * (2 + 2 * trials) * (2 if mujoco_check else 1)  # MuJoCo's runs use the compiled kernels too
+    plan = steps * (2 + 2 * trials) * (2 if mujoco_check else 1)  # counted as reproduce_paper counts its plan
     key = spatial_beyond_key(SPATIAL_BEYOND)
     with planned_steps(plan), staged_folder(out_dir, overwrite=overwrite, what="spatial reproduction") as tmp:
         runs, learned = _run_set(systems, ("ct-perfect", "ct-half"), trials, tmp, "", progress, rigid)
