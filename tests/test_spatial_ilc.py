@@ -17,9 +17,10 @@ from typer.testing import CliRunner
 
 from closedchain import compile_scenario, load_scenario
 from closedchain.cli import app
+from closedchain.compare import spatial_mujoco_plant
 from closedchain.control.ilc import FEEDFORWARD_FINAL, FEEDFORWARD_INITIAL, load_feedforward
 from closedchain.learning import run_trials
-from closedchain.spatial.controllers import SPATIAL_LEARNERS, spatial_controller
+from closedchain.spatial.controllers import SPATIAL_LEARNERS, simulate_system, spatial_controller
 from closedchain.spatial.ilc import SpatialILCComputedTorque
 from closedchain.spatial.output import desired_and_errors
 from closedchain.spatial.run import simulate_spatial
@@ -151,6 +152,31 @@ def test_a_learner_that_does_not_learn_still_reads_the_sensor_for_the_pi_loop(fr
     # measured: 1.49 (N, N m), as the law with the loop (the net's first weights give no torque, the table is zero)
     # against the law's open-loop 3.49
     assert run.metrics()["max_abs_internal_force_error"] < 0.65 * open_loop.metrics()["max_abs_internal_force_error"]
+
+
+# --- on MuJoCo ----------------------------------------------------------------------------------------------------------
+
+
+def _mujoco_trials(system, n: int):
+    """n trials of the scenario's controller, each on a fresh MuJoCo plant of the chain (its soft welds, its own RK4)."""
+    return run_trials(system, spatial_controller(system), n, plant_fn=lambda: spatial_mujoco_plant(system))
+
+
+def test_on_mujoco_ilc_learns_and_the_pi_loop_corrects_the_internal_wrenches():
+    """The learning and the force loop do not rely on our plant: with MuJoCo as the plant (a model closedchain did
+    not write the dynamics of) ILC's error still falls trial by trial and the PI loop still takes out most of the
+    internal-wrench error, each from what the controller measures on that plant."""
+    duration = "simulation.duration=0.5"
+    trials = _mujoco_trials(_system(HALF, ILC, duration), 3)
+    pos = [m["max_position_error"] for m in trials.metrics]
+    # measured (mm): 25.9, 5.37, 1.63, on our chain the same to the micrometre: the plants agree to the welds' softness
+    assert all(b < 0.4 * a for a, b in zip(pos, pos[1:])), pos
+    assert all(m["contact_held"] for m in trials.metrics)
+    off, on = (simulate_system(system, plant=spatial_mujoco_plant(system))[0].metrics()
+               for system in (_system(HALF, "simulation.duration=1.0", *gains) for gains in ((), PI)))
+    # measured (N, N m): 3.37 -> 1.48 on MuJoCo (the law's open-loop peak comes after 0.5 s)
+    assert on["max_abs_internal_force_error"] < 0.65 * off["max_abs_internal_force_error"]
+    assert on["contact_held"] and off["contact_held"]
 
 
 # --- the command line --------------------------------------------------------------------------------------------------
