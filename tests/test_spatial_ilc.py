@@ -163,8 +163,8 @@ def _mujoco_trials(system, n: int):
 
 
 def test_on_mujoco_ilc_learns_and_the_pi_loop_corrects_the_internal_wrenches():
-    """The learning and the force loop do not rely on our plant: with MuJoCo as the plant (a model closedchain did
-    not write the dynamics of) ILC's error still falls trial by trial and the PI loop still takes out most of the
+    """The learning and the force loop do not rely on our plant: with MuJoCo as the plant (its own dynamics, soft
+    welds) ILC's error still falls trial by trial and the PI loop still takes out most of the
     internal-wrench error, each from what the controller measures on that plant."""
     duration = "simulation.duration=0.5"
     trials = _mujoco_trials(_system(HALF, ILC, duration), 3)
