@@ -15,6 +15,8 @@ import json
 
 import numpy as np
 import pytest
+from test_spatial_arm import random_arm
+from test_spatial_chain import random_chain
 from typer.testing import CliRunner
 
 from closedchain import compile_scenario, load_scenario
@@ -130,11 +132,12 @@ def test_the_reference_acceleration_is_the_rate_of_the_reference_velocity_along_
     plant, model = system.chain, system.controller.model
     rng = np.random.default_rng(seed)
     x = _state_on_welds(plant, system.x0, rng)
-    T, _, _ = ad.reference_rates_at(model, x, np.zeros(plant.nv), np.zeros(6), np.zeros(6))
-    nu = T @ rng.uniform(-1.0, 1.0, 6)  # a motion along the welds
+    B, _, _ = ad.reference_rates_at(model, x, np.zeros(plant.nv), np.zeros(6), np.zeros(6))
+    nu = B @ rng.uniform(-1.0, 1.0, 6)  # a motion along the welds
     xi_r, xid_r = rng.uniform(-1.0, 1.0, 6), rng.uniform(-2.0, 2.0, 6)
     T, nu_r, nud_r = ad.reference_rates_at(model, x, nu, xi_r, xid_r)
     ws = chain_terms_at(plant, x, nu)
+    assert T.shape == (plant.nv, 6)  # square arms: the tangent map is the twist map alone
     assert np.max(np.abs(ws.A @ T)) < 1e-12  # T moves along the welds (observed 2e-15)
     assert np.array_equal(T[plant.nq:], np.eye(6)) and np.allclose(nu_r, T @ xi_r, rtol=0, atol=1e-14)
     eps = 1e-6
@@ -163,7 +166,7 @@ def test_with_a_perfect_model_the_law_is_the_plain_law_where_s_is_zero(seed):
     t = float(rng.uniform(0.0, 2.0))
     state = controller.init()
     _step(controller, state, t, x, np.zeros(plant.nv))  # xi_r depends on (t, x) only
-    nu = state.work.T @ state.work.xi_r
+    nu = state.work.B @ state.work.xi_r
     tau = _step(controller, state, t, x, nu)
     assert np.max(np.abs(state.work.s)) < 1e-12
     law_state = spatial_ct_state(system.controller)
@@ -186,7 +189,7 @@ def test_with_a_perfect_model_the_lyapunov_function_falls_as_minus_s_mx_k_s(seed
     state = controller.init()
     t = float(rng.uniform(0.0, 2.0))
     _step(controller, state, t, x, np.zeros(plant.nv))
-    nu = state.work.T @ rng.uniform(-0.5, 0.5, 6)
+    nu = state.work.B @ rng.uniform(-0.5, 0.5, 6)
     tau = _step(controller, state, t, x, nu)
     w = state.work
     s, xid_r, k_gain = w.s.copy(), w.xid_r.copy(), controller.settings.k_gain
@@ -271,6 +274,117 @@ def test_the_interpreted_tier_gives_the_compiled_run_to_the_last_bit(monkeypatch
     assert not np.array_equal(a.ctrl_state.history[-1], a.ctrl_state.history[0])  # it did adapt
 
 
+# --- redundant arms (spatial-panda; random arms of 6, 8 and 7 joints) -------------------------------------------------
+
+installed = pytest.mark.skipif(robot_data_distribution() is None,
+                               reason="spatial-panda needs example-robot-data (the robots extra)")
+
+
+def _panda(*overrides: str):
+    return compile_scenario(load_scenario("spatial-panda", list(overrides)))
+
+
+def _redundant_case(name, rng):
+    """(model, x on the welds): the Pandas' half model, or random arms of 6, 8 and 7 joints (prismatic joints
+    among them) welded to a random box (a square arm, one with a two-dimensional self-motion, one with one)."""
+    if name == "spatial-panda":
+        if robot_data_distribution() is None:
+            pytest.skip("spatial-panda needs example-robot-data (the robots extra)")
+        system = _panda(HALF)
+        return system.controller.model, _state_on_welds(system.chain, system.x0, rng)
+    return random_chain(rng, [random_arm(rng, f"a{a}", n=n) for a, n in enumerate((6, 8, 7))])
+
+
+@pytest.mark.parametrize("name", ["spatial-panda", "arms-6-8-7"])
+def test_the_redundant_reference_moves_along_the_welds_and_nud_r_is_its_rate(name):
+    """B = [T, P]: T the twist map through the plain law's J^+, P = 1 - J^+ J each arm's self-motion projector;
+    nud_r against central differences of B(x) xi_r(t) along a motion on the welds (xi_r's tail: z)."""
+    rng = np.random.default_rng(sum(map(ord, name)))
+    model, x = _redundant_case(name, rng)
+    nq, nb = model.nq, 6 + model.nq
+    assert ad.self_motion_size(model) == nq
+    B = ad.reference_rates_at(model, x, np.zeros(model.nv), np.zeros(nb), np.zeros(nb))[0]
+    nu = B @ rng.uniform(-1.0, 1.0, nb)  # a motion along the welds, self-motions included
+    xi_r, xid_r = rng.uniform(-1.0, 1.0, nb), rng.uniform(-2.0, 2.0, nb)
+    B, nu_r, nud_r = ad.reference_rates_at(model, x, nu, xi_r, xid_r)
+    P = B[:nq, 6:]
+    # rounding of 6 x 6 Cholesky solves of O(1) numbers (observed at most 6e-14)
+    assert np.max(np.abs(chain_terms_at(model, x, nu).A @ B)) < 1e-12
+    assert np.max(np.abs(P - P.T)) < 1e-12 and np.max(np.abs(P @ P - P)) < 1e-12
+    assert abs(np.trace(P) - np.sum(model.arms.arm_nl - 6)) < 1e-12  # its rank: each arm's joints beyond 6
+    assert np.max(np.abs(P @ B[:nq, :6])) < 1e-12  # T's joint rates are the minimum-norm ones (J^+)
+    arm_of = np.repeat(np.arange(model.n_arms), model.arms.arm_nl)
+    assert np.all(P[arm_of[:, None] != arm_of[None, :]] == 0.0) and np.all(B[nq:, 6:] == 0.0)
+    assert np.max(np.abs(nu_r - B @ xi_r)) < 1e-13
+    eps = 1e-6
+    B_plus = ad.reference_rates_at(model, _moved(model, x, nu, eps), nu, xi_r, xid_r)[0]
+    B_minus = ad.reference_rates_at(model, _moved(model, x, nu, -eps), nu, xi_r, xid_r)[0]
+    fd = (B_plus @ (xi_r + eps * xid_r) - B_minus @ (xi_r - eps * xid_r)) / (2 * eps)
+    # central differences, O(eps^2) and 1e-16 / eps (observed 5e-10 of |nud_r| for the Pandas, 3.5e-9 for the
+    # random arms)
+    assert np.max(np.abs(fd - nud_r)) < 1e-6 * np.max(np.abs(nud_r))
+
+
+@installed
+def test_redundant_arms_with_a_perfect_model_where_s_is_zero_differ_from_the_plain_law_by_the_projectors_turn():
+    """At s = 0 both laws give the object the same acceleration and so the same weld wrenches; the joints differ
+    by P Jdot^T mu (the self-motion reference's rate, which the plain posture task leaves out), so the torques
+    by M P Jdot^T mu."""
+    system = _panda(ADAPTIVE, "controller.adaptive.train=false")
+    plant = system.chain
+    nq = plant.nq
+    controller = spatial_controller(system)
+    rng = np.random.default_rng(13)
+    x = _state_on_welds(plant, system.x0, rng)
+    t = float(rng.uniform(0.0, 2.0))
+    state = controller.init()
+    _step(controller, state, t, x, np.zeros(plant.nv))  # xi_r and z depend on (t, x) only
+    nu = state.work.B @ state.work.xi_r
+    tau = _step(controller, state, t, x, nu)
+    w = state.work
+    assert np.max(np.abs(w.s)) < 1e-12 and np.max(np.abs(nu - w.nu_r)) < 1e-12
+    assert np.array_equal(controller.settings.k_gain[6:], np.full(nq, 5.0))  # gain_pair(25, 10): 5 and 5 /s
+    law_state = spatial_ct_state(system.controller)
+    tau_law = np.zeros(nq)
+    ct_step(system.controller, law_state, 0, t, x, nu, np.zeros(plant.nc), tau_law)
+    turn = w.B[:nq, 6:] @ w.jt_mu
+    M = chain_terms_at(plant, x, nu).M[:nq, :nq]
+    # two computations of M nudot + h (unit models summed, against one Newton-Euler pass): rounding (observed 2e-15)
+    assert np.max(np.abs(state.lam - law_state.lam)) < 1e-10 * np.max(np.abs(law_state.lam))
+    assert np.max(np.abs(w.nud_r[:nq] - law_state.qdd - turn)) < 1e-10 * np.max(np.abs(law_state.qdd))
+    assert np.max(np.abs(tau - tau_law - M @ turn)) < 1e-10 * np.max(np.abs(tau_law))
+    assert np.max(np.abs(turn)) > 1e-3 * np.max(np.abs(law_state.qdd))  # the term is there (observed 11 %)
+
+
+@installed
+def test_redundant_arms_with_a_perfect_model_the_lyapunov_function_falls_as_minus_s_m_b_k_s():
+    """V = 1/2 (nu - nu_r)^T M (nu - nu_r) on the Pandas, where nu - nu_r = B s on the welds: on the plant
+    Vdot = (nu - nu_r)^T M (nudot - nud_r) + 1/2 (nu - nu_r)^T Mdot (nu - nu_r) = -(B s)^T M B K s (the weld
+    wrenches do no work along B; Mdot - 2 C is skew); Mdot by central differences along the motion."""
+    system = _panda(ADAPTIVE, "controller.adaptive.train=false")
+    plant = system.chain
+    controller = spatial_controller(system)
+    rng = np.random.default_rng(14)
+    x = _state_on_welds(plant, system.x0, rng)
+    t = float(rng.uniform(0.0, 2.0))
+    state = controller.init()
+    _step(controller, state, t, x, np.zeros(plant.nv))
+    nu = state.work.B @ rng.uniform(-0.5, 0.5, state.work.B.shape[1])
+    tau = _step(controller, state, t, x, nu)
+    w = state.work
+    s_nu = nu - w.nu_r
+    assert np.max(np.abs(s_nu - w.B @ w.s)) < 1e-12 and np.max(np.abs(w.s[6:])) > 0.01  # a self-motion error
+    nudot, _ = forward_dynamics(plant, x, nu, tau)
+    eps = 1e-6
+    M = chain_terms_at(plant, x, nu).M.copy()
+    M_dot = (chain_terms_at(plant, _moved(plant, x, nu, eps), nu).M.copy()
+             - chain_terms_at(plant, _moved(plant, x, nu, -eps), nu).M.copy()) / (2 * eps)
+    v_dot = s_nu @ M @ (nudot - w.nud_r) + 0.5 * s_nu @ M_dot @ s_nu
+    target = -s_nu @ M @ w.a_fb
+    # central differences (observed 8e-12 relative)
+    assert abs(v_dot - target) < 1e-6 * abs(target)
+
+
 # --- the command line ------------------------------------------------------------------------------------------------
 
 
@@ -318,9 +432,6 @@ def test_run_saves_the_estimates_and_train_writes_trial_folders_that_rerun_bit_f
      "controller.adaptive.initial"),
     (["train", "spatial-two-arm", "--learner", "adaptive", "--set", "controller.type='spatial_computed_torque_nn'"],
      "spatial_computed_torque_adaptive"),
-    pytest.param(["run", "spatial-panda", "--set", ADAPTIVE], "exactly 6 joints",
-                 marks=pytest.mark.skipif(robot_data_distribution() is None,
-                                          reason="spatial-panda needs example-robot-data (the robots extra)")),
 ])
 def test_bad_settings_are_refused_by_name_with_exit_2_and_no_files(tmp_path, args, words):
     done = _invoke(*args, "--out", str(tmp_path / "out"))

@@ -177,7 +177,7 @@ def test_the_block_kkt_solve_equals_a_dense_solve(make):
         assert relative_error(lam, dense[chain.nv :]) < 1e-10
 
 
-def _random_chain(rng, arms):
+def random_chain(rng, arms):
     """Random arms welded to a random box: grasps placed so that the welds hold at random joint angles q."""
     arms = build_arms(arms, rng.uniform(-1.0, 1.0, 3) + np.array([0.0, 0.0, -9.8]))
     q = rng.uniform(-1.5, 1.5, arms.nq)
@@ -219,7 +219,7 @@ def test_the_schur_complement_solve_equals_a_dense_solve_of_random_chains(name):
     """kkt_accel's solve (per-arm Cholesky factors, the object's block in closed form, the Schur complement
     A M^-1 A^T from them) against numpy's LU of the whole (nv + nc)^2 KKT matrix, at random states off the welds."""
     rng = np.random.default_rng(sum(map(ord, name)))
-    chain, x0 = _random_chain(rng, CHAINS[name](rng))
+    chain, x0 = random_chain(rng, CHAINS[name](rng))
     for _ in range(3):
         x = x0.copy()
         x[: chain.nq] += rng.uniform(-0.2, 0.2, chain.nq)  # off the manifold: g and A nu enter c

@@ -19,6 +19,19 @@ identity), so the reduced dynamics are Mx = T^T M T and the reduced regressor T^
 of T^T (M nud + h) = T^T S tau). nud_r is the rate of T(x) xi_r along the motion, so with phi fixed at a perfect
 model the law gives Mx (sd + K s) + Cx s = 0, Cx = T^T (M Tdot + C T).
 
+Redundant arms (more than 6 joints; docs/spatial.md, "Adaptive computed torque for redundant arms"): T's arm
+rows come from the plain law's generalised inverse J^+ = J^T (J J^T)^-1, and the chain's velocities along the
+welds also hold each arm's self-motion, which the plain law's posture task drives. The reference gets it as
+reference joint rates z = Lambda_n (q_rest - q) projected by P = 1 - J^+ J, so the law runs on the tangent map
+B = [T, P] (nv, 6 + nq; P's object rows 0) and the extended reference [xi_r; z]:
+
+    nu_r,a = J^+ b_r + P z = z + J^T mu,   qdd_r,a = J^+ (bd_r - Jdot(qd) qd_r) + P (zd + Jdot^T mu),   zd = -Lambda_n qd
+    s = [xi - xi_r; P (qd - z)],   nu - nu_r = B s on the welds,   F = Y phi + D qd - M^ B K s,   phi step with B
+
+(b_r, bd_r: the grasp twists of xi_r and their rate, as above); (Lambda_n, K_n) are gain_pair(kp_null,
+kd_null), so with s = 0 the self-motion follows the plain law's posture gains. nu_r and nud_r are geometric (the
+plain projector, not an inertia-weighted one), so Y stays linear in phi. With square arms only, B = T.
+
 M_p, h_p are a "unit model"'s: the controller's arms with every mass, inertia and joint friction 0 but parameter
 p, through the chain's own kernels (:func:`closedchain.spatial.dynamics.mass_matrix` and
 :func:`~closedchain.spatial.dynamics.bias`); the object's are blockdiag(m 1, I_W) and [-m g; omega x I_W omega].
@@ -28,8 +41,7 @@ angular velocity is not a coordinate rate: for it C(omega) w = omega x I_W w, th
 skew (Mdot = [omega]x I_W - I_W [omega]x); the polarised form, which is symmetric, is not. Jdot(qd) w of a grasp
 frame: the polarised Jdot qd (:func:`~closedchain.spatial.dynamics.grasp_bias_acceleration` at qd +- w) plus
 [1/2 (J_ang qd) x (J_ang w); 0], its antisymmetric part (the angular rows of the geometric Jacobian are not a
-gradient; the linear rows, of the grasp point's position, are). Arms have exactly 6 joints (redundant arms'
-self-motion has no reference in xi_r; refused when built).
+gradient; the linear rows, of the grasp point's position, are).
 
 Lambda and K are the roots of s^2 + kd s + kp of each task coordinate (the law's gains; :func:`gain_pair`). The
 step is normalised (the denominator) as the planar one is (docs/controllers.md). References: Slotine and Li,
@@ -55,15 +67,23 @@ from .control import (
     SQUARE_ARM_JOINTS,
     SpatialCTSettings,
     SpatialCTWork,
-    _object_arm,
     grasp_map_of,
     internal_basis_of,
     joint_accelerations,
+    nearest_accelerations,
+    object_arm,
     object_command,
     spatial_ct_workspace,
     weld_wrenches,
 )
-from .dynamics import bias, forward_kinematics, grasp_bias_acceleration, grasp_jacobian, mass_matrix
+from .dynamics import (
+    bias,
+    forward_kinematics,
+    grasp_bias_acceleration,
+    grasp_jacobian,
+    mass_matrix,
+    world_inertia,
+)
 from .run import STAGES
 from .scenario import SpatialSystem
 
@@ -91,12 +111,27 @@ def unit_arms(arms: SpatialArms) -> SpatialArms:
                          joint_damping=np.zeros(arms.nq))
 
 
+def self_motion_size(model: SpatialChain) -> int:
+    """n_s: the self-motion coordinates of the law, nq where an arm has more than 6 joints, else 0 (square arms
+    only: the law is the twist map's alone)."""
+    return int(model.nq) if np.any(model.arms.arm_nl != SQUARE_ARM_JOINTS) else 0
+
+
+def redundant_joints(model: SpatialChain) -> np.ndarray:
+    """(nq,) bool: the joints of the arms with more than 6 joints."""
+    arms = model.arms
+    return np.repeat(arms.arm_nl != SQUARE_ARM_JOINTS, arms.arm_nl)
+
+
 class SpatialAdaptiveSettings(NamedTuple):
     """Settings of adaptive computed torque on the spatial chain.
 
     Attributes:
-        ct: the spatial law's settings (the estimated model, the desired motion, kp, kd (6,), y_d).
-        lam_gain: (6,) Lambda [1/s]; k_gain: (6,) K [1/s] (:func:`closedchain.control.adaptive.gain_pair` of kp, kd).
+        ct: the spatial law's settings (the estimated model, the desired motion, kp, kd (6,), the posture task
+            kp_null, kd_null, q_rest (nq,), y_d).
+        lam_gain: (6 + n_s,) Lambda [1/s]; k_gain: (6 + n_s,) K [1/s] (:func:`closedchain.control.adaptive.gain_pair`
+            of kp, kd, then of kp_null, kd_null on the joints of redundant arms and 0 on the others;
+            n_s = :func:`self_motion_size`).
         dt: control interval [s]; gain: adaptation gain gamma [1/J]; y_scale: Y_0 of the step's normalisation
             [N, N m]; min_fraction: the smallest phi_p allowed [-]; train: adapt (false: phi stays as it starts).
         force_sensor: whether the loop reads the force sensor (it does not: the law is model-based).
@@ -116,19 +151,24 @@ class SpatialAdaptiveSettings(NamedTuple):
 class SpatialAdaptiveWork(NamedTuple):
     """The law's work arrays and unit arms, allocated with the state (the compiled step allocates nothing).
 
+    n_s = :func:`self_motion_size`: 0 for square arms, where every (6 + n_s) below is 6.
+
     Attributes:
         ct: the spatial law's :class:`closedchain.spatial.control.SpatialCTWork` (frames, J, Jdot qd, the arm
             solves, the grasp map, the internal basis; after a step the terms at the last state).
         unit: the unit models' arms (:func:`unit_arms`).
-        u: (6,) the plain law's command (scratch); xi_r, xid_r: (6,) the reference twist [m/s; rad/s] and its rate;
-            s: (6,) xi - xi_r; ks: (6,) K s.
-        T: (nv, 6) the twist map; nu_r, nud_r: (nv,) the reference velocities and accelerations; a_fb: (nv,) T K s.
+        u: (6,) the plain law's command (scratch); xi_r, xid_r: (6 + n_s,) the reference twist [m/s; rad/s] and
+            the posture's reference joint rates z [rad/s], and their rates; s: (6 + n_s,) [xi - xi_r; P (qd - z)];
+            ks: (6 + n_s,) K s.
+        B: (nv, 6 + n_s) the tangent map [T, P]: the twist map T and the arms' self-motion projector P (zero
+            object rows); nu_r, nud_r: (nv,) the reference velocities B xi_r and their rates; a_fb: (nv,) B K s.
         col: (nq,) a solve's joint rates; vel: (nq,) the joint rates a bias is taken at; zero_q: (nq,) zeros, the
-            posture gains of the arms' solves (unread: square arms have no posture task).
-        jd_plus, jd_minus: (nc,) Jdot qd at qd +- qd_r; jd_r: (nc,) Jdot(qd) qd_r [rad/s^2, m/s^2].
+            posture gains of the twist map's solves; unit_q: (nq,) a unit joint rate per arm; jt_mu: (nq,)
+            Jdot^T mu of the reference's solve [rad/s^2].
+        jd_plus, jd_minus: (nc,) Jdot qd at qd +- v; jd_r: (nc,) Jdot(qd) qd_r [rad/s^2, m/s^2].
         Mp: (nq, nq), hp: (nq,) one unit model's arm mass matrix and bias; I_W: (3, 3) the model object's inertia in
             world axes [kg m^2].
-        Y: (nv, n_p) the regressor [N, N m per unit phi]; Mhat: (nv, nv) sum_p phi_p M_p; Yx: (6, n_p) T^T Y;
+        Y: (nv, n_p) the regressor [N, N m per unit phi]; Mhat: (nv, nv) sum_p phi_p M_p; Yx: (6 + n_s, n_p) B^T Y;
         F: (nv,) the generalised force the law asks for [N m, N].
     """
 
@@ -139,13 +179,15 @@ class SpatialAdaptiveWork(NamedTuple):
     xid_r: np.ndarray
     s: np.ndarray
     ks: np.ndarray
-    T: np.ndarray
+    B: np.ndarray
     nu_r: np.ndarray
     nud_r: np.ndarray
     a_fb: np.ndarray
     col: np.ndarray
     vel: np.ndarray
     zero_q: np.ndarray
+    unit_q: np.ndarray
+    jt_mu: np.ndarray
     jd_plus: np.ndarray
     jd_minus: np.ndarray
     jd_r: np.ndarray
@@ -162,12 +204,11 @@ def adaptive_work(est: SpatialChain) -> SpatialAdaptiveWork:
     """Work arrays and unit arms of the law on the estimated model ``est``."""
     nq, nv, nc = est.nq, est.nv, est.nc
     n_p = 2 * nq + 2
-    z6 = np.zeros
-    return SpatialAdaptiveWork(spatial_ct_workspace(est), unit_arms(est.arms), z6(6), z6(6), z6(6), z6(6), z6(6),
-                               np.zeros((nv, 6)), np.zeros(nv), np.zeros(nv), np.zeros(nv), np.zeros(nq),
-                               np.zeros(nq), np.zeros(nq), np.zeros(nc), np.zeros(nc), np.zeros(nc), np.zeros((nq, nq)),
-                               np.zeros(nq), np.zeros((3, 3)), np.zeros((nv, n_p)), np.zeros((nv, nv)),
-                               np.zeros((6, n_p)), np.zeros(nv))
+    n_b = 6 + self_motion_size(est)
+    z = np.zeros
+    return SpatialAdaptiveWork(spatial_ct_workspace(est), unit_arms(est.arms), z(6), z(n_b), z(n_b), z(n_b), z(n_b),
+                               z((nv, n_b)), z(nv), z(nv), z(nv), z(nq), z(nq), z(nq), z(nq), z(nq), z(nc), z(nc),
+                               z(nc), z((nq, nq)), z(nq), z((3, 3)), z((nv, n_p)), z((nv, nv)), z((n_b, n_p)), z(nv))
 
 
 class SpatialAdaptiveState(NamedTuple):
@@ -209,7 +250,7 @@ def _grasp_twists(est, R, xi, b):
     xi = [v; omega] (r_a = R p_O,Oa)."""
     for a in range(est.n_arms):
         o = 6 * a
-        r0, r1, r2 = _object_arm(est, R, a)
+        r0, r1, r2 = object_arm(est, R, a)
         w0, w1, w2 = xi[3], xi[4], xi[5]
         b[o], b[o + 1], b[o + 2] = w0, w1, w2
         b[o + 3] = xi[0] + w1 * r2 - w2 * r1
@@ -217,10 +258,123 @@ def _grasp_twists(est, R, xi, b):
         b[o + 5] = xi[2] + w0 * r1 - w1 * r0
 
 
+@inner_kernel
+def _jacobian_rate_times(est, qd, v, w, out):
+    """out (nc,) <- Jdot(qd) v: the rate of the grasp Jacobian along the joint rates qd (nq,) applied to v (nq,)
+    [rad/s^2, m/s^2]; needs :func:`kinematics`.
+
+    The polarised Jdot qd, [Jdot qd at qd + v - Jdot qd at qd - v] / 4 (the part symmetric in qd and v), plus the
+    angular rows' antisymmetric part 1/2 (J_ang qd) x (J_ang v): the linear rows are the Hessian of the grasp
+    point's position, but the angular rows of a geometric Jacobian are not a gradient.
+    """
+    nq = est.nq
+    ct = w.ct
+    for i in range(nq):
+        w.vel[i] = qd[i] + v[i]
+    grasp_bias_acceleration(est.arms, ct.frames, w.vel, ct.dyn, w.jd_plus)
+    for i in range(nq):
+        w.vel[i] = qd[i] - v[i]
+    grasp_bias_acceleration(est.arms, ct.frames, w.vel, ct.dyn, w.jd_minus)
+    J = ct.J
+    for a in range(est.n_arms):
+        o = 6 * a
+        for r in range(6):
+            out[o + r] = 0.25 * (w.jd_plus[o + r] - w.jd_minus[o + r])
+        u0 = u1 = u2 = 0.0  # J_ang qd, J_ang v
+        v0 = v1 = v2 = 0.0
+        for j in range(nq):
+            u0 += J[o, j] * qd[j]
+            u1 += J[o + 1, j] * qd[j]
+            u2 += J[o + 2, j] * qd[j]
+            v0 += J[o, j] * v[j]
+            v1 += J[o + 1, j] * v[j]
+            v2 += J[o + 2, j] * v[j]
+        out[o] += 0.5 * (u1 * v2 - u2 * v1)
+        out[o + 1] += 0.5 * (u2 * v0 - u0 * v2)
+        out[o + 2] += 0.5 * (u0 * v1 - u1 * v0)
+
+
+@inner_kernel
+def _unit_rates(est, l, v):
+    """v (nq,) <- 1 on each arm's joint l (counted from the arm's first joint, for arms with more than l), 0
+    elsewhere: one column of every arm's joint space at once (the arms' blocks are independent)."""
+    for j in range(est.nq):
+        v[j] = 0.0
+    for a in range(est.n_arms):
+        if l < est.arms.arm_nl[a]:
+            v[est.arms.arm_q0[a] + l] = 1.0
+
+
+@inner_kernel
+def _self_motion(est, nu, xi_r, w):
+    """The self-motion part of the reference (redundant arms; needs the twist map T in w.B[:, :6]):
+
+    - P = 1 - J^+ J of each arm into w.B[:nq, 6:] (column j: the solve nearest e_j with a zero right-hand side);
+    - nu_r = B xi_r = T xi_r + P z, i.e. per arm J^+ b_r + (1 - J^+ J) z = z + J^T mu, b_r the grasp twists of
+      xi_r (w.nu_r);
+    - the tail of s, P (qd - z) (w.s[6:]);
+    - Jdot^T mu (w.jt_mu): entry j is mu . Jdot e_j = y_j . (nu_r,q - z), y_j = J^+ Jdot e_j, since
+      nu_r,q - z = J^T mu and J^+ = J^T (J J^T)^-1.
+
+    Returns the smallest pivot of the arms' solves.
+    """
+    nq = est.nq
+    nv = est.nv
+    ct = w.ct
+    B = w.B
+    qd = nu[:nq]
+    arms = est.arms
+    n_max = 0
+    for a in range(est.n_arms):
+        n_max = max(n_max, arms.arm_nl[a])
+    piv = np.inf
+    for i in range(est.nc):
+        ct.b[i] = 0.0
+    for l in range(n_max):
+        _unit_rates(est, l, ct.qdd0)
+        piv = min(piv, nearest_accelerations(est, ct, w.col))
+        for a in range(est.n_arms):
+            q0 = arms.arm_q0[a]
+            n = arms.arm_nl[a]
+            if l < n:
+                for i in range(q0, q0 + n):
+                    B[i, 6 + q0 + l] = w.col[i]
+    for i in range(nv):
+        acc = 0.0
+        for c in range(B.shape[1]):
+            acc += B[i, c] * xi_r[c]
+        w.nu_r[i] = acc
+    for i in range(nq):
+        acc = 0.0
+        for j in range(nq):
+            acc += B[i, 6 + j] * (qd[j] - xi_r[6 + j])  # P is symmetric
+        w.s[6 + i] = acc
+    for l in range(n_max):
+        _unit_rates(est, l, w.unit_q)
+        _jacobian_rate_times(est, qd, w.unit_q, w, ct.b)
+        for j in range(nq):
+            ct.qdd0[j] = 0.0
+        piv = min(piv, nearest_accelerations(est, ct, w.col))
+        for a in range(est.n_arms):
+            q0 = arms.arm_q0[a]
+            n = arms.arm_nl[a]
+            if l < n:
+                acc = 0.0
+                for i in range(q0, q0 + n):
+                    acc += w.col[i] * (w.nu_r[i] - xi_r[6 + i])
+                w.jt_mu[q0 + l] = acc
+    return piv
+
+
 @kernel
 def reference_rates(est, x, nu, xi_r, xid_r, w):
-    """T (w.T), nu_r = T xi_r (w.nu_r) and nud_r (w.nud_r), the rate of T(x) xi_r along nu plus T xid_r, for the
-    reference twist xi_r and its rate xid_r (6,); needs :func:`kinematics` at x.
+    """B (w.B), nu_r = B xi_r (w.nu_r) and nud_r (w.nud_r), the rate of B(x) xi_r along nu plus B xid_r, for the
+    reference xi_r and its rate xid_r (6 + n_s,): the object's reference twist and, for redundant arms, the
+    posture's reference joint rates z; the tail of s (w.s[6:], redundant arms); needs :func:`kinematics` at x.
+
+    Per arm the reference joint rates are J^+ b_r + (1 - J^+ J) z (b_r: the grasp twists of xi_r) and their rate
+    J^+ (bd_r - Jdot(qd) qd_r) + (1 - J^+ J) (zd + Jdot^T mu) (docs/spatial.md, "Adaptive computed torque for
+    redundant arms"), with the plain law's nearest solve (:func:`closedchain.spatial.control.nearest_accelerations`).
 
     Returns the smallest pivot of the arms' solves (<= 0: an arm at a kinematic singularity, NaN rates).
     """
@@ -228,7 +382,9 @@ def reference_rates(est, x, nu, xi_r, xid_r, w):
     nv = est.nv
     ct = w.ct
     R = ct.R_WO
+    B = w.B
     qd = nu[:nq]
+    redundant = B.shape[1] > 6
     piv = np.inf
     e = w.u  # scratch: a unit twist
     for c in range(6):
@@ -237,41 +393,23 @@ def reference_rates(est, x, nu, xi_r, xid_r, w):
         _grasp_twists(est, R, e, ct.b)
         piv = min(piv, joint_accelerations(est, x[:nq], qd, w.zero_q, w.zero_q, w.zero_q, ct, w.col))
         for i in range(nq):
-            w.T[i, c] = w.col[i]
+            B[i, c] = w.col[i]
         for i in range(6):
-            w.T[nq + i, c] = e[i]
-    for i in range(nv):
-        acc = 0.0
-        for c in range(6):
-            acc += w.T[i, c] * xi_r[c]
-        w.nu_r[i] = acc
-    # Jdot(qd) qd_r: the polarised Jdot qd plus the angular rows' antisymmetric part 1/2 (J_ang qd) x (J_ang qd_r)
-    for i in range(nq):
-        w.vel[i] = qd[i] + w.nu_r[i]
-    grasp_bias_acceleration(est.arms, ct.frames, w.vel, ct.dyn, w.jd_plus)
-    for i in range(nq):
-        w.vel[i] = qd[i] - w.nu_r[i]
-    grasp_bias_acceleration(est.arms, ct.frames, w.vel, ct.dyn, w.jd_minus)
-    J = ct.J
+            B[nq + i, c] = e[i]
+    if redundant:
+        piv = min(piv, _self_motion(est, nu, xi_r, w))
+    else:
+        for i in range(nv):
+            acc = 0.0
+            for c in range(6):
+                acc += B[i, c] * xi_r[c]
+            w.nu_r[i] = acc
+    _jacobian_rate_times(est, qd, w.nu_r, w, w.jd_r)
     omega = nu[nq + 3 : nq + 6]
     for a in range(est.n_arms):
         o = 6 * a
-        for r in range(6):
-            w.jd_r[o + r] = 0.25 * (w.jd_plus[o + r] - w.jd_minus[o + r])
-        u0 = u1 = u2 = 0.0  # J_ang qd, J_ang qd_r
-        v0 = v1 = v2 = 0.0
-        for j in range(nq):
-            u0 += J[o, j] * qd[j]
-            u1 += J[o + 1, j] * qd[j]
-            u2 += J[o + 2, j] * qd[j]
-            v0 += J[o, j] * w.nu_r[j]
-            v1 += J[o + 1, j] * w.nu_r[j]
-            v2 += J[o + 2, j] * w.nu_r[j]
-        w.jd_r[o] += 0.5 * (u1 * v2 - u2 * v1)
-        w.jd_r[o + 1] += 0.5 * (u2 * v0 - u0 * v2)
-        w.jd_r[o + 2] += 0.5 * (u0 * v1 - u1 * v0)
         # the rate of O_a's twist at xi_r: [wd_r; vd_r + wd_r x r_a + w_r x (omega x r_a)], less Jdot(qd) qd_r
-        r0, r1, r2 = _object_arm(est, R, a)
+        r0, r1, r2 = object_arm(est, R, a)
         c0, c1, c2 = omega[1] * r2 - omega[2] * r1, omega[2] * r0 - omega[0] * r2, omega[0] * r1 - omega[1] * r0
         wr0, wr1, wr2 = xi_r[3], xi_r[4], xi_r[5]
         al0, al1, al2 = xid_r[3], xid_r[4], xid_r[5]
@@ -281,7 +419,12 @@ def reference_rates(est, x, nu, xi_r, xid_r, w):
         ct.b[o + 3] = xid_r[0] + al1 * r2 - al2 * r1 + wr1 * c2 - wr2 * c1 - w.jd_r[o + 3]
         ct.b[o + 4] = xid_r[1] + al2 * r0 - al0 * r2 + wr2 * c0 - wr0 * c2 - w.jd_r[o + 4]
         ct.b[o + 5] = xid_r[2] + al0 * r1 - al1 * r0 + wr0 * c1 - wr1 * c0 - w.jd_r[o + 5]
-    piv = min(piv, joint_accelerations(est, x[:nq], qd, w.zero_q, w.zero_q, w.zero_q, ct, w.col))
+    if redundant:
+        for j in range(nq):
+            ct.qdd0[j] = xid_r[6 + j] + w.jt_mu[j]
+        piv = min(piv, nearest_accelerations(est, ct, w.col))
+    else:
+        piv = min(piv, joint_accelerations(est, x[:nq], qd, w.zero_q, w.zero_q, w.zero_q, ct, w.col))
     for i in range(nq):
         w.nud_r[i] = w.col[i]
     for i in range(6):
@@ -291,7 +434,9 @@ def reference_rates(est, x, nu, xi_r, xid_r, w):
 
 @inner_kernel
 def _reference(settings, t, x, nu, w):
-    """The pose error, xi_r, xid_r and s at time t [s] (into w), from the law's desired motion."""
+    """The pose error, xi_r, xid_r and s[:6] at time t [s] (into w), from the law's desired motion; for redundant
+    arms the posture's reference joint rates z = Lambda_n (q_rest - q) and zd = -Lambda_n qd (w.xi_r[6:],
+    w.xid_r[6:])."""
     ct = settings.ct
     nq = ct.model.nq
     object_command(ct.traj, ct.kp, ct.kd, t, x[nq : nq + 3], w.ct.R_WO, nu[nq : nq + 3], nu[nq + 3 : nq + 6],
@@ -306,6 +451,9 @@ def _reference(settings, t, x, nu, w):
         w.xid_r[3 + i] = d[4, i] + lam[3 + i] * (d[2, i] - nu[nq + 3 + i])
     for i in range(6):
         w.s[i] = nu[nq + i] - w.xi_r[i]
+    for j in range(w.xi_r.shape[0] - 6):
+        w.xi_r[6 + j] = lam[6 + j] * (ct.q_rest[j] - x[j])
+        w.xid_r[6 + j] = -lam[6 + j] * nu[j]
 
 
 @inner_kernel
@@ -367,16 +515,8 @@ def regressor(est, phi, x, nu, nu_r, nud_r, w):
                 for c in range(3):
                     unit.link_inertia[i, r, c] = 0.0
     # the object: blockdiag(m 1, I_W), h = [-m g; omega x I_W omega], C(omega) w = omega x I_W w
-    R = w.ct.R_WO
-    I = est.obj_inertia
     I_W = w.I_W
-    for r in range(3):
-        for c in range(3):
-            acc = 0.0
-            for k in range(3):
-                for m in range(3):
-                    acc += R[r, k] * I[k, m] * R[c, m]
-            I_W[r, c] = acc
+    world_inertia(w.ct.R_WO, est.obj_inertia, I_W)
     pm = 2 * nq
     pi = 2 * nq + 1
     g = est.arms.gravity
@@ -399,17 +539,17 @@ def regressor(est, phi, x, nu, nu_r, nud_r, w):
 
 @inner_kernel
 def adaptive_torque(est, phi, k_gain, y_d, nu, w, tau, lam):
-    """F = Y phi + D qd - M^ T K s (w.F), then lam = Gmap^+ [F_omega; F_v] + C y_d and tau = F_q + J^T lam;
+    """F = Y phi + D qd - M^ B K s (w.F), then lam = Gmap^+ [F_omega; F_v] + C y_d and tau = F_q + J^T lam;
     returns the Cholesky pivot of Gmap Gmap^T."""
     nq = est.nq
     nv = est.nv
     ct = w.ct
-    for r in range(6):
+    for r in range(w.s.shape[0]):
         w.ks[r] = k_gain[r] * w.s[r]
     for i in range(nv):
         acc = 0.0
-        for c in range(6):
-            acc += w.T[i, c] * w.ks[c]
+        for c in range(w.B.shape[1]):
+            acc += w.B[i, c] * w.ks[c]
         w.a_fb[i] = acc
     for i in range(nv):
         acc = est.arms.joint_damping[i] * nu[i] if i < nq else 0.0
@@ -436,7 +576,7 @@ def adaptive_torque(est, phi, k_gain, y_d, nu, w, tau, lam):
 def adapt(est, gain, y_scale, min_fraction, dt, phi, w):
     """phi <- max(phi - dt gamma (T^T Y)^T s / (1 + |T^T Y|^2 / Y_0^2), min_fraction): the planar law's normalised
     step (:func:`closedchain.control.adaptive.normalised_step`) through the twist map T."""
-    normalised_step(w.T, w.Y, w.s, w.Yx, gain, y_scale, min_fraction, dt, phi)
+    normalised_step(w.B, w.Y, w.s, w.Yx, gain, y_scale, min_fraction, dt, phi)
 
 
 @inner_kernel
@@ -492,27 +632,26 @@ class SpatialAdaptiveComputedTorque(AdaptiveComputedTorque):
 
 
 def build(system: SpatialSystem) -> SpatialAdaptiveComputedTorque:
-    """The scenario's adaptive controller (``controller.adaptive``).
+    """The scenario's adaptive controller (``controller.adaptive``); arms of more than 6 joints follow the plain
+    law's posture task (``controller.kp_null``, ``kd_null``, the start pose) through their self-motion.
 
     Raises:
-        ScenarioError: for an arm that has not exactly 6 joints, or an estimates file that cannot be read or does
-            not fit.
+        ScenarioError: for the internal-wrench PI loop, or an estimates file that cannot be read or does not fit.
     """
     cfg = system.scenario.controller.adaptive
     law = system.controller
     est = law.model
-    for a in range(est.n_arms):
-        n = int(est.arms.arm_nl[a])
-        if n != SQUARE_ARM_JOINTS:
-            raise ScenarioError(f"controller.type: spatial_computed_torque_adaptive needs arms of exactly "
-                                f"{SQUARE_ARM_JOINTS} joints (its reference twist has no self-motion part); "
-                                f"arms[{a}] has {n}")
     if law.force_sensor:
         raise ScenarioError("controller.force_kp, controller.force_ki: spatial_computed_torque_adaptive has no "
                             "internal-wrench PI loop (its weld wrenches come from the adapted model); set both to 0")
     names = parameter_names(est)
     initial = load_estimates(Path(cfg.initial), names) if cfg.initial else np.ones(len(names))
     lam_gain, k_gain = gain_pair(law.kp, law.kd)
+    if self_motion_size(est):
+        on = redundant_joints(est)
+        lam_null, k_null = gain_pair(law.kp_null, law.kd_null)
+        lam_gain = np.r_[lam_gain, np.where(on, lam_null, 0.0)]
+        k_gain = np.r_[k_gain, np.where(on, k_null, 0.0)]
     settings = SpatialAdaptiveSettings(law, np.ascontiguousarray(lam_gain), np.ascontiguousarray(k_gain),
                                        float(system.settings.dt_ctrl), float(cfg.gain), float(cfg.y_scale),
                                        float(cfg.min_fraction), bool(cfg.train))
@@ -534,9 +673,10 @@ def regressor_at(est: SpatialChain, phi, x, nu, nu_r, nud_r) -> tuple[np.ndarray
 
 
 def reference_rates_at(est: SpatialChain, x, nu, xi_r, xid_r) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(T (nv, 6), nu_r (nv,), nud_r (nv,)) of :func:`reference_rates` (allocates)."""
+    """(B (nv, 6 + n_s), nu_r (nv,), nud_r (nv,)) of :func:`reference_rates` for xi_r, xid_r (6 + n_s,)
+    (allocates; n_s = :func:`self_motion_size`)."""
     w = adaptive_work(est)
     f = lambda v: np.ascontiguousarray(v, dtype=float)  # noqa: E731
     kinematics(est, f(x), w)
     reference_rates(est, f(x), f(nu), f(xi_r), f(xid_r), w)
-    return w.T.copy(), w.nu_r.copy(), w.nud_r.copy()
+    return w.B.copy(), w.nu_r.copy(), w.nud_r.copy()

@@ -54,6 +54,7 @@ from .dynamics import (
     grasp_bias_acceleration,
     grasp_jacobian,
     rnea,
+    world_inertia,
 )
 from .trajectory import SpatialTrajectory, desired_pose
 
@@ -254,7 +255,7 @@ def grasp_map_of(chain, R_WO, Gm):
             Gm[i, j] = 0.0
     for a in range(chain.n_arms):
         o = 6 * a
-        r0, r1, r2 = _object_arm(chain, R_WO, a)
+        r0, r1, r2 = object_arm(chain, R_WO, a)
         for i in range(6):
             Gm[i, o + i] = 1.0
         Gm[0, o + 4] = -r2
@@ -266,7 +267,7 @@ def grasp_map_of(chain, R_WO, Gm):
 
 
 @kernel
-def _object_arm(chain, R_WO, a):
+def object_arm(chain, R_WO, a):
     """r_a = R_WO p_O,Oa (3-tuple): from the object's centre of mass to weld a's frame, world axes [m]."""
     gp = chain.grasp_p
     return (R_WO[0, 0] * gp[a, 0] + R_WO[0, 1] * gp[a, 1] + R_WO[0, 2] * gp[a, 2],
@@ -284,14 +285,14 @@ def internal_basis_of(chain, R_WO, C):
     """
     n_int = chain.nc - 6
     last = chain.n_arms - 1
-    rn0, rn1, rn2 = _object_arm(chain, R_WO, last)
+    rn0, rn1, rn2 = object_arm(chain, R_WO, last)
     for j in range(n_int):
         for i in range(chain.nc):
             C[i, j] = 0.0
         C[j, j] = 1.0
         a = j // 6
         col = j % 6
-        r0, r1, r2 = _object_arm(chain, R_WO, a)
+        r0, r1, r2 = object_arm(chain, R_WO, a)
         d0, d1, d2 = r0 - rn0, r1 - rn1, r2 - rn2
         o = n_int  # the last arm's rows
         C[o + col, j] = -1.0
@@ -323,15 +324,8 @@ def object_wrench(chain, R_WO, omega, u, w):
     """w.w_o (6,) <- [I_W domega + omega x I_W omega; m (dv - g)], the net wrench on the object (moment about its
     centre of mass [N m], force [N]) that gives it the acceleration u = [dv; domega] at angular velocity omega;
     I_W = R_WO I_O R_WO^T goes to w.I_W."""
-    I = chain.obj_inertia
     I_W = w.I_W
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                for l in range(3):
-                    acc += R_WO[i, k] * I[k, l] * R_WO[j, l]
-            I_W[i, j] = acc
+    world_inertia(R_WO, chain.obj_inertia, I_W)
     Iw0 = I_W[0, 0] * omega[0] + I_W[0, 1] * omega[1] + I_W[0, 2] * omega[2]
     Iw1 = I_W[1, 0] * omega[0] + I_W[1, 1] * omega[1] + I_W[1, 2] * omega[2]
     Iw2 = I_W[2, 0] * omega[0] + I_W[2, 1] * omega[1] + I_W[2, 2] * omega[2]
@@ -382,7 +376,7 @@ def grasp_accelerations(chain, R_WO, omega, u, w):
     acceleration of the object frame O_a that grasp a is welded to (w.jdqd must hold Jdot qd)."""
     for a in range(chain.n_arms):
         o = 6 * a
-        r0, r1, r2 = _object_arm(chain, R_WO, a)
+        r0, r1, r2 = object_arm(chain, R_WO, a)
         al0, al1, al2 = u[3], u[4], u[5]
         w0, w1, w2 = omega[0], omega[1], omega[2]
         c0, c1, c2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0  # omega x r
@@ -403,6 +397,27 @@ def joint_accelerations(chain, q, qd, kp_null, kd_null, q_rest, w, qdd):
     exactly singular gets NaN accelerations. Near a kinematic singularity they grow without bound, as for any
     computed-torque law; the pivot tells how near.
     """
+    posture_accelerations(chain, q, qd, kp_null, kd_null, q_rest, w.qdd0)
+    return nearest_accelerations(chain, w, qdd)
+
+
+@kernel
+def posture_accelerations(chain, q, qd, kp_null, kd_null, q_rest, qdd0):
+    """qdd0 (nq,) <- Kp_n (q_rest - q) - Kd_n qd on the joints of redundant arms (the posture task; square arms'
+    entries are left as they are: their solve does not read them)."""
+    for a in range(chain.n_arms):
+        q0 = chain.arms.arm_q0[a]
+        n = chain.arms.arm_nl[a]
+        if n != SQUARE_ARM_JOINTS:
+            for j in range(q0, q0 + n):
+                qdd0[j] = kp_null[j] * (q_rest[j] - q[j]) - kd_null[j] * qd[j]
+
+
+@kernel
+def nearest_accelerations(chain, w, qdd):
+    """qdd (nq,) <- per arm, the solution of J_a qdd_a = b_a (w.b) nearest w.qdd0 (Euclidean norm):
+    J_a^-1 b_a for a square arm, qdd0 + J^T (J J^T)^-1 (b_a - J qdd0) = J^+ b_a + (1 - J^+ J) qdd0 for a
+    redundant one. Returns the smallest pivot, as :func:`joint_accelerations`."""
     J = w.J
     K = w.K
     mu = w.mu
@@ -420,8 +435,6 @@ def joint_accelerations(chain, q, qd, kp_null, kd_null, q_rest, w, qdd):
             for j in range(6):
                 qdd[q0 + j] = mu[j] if p > 0.0 else np.nan
         else:
-            for j in range(q0, q0 + n):
-                w.qdd0[j] = kp_null[j] * (q_rest[j] - q[j]) - kd_null[j] * qd[j]
             for r in range(6):
                 acc = w.b[o + r]
                 for j in range(q0, q0 + n):

@@ -159,6 +159,19 @@ def _inertia_times(R_WL, I, k, v):
     return _rotate(R_WL, k, w)
 
 
+@kernel
+def world_inertia(R, I, I_W):
+    """I_W (3, 3) <- R I R^T: an inertia I (3, 3) about a body's centre of mass in body axes, in the axes that R
+    (3, 3) turns the body's into [kg m^2] (the object's inertia in world axes, for the controllers)."""
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                for l in range(3):
+                    acc += R[i, k] * I[k, l] * R[j, l]
+            I_W[i, j] = acc
+
+
 # --- kinematics -------------------------------------------------------------------------------------------------
 
 
