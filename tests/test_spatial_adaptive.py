@@ -325,21 +325,28 @@ def test_the_redundant_reference_moves_along_the_welds_and_nud_r_is_its_rate(nam
     assert np.max(np.abs(fd - nud_r)) < 1e-6 * np.max(np.abs(nud_r))
 
 
+def _panda_law(seed):
+    """(system, controller, state, x, t, rng): the adaptive law on the Pandas with a perfect model, not adapting,
+    stepped once at rest at a random configuration on the welds x and time t (which sets xi_r and z)."""
+    system = _panda(ADAPTIVE, "controller.adaptive.train=false")
+    controller = spatial_controller(system)
+    rng = np.random.default_rng(seed)
+    x = _state_on_welds(system.chain, system.x0, rng)
+    t = float(rng.uniform(0.0, 2.0))
+    state = controller.init()
+    _step(controller, state, t, x, np.zeros(system.chain.nv))
+    return system, controller, state, x, t, rng
+
+
 @installed
 def test_redundant_arms_with_a_perfect_model_where_s_is_zero_differ_from_the_plain_law_by_the_projectors_turn():
     """At s = 0 both laws give the object the same acceleration and so the same weld wrenches; the joints differ
     by P Jdot^T mu (the self-motion reference's rate, which the plain posture task leaves out), so the torques
     by M P Jdot^T mu."""
-    system = _panda(ADAPTIVE, "controller.adaptive.train=false")
+    system, controller, state, x, t, _ = _panda_law(13)
     plant = system.chain
     nq = plant.nq
-    controller = spatial_controller(system)
-    rng = np.random.default_rng(13)
-    x = _state_on_welds(plant, system.x0, rng)
-    t = float(rng.uniform(0.0, 2.0))
-    state = controller.init()
-    _step(controller, state, t, x, np.zeros(plant.nv))  # xi_r and z depend on (t, x) only
-    nu = state.work.B @ state.work.xi_r
+    nu = state.work.B @ state.work.xi_r  # xi_r and z depend on (t, x) only: s = 0
     tau = _step(controller, state, t, x, nu)
     w = state.work
     assert np.max(np.abs(w.s)) < 1e-12 and np.max(np.abs(nu - w.nu_r)) < 1e-12
@@ -361,14 +368,8 @@ def test_redundant_arms_with_a_perfect_model_the_lyapunov_function_falls_as_minu
     """V = 1/2 (nu - nu_r)^T M (nu - nu_r) on the Pandas, where nu - nu_r = B s on the welds: on the plant
     Vdot = (nu - nu_r)^T M (nudot - nud_r) + 1/2 (nu - nu_r)^T Mdot (nu - nu_r) = -(B s)^T M B K s (the weld
     wrenches do no work along B; Mdot - 2 C is skew); Mdot by central differences along the motion."""
-    system = _panda(ADAPTIVE, "controller.adaptive.train=false")
+    system, controller, state, x, t, rng = _panda_law(14)
     plant = system.chain
-    controller = spatial_controller(system)
-    rng = np.random.default_rng(14)
-    x = _state_on_welds(plant, system.x0, rng)
-    t = float(rng.uniform(0.0, 2.0))
-    state = controller.init()
-    _step(controller, state, t, x, np.zeros(plant.nv))
     nu = state.work.B @ rng.uniform(-0.5, 0.5, state.work.B.shape[1])
     tau = _step(controller, state, t, x, nu)
     w = state.work
@@ -383,6 +384,47 @@ def test_redundant_arms_with_a_perfect_model_the_lyapunov_function_falls_as_minu
     target = -s_nu @ M @ w.a_fb
     # central differences (observed 8e-12 relative)
     assert abs(v_dot - target) < 1e-6 * abs(target)
+
+
+PANDA_SECOND = "simulation.duration=1.0"
+
+
+@installed
+def test_redundant_arms_with_a_perfect_model_adaptation_neither_drifts_nor_degrades_the_law():
+    _, plain = _run(_panda(PANDA_SECOND))
+    _, run = _run(_panda(ADAPTIVE, PANDA_SECOND))
+    a, b = plain.metrics(), run.metrics()
+    history = run.ctrl_state.history
+    assert np.all(np.isfinite(history)) and history.shape[1] == 30
+    # measured over 1 s: the scales stay within 0.015 of 1; position 0.078 -> 0.059 mm, orientation 0.214 ->
+    # 0.207 mrad, |y - y_d| 0.62 -> 0.65 N (over 2 s: 0.090 -> 0.059 mm, 0.302 -> 0.336 mrad)
+    assert np.max(np.abs(history - 1.0)) < 0.05
+    assert b["max_position_error"] < 1.1 * a["max_position_error"]
+    assert b["max_orientation_error"] < 1.1 * a["max_orientation_error"]
+    assert b["max_abs_internal_force_error"] < 1.2 * a["max_abs_internal_force_error"]
+    assert b["contact_held"] and b["max_constraint_residual"] < 1e-6
+
+
+@installed
+def test_redundant_arms_with_half_the_model_the_errors_and_the_estimates_fall_over_trials():
+    _, plain = _run(_panda(HALF, PANDA_SECOND))
+    system = _panda(HALF, ADAPTIVE, PANDA_SECOND)
+    trials = run_trials(system, spatial_controller(system), 3)
+    names = trials.controllers[0].names
+    masses = [i for i, n in enumerate(names) if "mass" in n]
+    start = np.ones(len(names))
+    ends = trials.end_weights
+    errors = [np.linalg.norm(e - 2.0) for e in ends]  # the truth: phi = 2 for every parameter
+    # measured: |phi - 2| 5.477 -> 4.489, 4.484, 4.479; of the 15 masses 3.87 -> 2.30; position 25.2 mm (the plain
+    # law) -> 10.3, 0.196, 0.201 mm; orientation 13.4 -> 4.56, 2.41, 2.11 mrad
+    assert errors[2] < errors[1] < errors[0] < np.linalg.norm(start - 2.0)
+    assert np.linalg.norm(ends[0][masses] - 2.0) < 0.7 * np.linalg.norm(start[masses] - 2.0)
+    pos = [m["max_position_error"] for m in trials.metrics]
+    ori = [m["max_orientation_error"] for m in trials.metrics]
+    a = plain.metrics()
+    assert pos[0] < 0.5 * a["max_position_error"] and ori[0] < 0.5 * a["max_orientation_error"]
+    assert pos[2] < 0.05 * pos[0] and ori[2] < ori[1] < ori[0]
+    assert all(m["contact_held"] for m in trials.metrics)
 
 
 # --- the command line ------------------------------------------------------------------------------------------------
