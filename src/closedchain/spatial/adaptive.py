@@ -306,31 +306,16 @@ def _unit_rates(est, l, v):
 
 
 @inner_kernel
-def _self_motion(est, nu, xi_r, w):
-    """The self-motion part of the reference (redundant arms; needs the twist map T in w.B[:, :6]):
-
-    - P = 1 - J^+ J of each arm into w.B[:nq, 6:] (column j: the solve nearest e_j with a zero right-hand side);
-    - nu_r = B xi_r = T xi_r + P z, i.e. per arm J^+ b_r + (1 - J^+ J) z = z + J^T mu, b_r the grasp twists of
-      xi_r (w.nu_r);
-    - the tail of s, P (qd - z) (w.s[6:]);
-    - Jdot^T mu (w.jt_mu): entry j is mu . Jdot e_j = y_j . (nu_r,q - z), y_j = J^+ Jdot e_j, since
-      nu_r,q - z = J^T mu and J^+ = J^T (J J^T)^-1.
-
-    Returns the smallest pivot of the arms' solves.
-    """
-    nq = est.nq
-    nv = est.nv
+def _projector(est, w):
+    """P = 1 - J^+ J of each arm into w.B[:nq, 6:] (redundant arms; square arms' blocks and the object rows stay 0):
+    column j is the solve nearest e_j with a zero right-hand side, joint l of every arm in one solve. Returns the
+    smallest pivot of the arms' solves."""
     ct = w.ct
-    B = w.B
-    qd = nu[:nq]
     arms = est.arms
-    n_max = 0
-    for a in range(est.n_arms):
-        n_max = max(n_max, arms.arm_nl[a])
     piv = np.inf
     for i in range(est.nc):
         ct.b[i] = 0.0
-    for l in range(n_max):
+    for l in range(_most_joints(est)):
         _unit_rates(est, l, ct.qdd0)
         piv = min(piv, nearest_accelerations(est, ct, w.col))
         for a in range(est.n_arms):
@@ -338,18 +323,26 @@ def _self_motion(est, nu, xi_r, w):
             n = arms.arm_nl[a]
             if l < n:
                 for i in range(q0, q0 + n):
-                    B[i, 6 + q0 + l] = w.col[i]
-    for i in range(nv):
-        acc = 0.0
-        for c in range(B.shape[1]):
-            acc += B[i, c] * xi_r[c]
-        w.nu_r[i] = acc
+                    w.B[i, 6 + q0 + l] = w.col[i]
+    return piv
+
+
+@inner_kernel
+def _self_motion_terms(est, nu, xi_r, w):
+    """The tail of s, P (qd - z) (w.s[6:]), and Jdot^T mu (w.jt_mu) of the reference joint rates nu_r,q = z + J^T mu
+    (w.nu_r; redundant arms): entry j of Jdot^T mu is mu . Jdot e_j = y_j . (nu_r,q - z) with y_j = J^+ Jdot e_j,
+    since J^+ = J^T (J J^T)^-1. Returns the smallest pivot of the arms' solves."""
+    nq = est.nq
+    ct = w.ct
+    arms = est.arms
+    qd = nu[:nq]
     for i in range(nq):
         acc = 0.0
         for j in range(nq):
-            acc += B[i, 6 + j] * (qd[j] - xi_r[6 + j])  # P is symmetric
+            acc += w.B[i, 6 + j] * (qd[j] - xi_r[6 + j])  # P is symmetric
         w.s[6 + i] = acc
-    for l in range(n_max):
+    piv = np.inf
+    for l in range(_most_joints(est)):
         _unit_rates(est, l, w.unit_q)
         _jacobian_rate_times(est, qd, w.unit_q, w, ct.b)
         for j in range(nq):
@@ -364,6 +357,15 @@ def _self_motion(est, nu, xi_r, w):
                     acc += w.col[i] * (w.nu_r[i] - xi_r[6 + i])
                 w.jt_mu[q0 + l] = acc
     return piv
+
+
+@inner_kernel
+def _most_joints(est):
+    """The most joints of any arm."""
+    n = 0
+    for a in range(est.n_arms):
+        n = max(n, est.arms.arm_nl[a])
+    return n
 
 
 @kernel
@@ -397,13 +399,14 @@ def reference_rates(est, x, nu, xi_r, xid_r, w):
         for i in range(6):
             B[nq + i, c] = e[i]
     if redundant:
-        piv = min(piv, _self_motion(est, nu, xi_r, w))
-    else:
-        for i in range(nv):
-            acc = 0.0
-            for c in range(6):
-                acc += B[i, c] * xi_r[c]
-            w.nu_r[i] = acc
+        piv = min(piv, _projector(est, w))
+    for i in range(nv):
+        acc = 0.0
+        for c in range(B.shape[1]):
+            acc += B[i, c] * xi_r[c]
+        w.nu_r[i] = acc
+    if redundant:
+        piv = min(piv, _self_motion_terms(est, nu, xi_r, w))
     _jacobian_rate_times(est, qd, w.nu_r, w, w.jd_r)
     omega = nu[nq + 3 : nq + 6]
     for a in range(est.n_arms):
