@@ -35,6 +35,7 @@ from .arm import (
 from .dynamics import (
     SpatialFrames,
     SpatialWork,
+    arm_terms,
     bias,
     dynamics_workspace,
     forward_kinematics,
@@ -102,6 +103,7 @@ __all__ = [
     "SpatialWork",
     "UrdfError",
     "arm_from_dict",
+    "arm_terms",
     "bias",
     "build_arms",
     "desired_pose",

@@ -50,12 +50,10 @@ from .arm import (DEFAULT_GRAVITY, SpatialArms, build_arms, check_inertia, check
 from .dynamics import (
     SpatialFrames,
     SpatialWork,
-    bias_and_grasp_bias,
+    arm_terms,
     dynamics_workspace,
     forward_kinematics,
     frames_workspace,
-    grasp_jacobian,
-    mass_matrix,
 )
 
 DEFAULT_BAUMGARTE = 20.0
@@ -349,12 +347,7 @@ def chain_terms(chain, x, nu, ws):
     nq = chain.nq
     q = x[:nq]
     qd = nu[:nq]
-    forward_kinematics(arms, q, ws.frames)
-    mass_matrix(arms, ws.frames, ws.work, ws.M)  # zeroes all of M, writes the arms' block
-    for i in range(nq, chain.nv):
-        ws.h[i] = 0.0
-    bias_and_grasp_bias(arms, ws.frames, qd, ws.work, ws.h, ws.jdqd)
-    grasp_jacobian(arms, ws.frames, ws.J)
+    arm_terms(arms, q, qd, ws.frames, ws.work, ws.M, ws.h, ws.J, ws.jdqd)  # zeroes all of M, writes the arms' block
     R = ws.R_WO
     quaternion_matrix(x, nq + 3, R)
     # object: M = blockdiag(m 1, R I R^T), h = [-m g; omega x I_W omega]

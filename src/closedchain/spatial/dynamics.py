@@ -15,8 +15,12 @@ For every arm of a :class:`~closedchain.spatial.arm.SpatialArms` record, with al
 
 Arms are independent here: M is block diagonal, and each arm's block costs O(n^2), its bias O(n). The kernels
 take the frames that :func:`forward_kinematics` filled (computed once per evaluation) and work arrays from
-:func:`dynamics_workspace`; they allocate nothing. :func:`mass_and_bias` and friends below are allocating
-conveniences for Python callers and tests.
+:func:`dynamics_workspace`; they allocate nothing. All of M, h, J and Jdot qd come from one forward and one
+backward sweep over each arm's links (:func:`_arm_sweeps`), which forms each link's world axis, centre of mass
+and world inertia once for all of them: :func:`arm_terms` asks it for everything at once (the chain's step),
+:func:`mass_matrix`, :func:`bias`, :func:`rnea`, :func:`grasp_jacobian` and :func:`grasp_bias_acceleration`
+for one term each. :func:`mass_and_bias` and friends below are allocating conveniences for Python callers and
+tests.
 
 Names follow :mod:`closedchain.spatial.arm` (W world, L link, G grasp); docs/spatial.md has the conventions.
 """
@@ -27,7 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._jit import kernel
+from .._jit import inner_kernel, kernel
 from .arm import REVOLUTE, SpatialArms
 
 
@@ -56,7 +60,7 @@ class SpatialWork(NamedTuple):
     motion: np.ndarray
     """(nq, 6) joint motion vectors about the arm's base origin, [angular; linear] [-, m]."""
     inertia: np.ndarray
-    """(3, 3) a composite body's rotational inertia about the arm's base origin [kg m^2]."""
+    """(3, 3) scratch that the kernels here leave alone (the chain's kernels keep a 3 x 3 there) [-]."""
 
 
 def frames_workspace(arms: SpatialArms) -> SpatialFrames:
@@ -66,55 +70,24 @@ def frames_workspace(arms: SpatialArms) -> SpatialFrames:
 
 
 def dynamics_workspace(arms: SpatialArms) -> SpatialWork:
-    """Allocate the scratch arrays of :func:`rnea`, :func:`bias`, :func:`mass_matrix`, :func:`grasp_bias_acceleration`."""
+    """Allocate the scratch arrays of :func:`arm_terms`, :func:`rnea`, :func:`bias`, :func:`mass_matrix`,
+    :func:`grasp_bias_acceleration`."""
     return SpatialWork(np.empty((arms.nq, 3)), np.empty((arms.nq, 3)), np.empty((arms.nq, 3)),
                        np.empty((arms.nq, 6)), np.empty((3, 3)))
 
 
-# --- 3-vector helpers (tuples) ----------------------------------------------------------------------------------
-# Compiled apart rather than inlined (_jit.inner_kernel): inlined at each of their ~60 call sites they doubled the
-# module's cold compile (about 17 s against 8 s on 2 cores) for about 0.2 us less per M or h.
+# --- placement helpers (tuples) ----------------------------------------------------------------------------------
+# Inlined (_jit.inner_kernel): only forward_kinematics calls them, at a few sites. (When ~60 call sites used such
+# helpers, inlining them doubled the module's cold compile, about 17 s against 8 s on 2 cores.)
 
 
-@kernel
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-@kernel
-def _add(a, b):
-    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
-
-
-@kernel
-def _sub(a, b):
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-@kernel
-def _scale(s, a):
-    return (s * a[0], s * a[1], s * a[2])
-
-
-@kernel
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-@kernel
+@inner_kernel
 def _row(x, k):
     """Row k of an (n, 3) array as a tuple."""
     return (x[k, 0], x[k, 1], x[k, 2])
 
 
-@kernel
-def _set_row(x, k, v):
-    x[k, 0] = v[0]
-    x[k, 1] = v[1]
-    x[k, 2] = v[2]
-
-
-@kernel
+@inner_kernel
 def _rotate(R, k, v):
     """R[k] v for R (n, 3, 3)."""
     return (R[k, 0, 0] * v[0] + R[k, 0, 1] * v[1] + R[k, 0, 2] * v[2],
@@ -122,15 +95,7 @@ def _rotate(R, k, v):
             R[k, 2, 0] * v[0] + R[k, 2, 1] * v[1] + R[k, 2, 2] * v[2])
 
 
-@kernel
-def _rotate_back(R, k, v):
-    """R[k]^T v for R (n, 3, 3)."""
-    return (R[k, 0, 0] * v[0] + R[k, 1, 0] * v[1] + R[k, 2, 0] * v[2],
-            R[k, 0, 1] * v[0] + R[k, 1, 1] * v[1] + R[k, 2, 1] * v[2],
-            R[k, 0, 2] * v[0] + R[k, 1, 2] * v[1] + R[k, 2, 2] * v[2])
-
-
-@kernel
+@inner_kernel
 def _compose(Ra, ia, pa, Rb, ib, pb, Rout, io, pout):
     """X_out[io] = X_a[ia] X_b[ib] for placements (R (n, 3, 3), p (n, 3)); out must be another row than a's and b's."""
     t = _rotate(Ra, ia, _row(pb, ib))
@@ -140,22 +105,6 @@ def _compose(Ra, ia, pa, Rb, ib, pb, Rout, io, pout):
         x0, x1, x2 = Ra[ia, r, 0], Ra[ia, r, 1], Ra[ia, r, 2]
         for c in range(3):
             Rout[io, r, c] = x0 * Rb[ib, 0, c] + x1 * Rb[ib, 1, c] + x2 * Rb[ib, 2, c]
-
-
-@kernel
-def _world_axis(R_WL, joint_axis, k):
-    """Joint k's axis in world axes; the same before and after the joint's own motion [-]."""
-    return _rotate(R_WL, k, _row(joint_axis, k))
-
-
-@kernel
-def _inertia_times(R_WL, I, k, v):
-    """I_k v with link k's inertia about its centre of mass in world axes, R I R^T v [kg m^2 * v]."""
-    u = _rotate_back(R_WL, k, v)
-    w = (I[k, 0, 0] * u[0] + I[k, 0, 1] * u[1] + I[k, 0, 2] * u[2],
-         I[k, 1, 0] * u[0] + I[k, 1, 1] * u[1] + I[k, 1, 2] * u[2],
-         I[k, 2, 0] * u[0] + I[k, 2, 1] * u[1] + I[k, 2, 2] * u[2])
-    return _rotate(R_WL, k, w)
 
 
 # --- kinematics -------------------------------------------------------------------------------------------------
@@ -170,6 +119,12 @@ def forward_kinematics(arms, q, frames):
         q: (nq,) joint coordinates [rad or m].
         frames: :class:`SpatialFrames`, filled.
     """
+    _forward_kinematics(arms, q, frames)
+
+
+@inner_kernel
+def _forward_kinematics(arms, q, frames):
+    """:func:`forward_kinematics`, inlined into its callers here."""
     R_WL = frames.R_WL
     p_WL = frames.p_WL
     for a in range(arms.n_arms):
@@ -201,6 +156,226 @@ def forward_kinematics(arms, q, frames):
         _compose(R_WL, last, p_WL, arms.arm_grasp_R, a, arms.arm_grasp_p, frames.R_WG, a, frames.p_WG)
 
 
+# --- the arms' terms: one forward and one backward sweep per arm ----------------------------------------------------
+
+
+# Inlined into each entry point below, which each compile their own combination of outputs: compiled apart, each
+# call passed every array of the arms, frames and work records (numba flattens them into ~300 arguments).
+@inner_kernel
+def _arm_sweeps(arms, frames, qd, qdd, with_qdd, work, M, h, J, jdqd):
+    """The arms' terms at the frames: whichever of M, h, J and jdqd is not None, from one forward and one backward
+    sweep over each arm's links.
+
+    Each link's world axis z_k, centre-of-mass offset c_k = R_WL c_k^L and world inertia I_k = R_WL I R_WL^T are
+    formed once and serve the mass matrix, the bias and J alike.
+
+    Forward sweep (needs qd; qdd only ``with_qdd``): link velocities and accelerations, with gravity as an upward
+    acceleration of the base (a_k below is each origin's acceleration less g). Link k's origin is fixed on link
+    k - 1 for a revolute joint; for a prismatic one it slides along z_k:
+        a_k = a_{k-1} + alpha_{k-1} x r + omega_{k-1} x (omega_{k-1} x r) [+ 2 omega_{k-1} x z_k qd_k + z_k qdd_k],
+        r = p_k - p_{k-1};  revolute: alpha_k = alpha_{k-1} + omega_{k-1} x z_k qd_k + z_k qdd_k,
+        omega_k = omega_{k-1} + z_k qd_k.
+    Jdot qd is the grasp point's acceleration from the last link at qdd = 0, with g added back.
+
+    Backward sweep:
+    * h, recursive Newton-Euler: F_k, N_k are the force and the moment about p_k that link k - 1 exerts on link k,
+        F_k = m_k a_ck + F_{k+1},
+        N_k = I_k alpha_k + omega_k x I_k omega_k + c_k x m_k a_ck + N_{k+1} + (p_{k+1} - p_k) x F_{k+1},
+      with a_ck the centre of mass's acceleration; h_k = z_k . N_k (revolute), z_k . F_k (prismatic), plus
+      damping_k qd_k.
+    * M, composite rigid bodies in world axes about the arm's base origin o: joint k's motion vector is
+      S_k = [z_k; (p_k - o) x z_k] (revolute) or [0; z_k] (prismatic); the composite of links i..n has mass m,
+      first moment s = sum m_k (p_k + c_k - o) and rotational inertia I_o about o, so its spatial inertia maps S_i
+      to the force [I_o w + s x v; m v - s x w], and M_ji = S_j . (that force) for j <= i.
+    * J's column k: [z_k; z_k x (p_WG - p_k)] (revolute) or [0; z_k] (prismatic).
+
+    An output passed as None is neither computed nor touched (each caller's combination compiles with the other
+    branches pruned); qd may be None when h and jdqd are, work when M, h and jdqd are. M and J are zeroed outside
+    the arms' blocks. The world axis is formed in each sweep (three products cheaper than storing it).
+    """
+    if M is not None:
+        M[:, :] = 0.0
+    if J is not None:
+        J[:, :] = 0.0
+    R = frames.R_WL
+    P = frames.p_WL
+    for a in range(arms.n_arms):
+        q0 = arms.arm_q0[a]
+        last = q0 + arms.arm_nl[a] - 1
+        ox, oy, oz = arms.arm_base_p[a, 0], arms.arm_base_p[a, 1], arms.arm_base_p[a, 2]
+        # forward sweep: world axes and motion vectors; velocities and accelerations where h or jdqd want them
+        wx, wy, wz = 0.0, 0.0, 0.0
+        bx, by, bz = 0.0, 0.0, 0.0  # alpha
+        ax, ay, az = -arms.gravity[0], -arms.gravity[1], -arms.gravity[2]
+        px, py, pz = ox, oy, oz
+        for k in range(q0, last + 1):
+            ux, uy, uz = arms.joint_axis[k, 0], arms.joint_axis[k, 1], arms.joint_axis[k, 2]
+            zx = R[k, 0, 0] * ux + R[k, 0, 1] * uy + R[k, 0, 2] * uz
+            zy = R[k, 1, 0] * ux + R[k, 1, 1] * uy + R[k, 1, 2] * uz
+            zz = R[k, 2, 0] * ux + R[k, 2, 1] * uy + R[k, 2, 2] * uz
+            revolute = arms.joint_type[k] == REVOLUTE
+            kx, ky, kz = P[k, 0], P[k, 1], P[k, 2]
+            if M is not None:
+                S = work.motion
+                if revolute:
+                    dx, dy, dz = kx - ox, ky - oy, kz - oz
+                    S[k, 0], S[k, 1], S[k, 2] = zx, zy, zz
+                    S[k, 3], S[k, 4], S[k, 5] = dy * zz - dz * zy, dz * zx - dx * zz, dx * zy - dy * zx
+                else:
+                    S[k, 0], S[k, 1], S[k, 2] = 0.0, 0.0, 0.0
+                    S[k, 3], S[k, 4], S[k, 5] = zx, zy, zz
+            if qd is not None:
+                rx, ry, rz = kx - px, ky - py, kz - pz
+                # a += alpha x r + omega x (omega x r)
+                tx, ty, tz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+                ax += (by * rz - bz * ry) + (wy * tz - wz * ty)
+                ay += (bz * rx - bx * rz) + (wz * tx - wx * tz)
+                az += (bx * ry - by * rx) + (wx * ty - wy * tx)
+                s = qd[k]
+                vx, vy, vz = s * zx, s * zy, s * zz  # z qd
+                cx, cy, cz = wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx  # omega x z qd
+                if revolute:
+                    bx, by, bz = bx + cx, by + cy, bz + cz
+                    if with_qdd:
+                        bx, by, bz = bx + qdd[k] * zx, by + qdd[k] * zy, bz + qdd[k] * zz
+                    wx, wy, wz = wx + vx, wy + vy, wz + vz
+                else:
+                    ax, ay, az = ax + 2.0 * cx, ay + 2.0 * cy, az + 2.0 * cz
+                    if with_qdd:
+                        ax, ay, az = ax + qdd[k] * zx, ay + qdd[k] * zy, az + qdd[k] * zz
+                work.omega[k, 0], work.omega[k, 1], work.omega[k, 2] = wx, wy, wz
+                work.alpha[k, 0], work.alpha[k, 1], work.alpha[k, 2] = bx, by, bz
+                work.acc[k, 0], work.acc[k, 1], work.acc[k, 2] = ax, ay, az
+            px, py, pz = kx, ky, kz
+        gx, gy, gz = frames.p_WG[a, 0], frames.p_WG[a, 1], frames.p_WG[a, 2]
+        if jdqd is not None:
+            rx, ry, rz = gx - px, gy - py, gz - pz
+            tx, ty, tz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+            r0 = 6 * a
+            jdqd[r0], jdqd[r0 + 1], jdqd[r0 + 2] = bx, by, bz
+            jdqd[r0 + 3] = ax + arms.gravity[0] + ((by * rz - bz * ry) + (wy * tz - wz * ty))
+            jdqd[r0 + 4] = ay + arms.gravity[1] + ((bz * rx - bx * rz) + (wz * tx - wx * tz))
+            jdqd[r0 + 5] = az + arms.gravity[2] + ((bx * ry - by * rx) + (wx * ty - wy * tx))
+        # backward sweep
+        Fx, Fy, Fz, Nx, Ny, Nz = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # h: force and moment from the link before
+        mc = 0.0  # M: the composite's mass, first moment about o and inertia about o (symmetric)
+        sx, sy, sz = 0.0, 0.0, 0.0
+        i00, i01, i02, i11, i12, i22 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        for k in range(last, q0 - 1, -1):
+            ux, uy, uz = arms.joint_axis[k, 0], arms.joint_axis[k, 1], arms.joint_axis[k, 2]
+            zx = R[k, 0, 0] * ux + R[k, 0, 1] * uy + R[k, 0, 2] * uz
+            zy = R[k, 1, 0] * ux + R[k, 1, 1] * uy + R[k, 1, 2] * uz
+            zz = R[k, 2, 0] * ux + R[k, 2, 1] * uy + R[k, 2, 2] * uz
+            revolute = arms.joint_type[k] == REVOLUTE
+            kx, ky, kz = P[k, 0], P[k, 1], P[k, 2]
+            if J is not None:
+                r0 = 6 * a
+                if revolute:
+                    dx, dy, dz = gx - kx, gy - ky, gz - kz
+                    J[r0, k], J[r0 + 1, k], J[r0 + 2, k] = zx, zy, zz
+                    J[r0 + 3, k], J[r0 + 4, k], J[r0 + 5, k] = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
+                else:
+                    J[r0 + 3, k], J[r0 + 4, k], J[r0 + 5, k] = zx, zy, zz
+            if M is None and h is None:
+                continue
+            m = arms.link_mass[k]
+            lx, ly, lz = arms.link_com[k, 0], arms.link_com[k, 1], arms.link_com[k, 2]
+            cx = R[k, 0, 0] * lx + R[k, 0, 1] * ly + R[k, 0, 2] * lz
+            cy = R[k, 1, 0] * lx + R[k, 1, 1] * ly + R[k, 1, 2] * lz
+            cz = R[k, 2, 0] * lx + R[k, 2, 1] * ly + R[k, 2, 2] * lz
+            # I_k = (R I) R^T, symmetric: its lower triangle
+            I = arms.link_inertia
+            t00 = R[k, 0, 0] * I[k, 0, 0] + R[k, 0, 1] * I[k, 1, 0] + R[k, 0, 2] * I[k, 2, 0]
+            t01 = R[k, 0, 0] * I[k, 0, 1] + R[k, 0, 1] * I[k, 1, 1] + R[k, 0, 2] * I[k, 2, 1]
+            t02 = R[k, 0, 0] * I[k, 0, 2] + R[k, 0, 1] * I[k, 1, 2] + R[k, 0, 2] * I[k, 2, 2]
+            t10 = R[k, 1, 0] * I[k, 0, 0] + R[k, 1, 1] * I[k, 1, 0] + R[k, 1, 2] * I[k, 2, 0]
+            t11 = R[k, 1, 0] * I[k, 0, 1] + R[k, 1, 1] * I[k, 1, 1] + R[k, 1, 2] * I[k, 2, 1]
+            t12 = R[k, 1, 0] * I[k, 0, 2] + R[k, 1, 1] * I[k, 1, 2] + R[k, 1, 2] * I[k, 2, 2]
+            t20 = R[k, 2, 0] * I[k, 0, 0] + R[k, 2, 1] * I[k, 1, 0] + R[k, 2, 2] * I[k, 2, 0]
+            t21 = R[k, 2, 0] * I[k, 0, 1] + R[k, 2, 1] * I[k, 1, 1] + R[k, 2, 2] * I[k, 2, 1]
+            t22 = R[k, 2, 0] * I[k, 0, 2] + R[k, 2, 1] * I[k, 1, 2] + R[k, 2, 2] * I[k, 2, 2]
+            w00 = t00 * R[k, 0, 0] + t01 * R[k, 0, 1] + t02 * R[k, 0, 2]
+            w10 = t10 * R[k, 0, 0] + t11 * R[k, 0, 1] + t12 * R[k, 0, 2]
+            w11 = t10 * R[k, 1, 0] + t11 * R[k, 1, 1] + t12 * R[k, 1, 2]
+            w20 = t20 * R[k, 0, 0] + t21 * R[k, 0, 1] + t22 * R[k, 0, 2]
+            w21 = t20 * R[k, 1, 0] + t21 * R[k, 1, 1] + t22 * R[k, 1, 2]
+            w22 = t20 * R[k, 2, 0] + t21 * R[k, 2, 1] + t22 * R[k, 2, 2]
+            if h is not None:
+                wx, wy, wz = work.omega[k, 0], work.omega[k, 1], work.omega[k, 2]
+                bx, by, bz = work.alpha[k, 0], work.alpha[k, 1], work.alpha[k, 2]
+                # a_c = a + alpha x c + omega x (omega x c); f = m a_c
+                tx, ty, tz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
+                fx = m * (work.acc[k, 0] + ((by * cz - bz * cy) + (wy * tz - wz * ty)))
+                fy = m * (work.acc[k, 1] + ((bz * cx - bx * cz) + (wz * tx - wx * tz)))
+                fz = m * (work.acc[k, 2] + ((bx * cy - by * cx) + (wx * ty - wy * tx)))
+                # n = I alpha + omega x I omega
+                ex = w00 * wx + w10 * wy + w20 * wz
+                ey = w10 * wx + w11 * wy + w21 * wz
+                ez = w20 * wx + w21 * wy + w22 * wz
+                nx = (w00 * bx + w10 * by + w20 * bz) + (wy * ez - wz * ey)
+                ny = (w10 * bx + w11 * by + w21 * bz) + (wz * ex - wx * ez)
+                nz = (w20 * bx + w21 * by + w22 * bz) + (wx * ey - wy * ex)
+                # N += n + c x f (+ (p_{k+1} - p_k) x F_{k+1}, F from the link after)
+                nx += cy * fz - cz * fy + Nx
+                ny += cz * fx - cx * fz + Ny
+                nz += cx * fy - cy * fx + Nz
+                if k < last:
+                    dx, dy, dz = P[k + 1, 0] - kx, P[k + 1, 1] - ky, P[k + 1, 2] - kz
+                    nx += dy * Fz - dz * Fy
+                    ny += dz * Fx - dx * Fz
+                    nz += dx * Fy - dy * Fx
+                Fx, Fy, Fz = fx + Fx, fy + Fy, fz + Fz
+                Nx, Ny, Nz = nx, ny, nz
+                if revolute:
+                    h[k] = zx * Nx + zy * Ny + zz * Nz
+                else:
+                    h[k] = zx * Fx + zy * Fy + zz * Fz
+                h[k] += arms.joint_damping[k] * qd[k]
+            if M is not None:
+                # the composite gains link k: I_o += I_k + m (|d|^2 1 - d d^T), d = p_k + c_k - o
+                dx, dy, dz = kx + cx - ox, ky + cy - oy, kz + cz - oz
+                dd = dx * dx + dy * dy + dz * dz
+                i00 += w00 + m * (dd - dx * dx)
+                i01 += w10 - m * dx * dy
+                i02 += w20 - m * dx * dz
+                i11 += w11 + m * (dd - dy * dy)
+                i12 += w21 - m * dy * dz
+                i22 += w22 + m * (dd - dz * dz)
+                mc += m
+                sx, sy, sz = sx + m * dx, sy + m * dy, sz + m * dz
+                S = work.motion
+                ex, ey, ez = S[k, 0], S[k, 1], S[k, 2]
+                vx, vy, vz = S[k, 3], S[k, 4], S[k, 5]
+                nx = i00 * ex + i01 * ey + i02 * ez + (sy * vz - sz * vy)
+                ny = i01 * ex + i11 * ey + i12 * ez + (sz * vx - sx * vz)
+                nz = i02 * ex + i12 * ey + i22 * ez + (sx * vy - sy * vx)
+                fx = mc * vx - (sy * ez - sz * ey)
+                fy = mc * vy - (sz * ex - sx * ez)
+                fz = mc * vz - (sx * ey - sy * ex)
+                for j in range(q0, k + 1):
+                    mjk = (S[j, 0] * nx + S[j, 1] * ny + S[j, 2] * nz
+                           + S[j, 3] * fx + S[j, 4] * fy + S[j, 5] * fz)
+                    M[j, k] = mjk
+                    M[k, j] = mjk
+
+
+@kernel
+def arm_terms(arms, q, qd, frames, work, M, h, J, jdqd):
+    """Everything the closed chain needs of the arms at (q, qd), with one kinematic pass and one pair of sweeps:
+    :func:`forward_kinematics` into frames, then :func:`mass_matrix` into M, :func:`bias` into h,
+    :func:`grasp_jacobian` into J and :func:`grasp_bias_acceleration` into jdqd (equal to those kernels called one
+    after the other to rounding).
+
+    Args:
+        arms: the arms.
+        q: (nq,) joint coordinates [rad or m]; qd: (nq,) joint rates [rad/s or m/s].
+        frames: :class:`SpatialFrames`, filled; work: :class:`SpatialWork`.
+        M: (nq, nq); h: (nq,); J: (6 n_arms, nq); jdqd: (6 n_arms,) outputs, as the kernels named above write them.
+    """
+    _forward_kinematics(arms, q, frames)
+    _arm_sweeps(arms, frames, qd, qd, False, work, M, h, J, jdqd)
+
+
 @kernel
 def grasp_jacobian(arms, frames, J):
     """Geometric Jacobian of every arm's grasp frame, world-aligned, about the grasp point.
@@ -211,57 +386,7 @@ def grasp_jacobian(arms, frames, J):
         J: (6 n_arms, nq) output. Rows 6a..6a+2 give arm a's grasp angular velocity [rad/s], rows 6a+3..6a+5 the
             velocity of its grasp point [m/s], per unit joint rate; entries outside the arm's joints are 0.
     """
-    J[:, :] = 0.0
-    for a in range(arms.n_arms):
-        q0 = arms.arm_q0[a]
-        p_G = _row(frames.p_WG, a)
-        for k in range(q0, q0 + arms.arm_nl[a]):
-            z = _world_axis(frames.R_WL, arms.joint_axis, k)
-            if arms.joint_type[k] == REVOLUTE:
-                v = _cross(z, _sub(p_G, _row(frames.p_WL, k)))
-                for r in range(3):
-                    J[6 * a + r, k] = z[r]
-                    J[6 * a + 3 + r, k] = v[r]
-            else:
-                for r in range(3):
-                    J[6 * a + 3 + r, k] = z[r]
-
-
-@kernel
-def _propagate(arms, frames, qd, qdd, with_qdd, a, base_acc, work):
-    """Forward pass over arm a: work.omega, .alpha, .acc (link origins' accelerations, starting from base_acc).
-
-    Link k's origin is fixed on link k - 1 for a revolute joint; for a prismatic one it slides along z_k:
-        a_k = a_{k-1} + alpha_{k-1} x r + omega_{k-1} x (omega_{k-1} x r) [+ 2 omega_{k-1} x z_k qd_k + z_k qdd_k],
-        r = p_k - p_{k-1};  revolute: alpha_k = alpha_{k-1} + omega_{k-1} x z_k qd_k + z_k qdd_k,
-        omega_k = omega_{k-1} + z_k qd_k.
-    Returns the last link's index.
-    """
-    q0 = arms.arm_q0[a]
-    w = (0.0, 0.0, 0.0)
-    al = (0.0, 0.0, 0.0)
-    acc = base_acc
-    p_prev = _row(arms.arm_base_p, a)
-    for k in range(q0, q0 + arms.arm_nl[a]):
-        p_k = _row(frames.p_WL, k)
-        r = _sub(p_k, p_prev)
-        acc = _add(acc, _add(_cross(al, r), _cross(w, _cross(w, r))))
-        z = _world_axis(frames.R_WL, arms.joint_axis, k)
-        zqd = _scale(qd[k], z)
-        if arms.joint_type[k] == REVOLUTE:
-            al = _add(al, _cross(w, zqd))
-            if with_qdd:
-                al = _add(al, _scale(qdd[k], z))
-            w = _add(w, zqd)
-        else:
-            acc = _add(acc, _scale(2.0, _cross(w, zqd)))
-            if with_qdd:
-                acc = _add(acc, _scale(qdd[k], z))
-        _set_row(work.omega, k, w)
-        _set_row(work.alpha, k, al)
-        _set_row(work.acc, k, acc)
-        p_prev = p_k
-    return q0 + arms.arm_nl[a] - 1
+    _arm_sweeps(arms, frames, None, None, False, None, None, None, J, None)
 
 
 @kernel
@@ -276,52 +401,10 @@ def grasp_bias_acceleration(arms, frames, qd, work, out):
         out: (6 n_arms,) output, arm a's angular acceleration [rad/s^2] in 6a..6a+2 and the grasp point's
             acceleration [m/s^2] in 6a+3..6a+5.
     """
-    for a in range(arms.n_arms):
-        last = _propagate(arms, frames, qd, qd, False, a, (0.0, 0.0, 0.0), work)
-        w = _row(work.omega, last)
-        al = _row(work.alpha, last)
-        r = _sub(_row(frames.p_WG, a), _row(frames.p_WL, last))
-        acc = _add(_row(work.acc, last), _add(_cross(al, r), _cross(w, _cross(w, r))))
-        for i in range(3):
-            out[6 * a + i] = al[i]
-            out[6 * a + 3 + i] = acc[i]
+    _arm_sweeps(arms, frames, qd, qd, False, work, None, None, None, out)
 
 
 # --- dynamics ---------------------------------------------------------------------------------------------------
-
-
-@kernel
-def _newton_euler(arms, frames, qd, qdd, with_qdd, work, tau):
-    """tau = M qdd + C qd + g + D qd (qdd taken as 0 unless with_qdd) by recursive Newton-Euler, every arm.
-
-    Gravity enters as an upward acceleration of the base, so a_k below is each origin's acceleration less g.
-    Backward pass: F_k, N_k are the force and the moment about p_k that link k - 1 exerts on link k,
-        F_k = m_k a_ck + F_{k+1},
-        N_k = I_k alpha_k + omega_k x I_k omega_k + c_k x m_k a_ck + N_{k+1} + (p_{k+1} - p_k) x F_{k+1},
-    with c_k the centre of mass less p_k and a_ck its acceleration; tau_k = z_k . N_k (revolute), z_k . F_k
-    (prismatic).
-    """
-    minus_g = (-arms.gravity[0], -arms.gravity[1], -arms.gravity[2])
-    for a in range(arms.n_arms):
-        q0 = arms.arm_q0[a]
-        last = _propagate(arms, frames, qd, qdd, with_qdd, a, minus_g, work)
-        F = (0.0, 0.0, 0.0)
-        N = (0.0, 0.0, 0.0)
-        for k in range(last, q0 - 1, -1):
-            w = _row(work.omega, k)
-            al = _row(work.alpha, k)
-            c = _rotate(frames.R_WL, k, _row(arms.link_com, k))
-            a_c = _add(_row(work.acc, k), _add(_cross(al, c), _cross(w, _cross(w, c))))
-            f = _scale(arms.link_mass[k], a_c)
-            Iw = _inertia_times(frames.R_WL, arms.link_inertia, k, w)
-            n = _add(_inertia_times(frames.R_WL, arms.link_inertia, k, al), _cross(w, Iw))
-            N_k = _add(_add(n, _cross(c, f)), N)
-            if k < last:
-                N_k = _add(N_k, _cross(_sub(_row(frames.p_WL, k + 1), _row(frames.p_WL, k)), F))
-            F = _add(f, F)
-            N = N_k
-            z = _world_axis(frames.R_WL, arms.joint_axis, k)
-            tau[k] = (_dot(z, N) if arms.joint_type[k] == REVOLUTE else _dot(z, F)) + arms.joint_damping[k] * qd[k]
 
 
 @kernel
@@ -336,43 +419,25 @@ def rnea(arms, frames, qd, qdd, work, tau):
         work: :class:`SpatialWork`.
         tau: (nq,) output, joint torques [N m] or forces [N].
     """
-    _newton_euler(arms, frames, qd, qdd, True, work, tau)
+    _arm_sweeps(arms, frames, qd, qdd, True, work, None, tau, None, None)
 
 
 @kernel
 def bias(arms, frames, qd, work, h):
     """Bias h(q, qd) = C(q, qd) qd + g(q) + D qd, i.e. :func:`rnea` at qdd = 0; h: (nq,) output [N m or N]."""
-    _newton_euler(arms, frames, qd, qd, False, work, h)
+    _arm_sweeps(arms, frames, qd, qd, False, work, None, h, None, None)
 
 
 @kernel
 def bias_and_grasp_bias(arms, frames, qd, work, h, jdqd):
-    """:func:`bias` into h and :func:`grasp_bias_acceleration` into jdqd from one forward pass per arm.
-
-    Both passes carry the same omega and alpha; the link origins' accelerations differ only by the base's, -g in
-    the bias's pass, so Jdot qd adds g back at the last link (equal to the separate kernels to rounding).
-    """
-    _newton_euler(arms, frames, qd, qd, False, work, h)
-    g = (arms.gravity[0], arms.gravity[1], arms.gravity[2])
-    for a in range(arms.n_arms):
-        last = arms.arm_q0[a] + arms.arm_nl[a] - 1
-        w = _row(work.omega, last)
-        al = _row(work.alpha, last)
-        r = _sub(_row(frames.p_WG, a), _row(frames.p_WL, last))
-        acc = _add(_add(_row(work.acc, last), g), _add(_cross(al, r), _cross(w, _cross(w, r))))
-        for i in range(3):
-            jdqd[6 * a + i] = al[i]
-            jdqd[6 * a + 3 + i] = acc[i]
+    """:func:`bias` into h and :func:`grasp_bias_acceleration` into jdqd from one forward pass per arm."""
+    _arm_sweeps(arms, frames, qd, qd, False, work, None, h, None, jdqd)
 
 
 @kernel
 def mass_matrix(arms, frames, work, M):
-    """Joint-space mass matrix by the composite-rigid-body algorithm (block diagonal over arms).
-
-    Spatial quantities are in world axes about arm a's base origin o. Joint k's motion vector is
-    S_k = [z_k; (p_k - o) x z_k] (revolute) or [0; z_k] (prismatic); the composite of links i..n has mass m,
-    first moment h = sum m_k (c_k - o) and rotational inertia I_o about o, so its spatial inertia maps S_i to
-    the force [I_o w + h x v; m v - h x w]; then M_ji = S_j . (that force) for j <= i.
+    """Joint-space mass matrix by the composite-rigid-body algorithm (block diagonal over arms; see
+    :func:`_arm_sweeps` for the recursion).
 
     Args:
         arms: the arms.
@@ -380,52 +445,7 @@ def mass_matrix(arms, frames, work, M):
         work: :class:`SpatialWork`.
         M: (nq, nq) output, symmetric positive definite [kg m^2, kg m, kg].
     """
-    M[:, :] = 0.0
-    S = work.motion
-    Ic = work.inertia
-    for a in range(arms.n_arms):
-        q0 = arms.arm_q0[a]
-        last = q0 + arms.arm_nl[a] - 1
-        o = _row(arms.arm_base_p, a)
-        for k in range(q0, last + 1):
-            z = _world_axis(frames.R_WL, arms.joint_axis, k)
-            if arms.joint_type[k] == REVOLUTE:
-                v = _cross(_sub(_row(frames.p_WL, k), o), z)
-                S[k, 0], S[k, 1], S[k, 2] = z
-                S[k, 3], S[k, 4], S[k, 5] = v
-            else:
-                S[k, 0], S[k, 1], S[k, 2] = 0.0, 0.0, 0.0
-                S[k, 3], S[k, 4], S[k, 5] = z
-        Ic[:, :] = 0.0
-        mc = 0.0
-        h = (0.0, 0.0, 0.0)
-        for i in range(last, q0 - 1, -1):
-            m = arms.link_mass[i]
-            c = _sub(_add(_row(frames.p_WL, i), _rotate(frames.R_WL, i, _row(arms.link_com, i))), o)
-            cc = _dot(c, c)
-            R = frames.R_WL
-            I = arms.link_inertia
-            for r in range(3):  # I_o += R I R^T + m (|c|^2 1 - c c^T), row r of R I, then its products with R's rows
-                t0 = R[i, r, 0] * I[i, 0, 0] + R[i, r, 1] * I[i, 1, 0] + R[i, r, 2] * I[i, 2, 0]
-                t1 = R[i, r, 0] * I[i, 0, 1] + R[i, r, 1] * I[i, 1, 1] + R[i, r, 2] * I[i, 2, 1]
-                t2 = R[i, r, 0] * I[i, 0, 2] + R[i, r, 1] * I[i, 1, 2] + R[i, r, 2] * I[i, 2, 2]
-                for col in range(3):
-                    t = t0 * R[i, col, 0] + t1 * R[i, col, 1] + t2 * R[i, col, 2]
-                    Ic[r, col] += t + m * ((cc if r == col else 0.0) - c[r] * c[col])
-            mc += m
-            h = _add(h, _scale(m, c))
-            w = (S[i, 0], S[i, 1], S[i, 2])
-            v = (S[i, 3], S[i, 4], S[i, 5])
-            hv = _cross(h, v)
-            n = (Ic[0, 0] * w[0] + Ic[0, 1] * w[1] + Ic[0, 2] * w[2] + hv[0],
-                 Ic[1, 0] * w[0] + Ic[1, 1] * w[1] + Ic[1, 2] * w[2] + hv[1],
-                 Ic[2, 0] * w[0] + Ic[2, 1] * w[1] + Ic[2, 2] * w[2] + hv[2])
-            f = _sub(_scale(mc, v), _cross(h, w))
-            for j in range(q0, i + 1):
-                mji = (S[j, 0] * n[0] + S[j, 1] * n[1] + S[j, 2] * n[2]
-                       + S[j, 3] * f[0] + S[j, 4] * f[1] + S[j, 5] * f[2])
-                M[j, i] = mji
-                M[i, j] = mji
+    _arm_sweeps(arms, frames, None, None, False, work, M, None, None, None)
 
 
 # --- allocating conveniences (Python) ---------------------------------------------------------------------------
