@@ -459,15 +459,14 @@ def _spatial_run(chain, x, nu, tau, h, n, project, ws, track):
 
 @numba.njit
 def _spatial_stages(chain, x, nu, tau, n, ws, nudot, lam, stage):
-    """n evaluations of one stage of kkt_accel: 0 the arms' kinematics and dynamics, 1 all the terms, 2 the terms
-    and the factorisation, 3 the whole kkt_accel; 4: the weld correction that ends a step (correct_welds)."""
+    """n evaluations of one stage of kkt_accel: 0 the arms' kinematics and dynamics (arm_terms), 1 all the terms,
+    2 the terms and the factorisation, 3 the whole kkt_accel; 4: the weld correction that ends a step
+    (correct_welds)."""
     arms = chain.arms
     for _ in range(n):
         if stage == 0:
-            spatial_dynamics.forward_kinematics(arms, x[: chain.nq], ws.frames)
-            spatial_dynamics.mass_matrix(arms, ws.frames, ws.work, ws.M)
-            spatial_dynamics.bias_and_grasp_bias(arms, ws.frames, nu[: chain.nq], ws.work, ws.h, ws.jdqd)
-            spatial_dynamics.grasp_jacobian(arms, ws.frames, ws.J)
+            spatial_dynamics.arm_terms(arms, x[: chain.nq], nu[: chain.nq], ws.frames, ws.work, ws.M, ws.h, ws.J,
+                                       ws.jdqd)
         elif stage == 1:
             spatial_chain.chain_terms(chain, x, nu, ws)
         elif stage == 2:
