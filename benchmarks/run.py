@@ -457,7 +457,7 @@ def _spatial_run(chain, x, nu, tau, h, n, project, ws, track):
     return res_pos, res_rot
 
 
-@numba.njit
+@numba.njit(_nrt=False)  # as the library's kernels: counting references to every array of ws costs ~0.5 us a call
 def _spatial_stages(chain, x, nu, tau, n, ws, nudot, lam, stage):
     """n evaluations of one stage of kkt_accel: 0 the arms' kinematics and dynamics (arm_terms), 1 all the terms,
     2 the terms and the factorisation, 3 the whole kkt_accel; 4: the weld correction that ends a step
