@@ -107,6 +107,15 @@ def _compose(Ra, ia, pa, Rb, ib, pb, Rout, io, pout):
             Rout[io, r, c] = x0 * Rb[ib, 0, c] + x1 * Rb[ib, 1, c] + x2 * Rb[ib, 2, c]
 
 
+@inner_kernel
+def _relative_acceleration(wx, wy, wz, bx, by, bz, rx, ry, rz):
+    """alpha x r + omega x (omega x r): how much faster a point r away on a body with angular velocity omega and
+    acceleration alpha (b) accelerates than the body's reference point [m/s^2]."""
+    tx, ty, tz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+    return ((by * rz - bz * ry) + (wy * tz - wz * ty), (bz * rx - bx * rz) + (wz * tx - wx * tz),
+            (bx * ry - by * rx) + (wx * ty - wy * tx))
+
+
 # --- kinematics -------------------------------------------------------------------------------------------------
 
 
@@ -209,10 +218,7 @@ def _arm_sweeps(arms, frames, qd, qdd, with_qdd, work, M, h, J, jdqd):
         ax, ay, az = -arms.gravity[0], -arms.gravity[1], -arms.gravity[2]
         px, py, pz = ox, oy, oz
         for k in range(q0, last + 1):
-            ux, uy, uz = arms.joint_axis[k, 0], arms.joint_axis[k, 1], arms.joint_axis[k, 2]
-            zx = R[k, 0, 0] * ux + R[k, 0, 1] * uy + R[k, 0, 2] * uz
-            zy = R[k, 1, 0] * ux + R[k, 1, 1] * uy + R[k, 1, 2] * uz
-            zz = R[k, 2, 0] * ux + R[k, 2, 1] * uy + R[k, 2, 2] * uz
+            zx, zy, zz = _rotate(R, k, _row(arms.joint_axis, k))  # the world axis z_k
             revolute = arms.joint_type[k] == REVOLUTE
             kx, ky, kz = P[k, 0], P[k, 1], P[k, 2]
             if M is not None:
@@ -225,12 +231,8 @@ def _arm_sweeps(arms, frames, qd, qdd, with_qdd, work, M, h, J, jdqd):
                     S[k, 0], S[k, 1], S[k, 2] = 0.0, 0.0, 0.0
                     S[k, 3], S[k, 4], S[k, 5] = zx, zy, zz
             if qd is not None:
-                rx, ry, rz = kx - px, ky - py, kz - pz
-                # a += alpha x r + omega x (omega x r)
-                tx, ty, tz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
-                ax += (by * rz - bz * ry) + (wy * tz - wz * ty)
-                ay += (bz * rx - bx * rz) + (wz * tx - wx * tz)
-                az += (bx * ry - by * rx) + (wx * ty - wy * tx)
+                ex, ey, ez = _relative_acceleration(wx, wy, wz, bx, by, bz, kx - px, ky - py, kz - pz)
+                ax, ay, az = ax + ex, ay + ey, az + ez
                 s = qd[k]
                 vx, vy, vz = s * zx, s * zy, s * zz  # z qd
                 cx, cy, cz = wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx  # omega x z qd
@@ -249,23 +251,19 @@ def _arm_sweeps(arms, frames, qd, qdd, with_qdd, work, M, h, J, jdqd):
             px, py, pz = kx, ky, kz
         gx, gy, gz = frames.p_WG[a, 0], frames.p_WG[a, 1], frames.p_WG[a, 2]
         if jdqd is not None:
-            rx, ry, rz = gx - px, gy - py, gz - pz
-            tx, ty, tz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+            ex, ey, ez = _relative_acceleration(wx, wy, wz, bx, by, bz, gx - px, gy - py, gz - pz)
             r0 = 6 * a
             jdqd[r0], jdqd[r0 + 1], jdqd[r0 + 2] = bx, by, bz
-            jdqd[r0 + 3] = ax + arms.gravity[0] + ((by * rz - bz * ry) + (wy * tz - wz * ty))
-            jdqd[r0 + 4] = ay + arms.gravity[1] + ((bz * rx - bx * rz) + (wz * tx - wx * tz))
-            jdqd[r0 + 5] = az + arms.gravity[2] + ((bx * ry - by * rx) + (wx * ty - wy * tx))
+            jdqd[r0 + 3] = ax + arms.gravity[0] + ex
+            jdqd[r0 + 4] = ay + arms.gravity[1] + ey
+            jdqd[r0 + 5] = az + arms.gravity[2] + ez
         # backward sweep
         Fx, Fy, Fz, Nx, Ny, Nz = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # h: force and moment from the link before
         mc = 0.0  # M: the composite's mass, first moment about o and inertia about o (symmetric)
         sx, sy, sz = 0.0, 0.0, 0.0
         i00, i01, i02, i11, i12, i22 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         for k in range(last, q0 - 1, -1):
-            ux, uy, uz = arms.joint_axis[k, 0], arms.joint_axis[k, 1], arms.joint_axis[k, 2]
-            zx = R[k, 0, 0] * ux + R[k, 0, 1] * uy + R[k, 0, 2] * uz
-            zy = R[k, 1, 0] * ux + R[k, 1, 1] * uy + R[k, 1, 2] * uz
-            zz = R[k, 2, 0] * ux + R[k, 2, 1] * uy + R[k, 2, 2] * uz
+            zx, zy, zz = _rotate(R, k, _row(arms.joint_axis, k))  # the world axis z_k
             revolute = arms.joint_type[k] == REVOLUTE
             kx, ky, kz = P[k, 0], P[k, 1], P[k, 2]
             if J is not None:
@@ -303,11 +301,10 @@ def _arm_sweeps(arms, frames, qd, qdd, with_qdd, work, M, h, J, jdqd):
             if h is not None:
                 wx, wy, wz = work.omega[k, 0], work.omega[k, 1], work.omega[k, 2]
                 bx, by, bz = work.alpha[k, 0], work.alpha[k, 1], work.alpha[k, 2]
-                # a_c = a + alpha x c + omega x (omega x c); f = m a_c
-                tx, ty, tz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
-                fx = m * (work.acc[k, 0] + ((by * cz - bz * cy) + (wy * tz - wz * ty)))
-                fy = m * (work.acc[k, 1] + ((bz * cx - bx * cz) + (wz * tx - wx * tz)))
-                fz = m * (work.acc[k, 2] + ((bx * cy - by * cx) + (wx * ty - wy * tx)))
+                ex, ey, ez = _relative_acceleration(wx, wy, wz, bx, by, bz, cx, cy, cz)
+                fx = m * (work.acc[k, 0] + ex)  # f = m a_c
+                fy = m * (work.acc[k, 1] + ey)
+                fz = m * (work.acc[k, 2] + ez)
                 # n = I alpha + omega x I omega
                 ex = w00 * wx + w10 * wy + w20 * wz
                 ey = w10 * wx + w11 * wy + w21 * wz
