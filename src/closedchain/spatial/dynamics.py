@@ -168,15 +168,15 @@ def _forward_kinematics(arms, q, frames):
 # --- the arms' terms: one forward and one backward sweep per arm ----------------------------------------------------
 
 
-# Inlined into each entry point below, which each compile their own combination of outputs: compiled apart, each
-# call passed every array of the arms, frames and work records (numba flattens them into ~300 arguments).
+# Inlined into each entry point below, each of which compiles only its own combination of outputs (the branches of
+# the others pruned).
 @inner_kernel
 def _arm_sweeps(arms, frames, qd, qdd, with_qdd, work, M, h, J, jdqd):
     """The arms' terms at the frames: whichever of M, h, J and jdqd is not None, from one forward and one backward
     sweep over each arm's links.
 
-    Each link's world axis z_k, centre-of-mass offset c_k = R_WL c_k^L and world inertia I_k = R_WL I R_WL^T are
-    formed once and serve the mass matrix, the bias and J alike.
+    Each link's centre-of-mass offset c_k = R_WL c_k^L and world inertia I_k = R_WL I R_WL^T are formed once, and
+    its world axis z_k once per sweep; they serve the mass matrix, the bias and J alike.
 
     Forward sweep (needs qd; qdd only ``with_qdd``): link velocities and accelerations, with gravity as an upward
     acceleration of the base (a_k below is each origin's acceleration less g). Link k's origin is fixed on link
@@ -200,7 +200,7 @@ def _arm_sweeps(arms, frames, qd, qdd, with_qdd, work, M, h, J, jdqd):
 
     An output passed as None is neither computed nor touched (each caller's combination compiles with the other
     branches pruned); qd may be None when h and jdqd are, work when M, h and jdqd are. M and J are zeroed outside
-    the arms' blocks. The world axis is formed in each sweep (three products cheaper than storing it).
+    the arms' blocks. The world axis is formed in each sweep, so that J alone needs no work arrays.
     """
     if M is not None:
         M[:, :] = 0.0
