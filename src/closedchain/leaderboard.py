@@ -38,7 +38,7 @@ class Entry:
 
     kind: str
     hold: str | None
-    """The planar law's ``controller.hold``; None for a spatial controller (its law has one form)."""
+    """The law's ``controller.hold``; None: the scenario's own (the spatial entries other than the hold-aware one)."""
     description: str
     extra: tuple[str, ...] = ()
 
@@ -89,6 +89,8 @@ CONTROLLERS: dict[str, Entry] = {
 
 SPATIAL_ENTRIES: dict[str, Entry] = {
     "computed_torque": Entry("spatial_computed_torque", None, "the spatial object-space computed torque"),
+    "hold_aware": Entry("spatial_computed_torque", "midpoint",
+                        "the spatial computed torque evaluated for the middle of each hold (docs/spatial.md)"),
     "nn": Entry("spatial_computed_torque_nn", None,
                 "the spatial computed torque plus the paper's back-propagation compensator, over trials"),
     "force_pi": Entry("spatial_computed_torque", None,

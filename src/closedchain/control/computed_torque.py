@@ -348,7 +348,7 @@ def ct_law(settings, state, k, t, z, zd, lam_sensor, tau, corrected, du, df, u_n
     task_command(settings.est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, settings.kp, settings.kd, t, z, zd,
                  state.u, w.desired)
     if corrected and not midpoint:
-        _move_command(state.u, du, u_nom)
+        move_command(state.u, du, u_nom)
     _sample_solve(settings.est, z, zd, state.u, state.f_c, settings.keep_factors or not midpoint, tau, state.lam,
                   state.zdd, w)
     if midpoint:
@@ -363,12 +363,13 @@ def ct_law(settings, state, k, t, z, zd, lam_sensor, tau, corrected, du, df, u_n
                 task_accelerations(settings.est, w.A, w.adzd, state.u, True, state.zdd, w.K1, w.perm1)
                 continue
             if corrected:
-                _move_command(state.u, du, u_nom)
+                move_command(state.u, du, u_nom)
             computed_torque(settings.est, w.z_m, w.zd_m, state.u, state.f_c, tau, state.lam, state.zdd, w)
 
 
 @inner_kernel
-def _move_command(u, du, u_nom):
+def move_command(u, du, u_nom):
+    """u_nom <- u, then u += du: the command before and after a compensator's move (all (n,))."""
     for r in range(u.shape[0]):
         u_nom[r] = u[r]
         u[r] += du[r]

@@ -48,6 +48,8 @@ Duration = _quantity(gt=0.0, le=1e5)
 Scale = _quantity(gt=0.0, le=1e6)
 Fraction = _quantity(gt=0.0, lt=1.0)
 Count = Annotated[int, NoBool]
+HoldForm = Literal["sample", "midpoint"]
+"""``controller.hold`` of either family: the form of the computed-torque law (closedchain.control.hold_aware)."""
 Sign = Annotated[Literal[-1, 1], NoBool]
 MAX_PLANT_STEPS = 10**9
 """Most plant steps one run may take (duration / h): about two hours of compute at 150,000 steps/s."""
@@ -335,7 +337,7 @@ class Controller(_Strict):
         "iterative learning over trials), computed_torque_adaptive (Slotine-Li adaptive computed torque, the "
         "inertial parameters estimated on line), or zero_torque (passive runs)",
     )
-    hold: Literal["sample", "midpoint"] = Field(
+    hold: HoldForm = Field(
         "sample", description="form of the computed-torque law: at the sample (the paper's), or for the middle of "
         "the interval its torque is held over (hold-aware; docs/controllers.md)")
     hold_iterations: Count = Field(

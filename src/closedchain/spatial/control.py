@@ -23,6 +23,11 @@ The internal wrenches the law is asked for are y_d, or with the PI loop on the f
 ``force_ki`` > 0; :func:`internal_wrench_command`) y_c = y_d + Kp e + Ki sum(e dt), e = y_d - C(x)^T lam_sensor, which
 every controller built on the law gets through :func:`step`.
 
+The hold-aware form (``hold = MIDPOINT``, the planar :mod:`closedchain.control.hold_aware` on the spatial state;
+:func:`held_torque`) solves the same law for the middle of the interval its torque is held over: at the state
+(x_m, nu_m) predicted half an interval on from the law's accelerations at the sample, with the command at
+t_k + dt/2; the attitude is moved by the exponential map of the chain's integrator.
+
 On a plant equal to the model, at a state on the constraint manifold, (nudot, lam) = ((qdd, u), lam) solves the
 plant's KKT system (:func:`closedchain.spatial.chain.kkt_accel`), whose solution is unique: the object moves with
 u and the internal wrenches C^T lam are y_d. The posture term lies in the null space of every J_a, so it changes
@@ -40,11 +45,13 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import kernel
+from ..control.computed_torque import move_command
 from ..control.force_feedback import force_loop_off, force_pi
+from ..control.hold_aware import HOLD_FORMS, MIDPOINT, SAMPLE, midpoint_rates
 from ..dynamics import solve_inplace
 from ..kinematics import cholesky_inplace, cholesky_solve
 from .arm import checked_array
-from .chain import SpatialChain, quaternion_matrix
+from .chain import SpatialChain, integrate_pose, quaternion_matrix
 from .dynamics import (
     SpatialFrames,
     SpatialWork,
@@ -96,6 +103,11 @@ class SpatialCTSettings(NamedTuple):
     """Proportional gain of the internal-wrench PI loop on the force sensor [-] (0 with force_ki 0: open loop)."""
     force_ki: float = 0.0
     """Integral gain of the internal-wrench PI loop [1/s]."""
+    hold: int = SAMPLE
+    """The form of the law (:data:`closedchain.control.hold_aware.HOLD_FORMS`): at the sample, or for the middle of
+    the hold (:func:`held_torque`)."""
+    hold_iterations: int = 2
+    """How often the hold-aware form predicts the mid-interval state and solves again."""
 
 
 class SpatialCTWork(NamedTuple):
@@ -138,16 +150,24 @@ class SpatialCTWork(NamedTuple):
     """(nc, nc - 6) orthonormal internal-wrench basis at the measured pose."""
     perm: np.ndarray
     """(6,) int64: the row swaps of a square arm's factored J."""
+    x_m: np.ndarray
+    """(nx,) the predicted mid-interval configuration of the hold-aware form."""
+    nu_m: np.ndarray
+    """(nv,) the predicted mid-interval velocity of the hold-aware form [rad/s, m/s]."""
+    nudot: np.ndarray
+    """(nv,) the accelerations [qdd; u] the prediction is made from [rad/s^2, m/s^2]."""
+    nu_mean: np.ndarray
+    """(nv,) the mean velocity over the first half of the hold, nu + nudot dt/4 [rad/s, m/s]."""
 
 
 def spatial_ct_workspace(model: SpatialChain) -> SpatialCTWork:
     """Allocate the work arrays of the law for ``model`` (once per run)."""
-    nc, nq = model.nc, model.nq
+    nc, nq, nv = model.nc, model.nq, model.nv
     return SpatialCTWork(frames_workspace(model.arms), dynamics_workspace(model.arms), np.zeros((3, 3)),
                          np.zeros((3, 3)), np.zeros((5, 3)), np.zeros(6), np.zeros((nc, nq)), np.zeros(nc),
                          np.zeros(nc), np.zeros((6, 6)), np.zeros(6), np.zeros(nq), np.zeros((6, nc)),
                          np.zeros((6, 6)), np.zeros((3, 3)), np.zeros(6), np.zeros((nc, nc - 6)),
-                         np.zeros(6, dtype=np.int64))
+                         np.zeros(6, dtype=np.int64), np.zeros(model.nx), np.zeros(nv), np.zeros(nv), np.zeros(nv))
 
 
 class SpatialCTState(NamedTuple):
@@ -457,6 +477,25 @@ def nearest_accelerations(chain, w, qdd):
 
 
 @kernel
+def spatial_accelerations(model, x, nu, u, kp_null, kd_null, q_rest, qdd, w):
+    """qdd (nq,) <- the model's joint accelerations that give the object the acceleration u (6,) = [dv; domega] at
+    (x, nu) (step 4 of the module docstring): the law's accelerations without its torque; returns the smallest
+    pivot. Leaves the rotation in w.R_WO and the arms' frames, J and Jdot qd in ``w`` for the rest of the law."""
+    arms = model.arms
+    nq = model.nq
+    q = x[:nq]
+    qd = nu[:nq]
+    omega = nu[nq + 3 : nq + 6]
+    R = w.R_WO
+    quaternion_matrix(x, nq + 3, R)
+    forward_kinematics(arms, q, w.frames)
+    grasp_jacobian(arms, w.frames, w.J)
+    grasp_bias_acceleration(arms, w.frames, qd, w.dyn, w.jdqd)
+    grasp_accelerations(model, R, omega, u, w)
+    return joint_accelerations(model, q, qd, kp_null, kd_null, q_rest, w, qdd)
+
+
+@kernel
 def spatial_computed_torque(model, x, nu, u, y_d, kp_null, kd_null, q_rest, tau, lam, qdd, w):
     """The law at (x, nu) for the object acceleration u and the internal wrenches y_d; no allocation.
 
@@ -474,19 +513,11 @@ def spatial_computed_torque(model, x, nu, u, y_d, kp_null, kd_null, q_rest, tau,
     Returns:
         the smallest pivot of the solves; <= 0 means a singular arm (tau is then NaN).
     """
-    arms = model.arms
     nq = model.nq
-    q = x[:nq]
-    qd = nu[:nq]
     omega = nu[nq + 3 : nq + 6]
     R = w.R_WO
-    quaternion_matrix(x, nq + 3, R)
-    forward_kinematics(arms, q, w.frames)
-    grasp_jacobian(arms, w.frames, w.J)
-    grasp_bias_acceleration(arms, w.frames, qd, w.dyn, w.jdqd)
-    grasp_accelerations(model, R, omega, u, w)
-    piv = joint_accelerations(model, q, qd, kp_null, kd_null, q_rest, w, qdd)
-    rnea(arms, w.frames, qd, qdd, w.dyn, tau)  # M qdd + h
+    piv = spatial_accelerations(model, x, nu, u, kp_null, kd_null, q_rest, qdd, w)
+    rnea(model.arms, w.frames, nu[:nq], qdd, w.dyn, tau)  # M qdd + h
     object_wrench(model, R, omega, u, w)
     grasp_map_of(model, R, w.Gm)
     internal_basis_of(model, R, w.C)
@@ -582,14 +613,81 @@ def internal_wrench_command(settings, state, k, x, lam_sensor):
 
 
 @kernel
+def predict_spatial_midpoint(model, x, nu, qdd, u, dt, w):
+    """w.x_m (nx,), w.nu_m (nv,) <- the state half an interval dt [s] on under the joint accelerations qdd (nq,)
+    and the object's u (6,) = [dv; domega] (the planar :func:`closedchain.control.hold_aware.predict_midpoint` on
+    the chain's state): nu_m = nu + nudot dt/2, and x moved for dt/2 at the mean velocity of that half,
+    nu + nudot dt/4, by the integrator's exact step (:func:`closedchain.spatial.chain.integrate_pose`). So q and p
+    become q + qd dt/2 + qdd dt^2/8 and the attitude exp([omega dt/2 + domega dt^2/8]x) R, which is the attitude
+    under the constant angular acceleration to O(dt^3 |omega x domega|) (the Magnus series' first term) and keeps
+    the quaternion a unit one."""
+    nq = model.nq
+    nudot = w.nudot
+    for i in range(nq):
+        nudot[i] = qdd[i]
+    for i in range(6):
+        nudot[nq + i] = u[i]
+    midpoint_rates(nu, nudot, dt, w.nu_m, w.nu_mean)
+    integrate_pose(model, x, w.nu_mean, 0.5 * dt, w.x_m)
+
+
+@kernel
+def sample_command(settings, state, k, t, x, nu, lam_sensor):
+    """state.y_c and state.u <- the internal wrenches (:func:`internal_wrench_command`) and the command
+    (:func:`spatial_command`) of sample k at the measured (x, nu) and time t [s]; ``state.work`` holds the desired
+    pose and the pose error at t."""
+    internal_wrench_command(settings, state, k, x, lam_sensor)
+    spatial_command(settings, t, x, nu, state.work, state.u)
+
+
+@kernel
+def held_torque(settings, state, t, x, nu, y, tau, corrected, du, u_nom):
+    """tau (nq,) <- the law for the sample's command state.u (:func:`sample_command`) and the internal wrenches y
+    (nc - 6,), in the settings' form of the hold (closedchain.control.hold_aware): at the sample (x, nu), or for the
+    middle of the hold, t_m = t + dt/2:
+
+    1. the law's accelerations for the sample's command at (x, nu) (:func:`spatial_accelerations`);
+    2. the mid-interval state (x_m, nu_m) predicted from them (:func:`predict_spatial_midpoint`);
+    3. the command at (x_m, nu_m) and t_m, and the law's accelerations for it; 2-3 repeat ``hold_iterations``
+       times, and the last pass solves the whole law at (x_m, nu_m) for its torque.
+
+    With ``corrected`` the command of the solve whose torque is held is moved by du (6,), and u_nom (6,) gets the
+    command before the move (:func:`closedchain.control.computed_torque.move_command`); the predictions come from
+    the unmoved command (what the move is meant to achieve), as in the planar law. Without it du and u_nom are not
+    touched. The state the torque was solved for stays in w.x_m, w.nu_m (the hold-aware form) and its desired pose
+    and pose error in w.desired, w.R_d, w.error. Returns the smallest pivot of the last solve."""
+    m = settings.model
+    w = state.work
+    if settings.hold != MIDPOINT:
+        if corrected:
+            move_command(state.u, du, u_nom)
+        return spatial_computed_torque(m, x, nu, state.u, y, settings.kp_null, settings.kd_null, settings.q_rest,
+                                       tau, state.lam, state.qdd, w)
+    spatial_accelerations(m, x, nu, state.u, settings.kp_null, settings.kd_null, settings.q_rest, state.qdd, w)
+    t_m = t + 0.5 * settings.dt
+    last = settings.hold_iterations - 1
+    piv = np.inf
+    for it in range(settings.hold_iterations):
+        predict_spatial_midpoint(m, x, nu, state.qdd, state.u, settings.dt, w)
+        spatial_command(settings, t_m, w.x_m, w.nu_m, w, state.u)
+        if it < last:  # only its accelerations are needed, for the next prediction
+            spatial_accelerations(m, w.x_m, w.nu_m, state.u, settings.kp_null, settings.kd_null, settings.q_rest,
+                                  state.qdd, w)
+            continue
+        if corrected:
+            move_command(state.u, du, u_nom)
+        piv = spatial_computed_torque(m, w.x_m, w.nu_m, state.u, y, settings.kp_null, settings.kd_null,
+                                      settings.q_rest, tau, state.lam, state.qdd, w)
+    return piv
+
+
+@kernel
 def step(settings, state, k, t, x, nu, lam_sensor, tau):
     """One control sample: tau (nq,) [N m] for the measured (x, nu) at time t [s], sample k, with the force
-    sensor's weld wrenches lam_sensor (nc,) at t_k under the previous torque (read by the PI loop only)."""
-    w = state.work
-    internal_wrench_command(settings, state, k, x, lam_sensor)
-    spatial_command(settings, t, x, nu, w, state.u)
-    spatial_computed_torque(settings.model, x, nu, state.u, state.y_c, settings.kp_null, settings.kd_null,
-                            settings.q_rest, tau, state.lam, state.qdd, w)
+    sensor's weld wrenches lam_sensor (nc,) at t_k under the previous torque (read by the PI loop only); the law
+    at the sample or, in the hold-aware form, for the middle of the hold (:func:`held_torque`)."""
+    sample_command(settings, state, k, t, x, nu, lam_sensor)
+    held_torque(settings, state, t, x, nu, state.y_c, tau, False, state.u, state.u)
 
 
 # --- Python entry points ------------------------------------------------------------------------------------------
@@ -606,7 +704,7 @@ def _gains(value, n: int, what: str, where: str = "spatial_ct_settings") -> np.n
 
 def spatial_ct_settings(model: SpatialChain, traj: SpatialTrajectory, *, kp_pos, kd_pos, kp_rot, kd_rot,
                         y_d=None, kp_null=0.0, kd_null=0.0, q_rest=None, force_kp=0.0, force_ki=0.0,
-                        dt=0.0) -> SpatialCTSettings:
+                        dt=0.0, hold="sample", hold_iterations=2) -> SpatialCTSettings:
     """Validate and pack the law's settings.
 
     Args:
@@ -618,7 +716,10 @@ def spatial_ct_settings(model: SpatialChain, traj: SpatialTrajectory, *, kp_pos,
         kp_null, kd_null: posture gains, a number or nq [1/s^2], [1/s] (read for redundant arms only).
         q_rest: (nq,) rest posture [rad or m] (default zeros).
         force_kp [-], force_ki [1/s]: gains of the internal-wrench PI loop on the force sensor (both 0: off, the
-            open-loop internal wrenches); dt: the control interval [s], needed (> 0) when force_ki > 0.
+            open-loop internal wrenches); dt: the control interval [s], needed (> 0) when force_ki > 0 or the law is
+            hold-aware.
+        hold: the form of the law, ``"sample"`` or ``"midpoint"`` (for the middle of the hold; :func:`held_torque`);
+        hold_iterations: how often the midpoint form predicts the mid-interval state and solves again (>= 1).
 
     Raises:
         ValueError: naming the argument, for an arm with fewer than 6 joints, wrong shapes, negative gains or
@@ -640,9 +741,17 @@ def spatial_ct_settings(model: SpatialChain, traj: SpatialTrajectory, *, kp_pos,
     f_kp, f_ki = (float(_gains(g, 1, name)[0]) for g, name in ((force_kp, "force_kp"), (force_ki, "force_ki")))
     if f_ki > 0.0 and not (np.isfinite(dt) and dt > 0.0):
         raise ValueError(f"spatial_ct_settings: dt must be > 0 (the control interval [s]) when force_ki > 0, got {dt}")
+    if hold not in HOLD_FORMS:
+        raise ValueError(f"spatial_ct_settings: hold must be one of {', '.join(HOLD_FORMS)}, got {hold!r}")
+    if HOLD_FORMS[hold] == MIDPOINT and not (np.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"spatial_ct_settings: dt must be > 0 (the control interval [s]) when hold is 'midpoint', "
+                         f"got {dt}")
+    if not (isinstance(hold_iterations, (int, np.integer)) and hold_iterations >= 1):
+        raise ValueError(f"spatial_ct_settings: hold_iterations must be a whole number >= 1, got {hold_iterations!r}")
     return SpatialCTSettings(model, traj, kp, kd, _gains(kp_null, nq, "kp_null"), _gains(kd_null, nq, "kd_null"),
                              np.ascontiguousarray(rest), np.ascontiguousarray(y),
-                             force_sensor=bool(f_kp > 0.0 or f_ki > 0.0), dt=float(dt), force_kp=f_kp, force_ki=f_ki)
+                             force_sensor=bool(f_kp > 0.0 or f_ki > 0.0), dt=float(dt), force_kp=f_kp, force_ki=f_ki,
+                             hold=HOLD_FORMS[hold], hold_iterations=int(hold_iterations))
 
 
 def _f64(v) -> np.ndarray:

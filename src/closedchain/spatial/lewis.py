@@ -26,6 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import inner_kernel
+from ..control.hold_aware import MIDPOINT
 from ..control.lewis import tuning_step
 from ..control.neural import STATE_WEIGHTS, UPDATES_SO_FAR, NNComputedTorque, net_weights
 from ..loop import register_step
@@ -34,9 +35,8 @@ from ..scenario.load import ScenarioError
 from .control import (
     SpatialCTSettings,
     SpatialCTState,
-    internal_wrench_command,
-    spatial_command,
-    spatial_computed_torque,
+    held_torque,
+    sample_command,
     spatial_ct_state,
 )
 from .neural import SpatialNetInputs, spatial_net_features, spatial_net_inputs, spatial_nn_meta
@@ -72,7 +72,8 @@ class SpatialLewisState(NamedTuple):
     Attributes:
         ct: the law's state (its ``u`` is the moved command the law was solved for); W1, W2: (6, n_hidden + 1)
         weights; X: (n_in,) inputs; a, S, back: (n_hidden,); y: (6,) output; r: (6,) filtered error [m/s; rad/s];
-        u_nom: (6,) the unmoved command [m/s^2; rad/s^2]; counts: (2,) unused, updates so far.
+        du: (6,) the command's move [m/s^2; rad/s^2]; u_nom: (6,) the unmoved command [m/s^2; rad/s^2];
+        counts: (2,) unused, updates so far.
     """
 
     ct: SpatialCTState
@@ -84,6 +85,7 @@ class SpatialLewisState(NamedTuple):
     back: np.ndarray
     y: np.ndarray
     r: np.ndarray
+    du: np.ndarray
     u_nom: np.ndarray
     counts: np.ndarray
 
@@ -104,20 +106,23 @@ def spatial_filtered_error(lam, nu, nq, w, r):
 
 @inner_kernel
 def step(settings, state, k, t, x, nu, lam_sensor, tau):
-    """The net's move at the sample's inputs, the spatial law for the moved command, then the tuning."""
+    """The net's move at the sample's inputs, the spatial law for the moved command (in either form of the hold:
+    :func:`closedchain.spatial.control.held_torque`), then the tuning."""
     ct = settings.ct
     w = state.ct.work
-    internal_wrench_command(ct, state.ct, k, x, lam_sensor)  # y_d, or corrected by the law's PI loop
-    spatial_command(ct, t, x, nu, w, state.u_nom)
+    sample_command(ct, state.ct, k, t, x, nu, lam_sensor)  # y_c: y_d, or corrected by the law's PI loop
     spatial_net_features(settings.inputs, ct.y_d, w, state.X)
-    if settings.train:  # from the pose error and desired twist that the command left in w
-        spatial_filtered_error(settings.lam, nu, ct.model.nq, w, state.r)
     forward(state.W1, state.W2, state.X, state.a, state.S, state.y)
     for i in range(6):
-        state.ct.u[i] = state.u_nom[i] + settings.acc_scale * state.y[i]
-    spatial_computed_torque(ct.model, x, nu, state.ct.u, state.ct.y_c, ct.kp_null, ct.kd_null, ct.q_rest, tau,
-                            state.ct.lam, state.ct.qdd, w)
+        state.du[i] = settings.acc_scale * state.y[i]
+    held_torque(ct, state.ct, t, x, nu, state.ct.y_c, tau, True, state.du, state.u_nom)
     if settings.train:
+        # r of the state the law was solved for, against the desired motion there (the pose error and desired twist
+        # that its last command left in w; in the hold-aware form at the predicted mid-interval state)
+        if ct.hold == MIDPOINT:
+            spatial_filtered_error(settings.lam, w.nu_m, ct.model.nq, w, state.r)
+        else:
+            spatial_filtered_error(settings.lam, nu, ct.model.nq, w, state.r)
         tuning_step(state.W1, state.W2, state.X, state.a, state.S, state.r, settings.F * settings.dt,
                     settings.G * settings.dt, settings.kappa, state.back)
         state.counts[1] += 1
@@ -142,7 +147,7 @@ class SpatialLewisComputedTorque(NNComputedTorque):
         n_h, n_in1 = self.initial.W1.shape
         return SpatialLewisState(spatial_ct_state(self.settings.ct), np.array(self.initial.W1, dtype=float),
                                  np.array(self.initial.W2, dtype=float), np.zeros(n_in1 - 1), np.zeros(n_h),
-                                 np.zeros(n_h), np.zeros(n_h), np.zeros(6), np.zeros(6), np.zeros(6),
+                                 np.zeros(n_h), np.zeros(n_h), np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6),
                                  np.zeros(2, dtype=np.int64))
 
 

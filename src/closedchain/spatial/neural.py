@@ -35,11 +35,12 @@ from .control import (
     internal_wrench_coordinates,
     rotation_error,
     spatial_computed_torque_linear,
+    held_torque,
+    sample_command,
     spatial_ct_state,
     spatial_linear_work,
     without_gravity,
 )
-from .control import step as ct_step
 from .run import STAGES
 from .scenario import SpatialSystem
 
@@ -197,10 +198,13 @@ class SpatialNNState(NamedTuple):
 
 @inner_kernel
 def step(settings, state, k, t, x, nu, lam_sensor, tau):
-    """The spatial law plus tau_NN; trains first on the interval that just ended (feedback-error learning)."""
+    """The spatial law plus tau_NN; trains first on the interval that just ended (feedback-error learning). The
+    net's inputs are those of the sample time in either form of the law (the desired pose its command has left in
+    the work arrays before the hold-aware form moves on to the middle of the hold)."""
     ct = settings.ct
-    ct_step(ct, state.ct, k, t, x, nu, lam_sensor, tau)
+    sample_command(ct, state.ct, k, t, x, nu, lam_sensor)
     spatial_net_features(settings.inputs, ct.y_d, state.ct.work, state.X)
+    held_torque(ct, state.ct, t, x, nu, state.ct.y_c, tau, False, state.ct.u, state.ct.u)
     if settings.train and state.counts[0] == 1:
         spatial_training_signal(ct.model, settings.lin_model, ct.y_d, settings.error_mode, settings.dt, state.pend_u,
                                 state.pend_vel, state.pend_x, x, nu, lam_sensor, state.lin, state.v, state.e_y,

@@ -36,9 +36,8 @@ from ..nn import Weights, backprop_at, forward
 from .control import (
     SpatialCTSettings,
     SpatialCTState,
-    internal_wrench_command,
-    spatial_command,
-    spatial_computed_torque,
+    held_torque,
+    sample_command,
     spatial_ct_state,
 )
 from .neural import SpatialNetInputs, spatial_net_features, spatial_net_inputs, spatial_nn_meta, spatial_training_errors
@@ -76,7 +75,9 @@ class SpatialRCState(NamedTuple):
         W1: (n_hidden, n_in + 1), W2: (6 + nc - 6, n_hidden + 1) current weights.
         X: (n_in,) this sample's inputs; pend_X: the previous sample's.
         a, S: (n_hidden,) hidden pre-activation and output; back: (n_hidden,) work; y: (nc,) net output.
-        u_nom: (6,) the unmoved command [m/s^2; rad/s^2]; y_move: (nc - 6,) the moved internal wrenches [N, N m].
+        u_nom: (6,) the unmoved command [m/s^2; rad/s^2] (of the solve whose torque is held: the mid-interval one in
+            the hold-aware form); du: (6,) the command's move [m/s^2; rad/s^2]; y_move: (nc - 6,) the moved
+            internal wrenches [N, N m].
         pend_u: (6,) the previous sample's unmoved command; pend_vel: (6,) its object twist [m/s; rad/s].
         v: (6,), e_y: (nc - 6,) the last training errors; eps: (nc,) the last output error [-].
         counts: (2,) has a previous sample (0 / 1), back-propagation steps so far.
@@ -92,6 +93,7 @@ class SpatialRCState(NamedTuple):
     back: np.ndarray
     y: np.ndarray
     u_nom: np.ndarray
+    du: np.ndarray
     y_move: np.ndarray
     pend_u: np.ndarray
     pend_vel: np.ndarray
@@ -106,12 +108,12 @@ class SpatialRCState(NamedTuple):
 
 @inner_kernel
 def step(settings, state, k, t, x, nu, lam_sensor, tau):
-    """Trains on the interval that just ended, then solves the spatial law for the moved references."""
+    """Trains on the interval that just ended, then solves the spatial law for the moved references (in either form of
+    the hold: :func:`closedchain.spatial.control.held_torque`)."""
     ct = settings.ct
     w = state.ct.work
     nq = ct.model.nq
-    internal_wrench_command(ct, state.ct, k, x, lam_sensor)  # y_d, or corrected by the law's PI loop
-    spatial_command(ct, t, x, nu, w, state.u_nom)
+    sample_command(ct, state.ct, k, t, x, nu, lam_sensor)  # y_c: y_d, or corrected by the law's PI loop
     spatial_net_features(settings.inputs, ct.y_d, w, state.X)
     if settings.train and state.counts[0] == 1:
         spatial_training_errors(ct.model, ct.y_d, settings.error_mode, settings.dt, state.pend_u, state.pend_vel, x,
@@ -125,11 +127,10 @@ def step(settings, state, k, t, x, nu, lam_sensor, tau):
         state.counts[1] += 1
     forward(state.W1, state.W2, state.X, state.a, state.S, state.y)
     for r in range(6):
-        state.ct.u[r] = state.u_nom[r] + settings.acc_scale * state.y[r]
+        state.du[r] = settings.acc_scale * state.y[r]
     for m in range(state.y_move.shape[0]):
         state.y_move[m] = state.ct.y_c[m] + settings.force_scale * state.y[6 + m]
-    spatial_computed_torque(ct.model, x, nu, state.ct.u, state.y_move, ct.kp_null, ct.kd_null, ct.q_rest, tau,
-                            state.ct.lam, state.ct.qdd, w)
+    held_torque(ct, state.ct, t, x, nu, state.y_move, tau, True, state.du, state.u_nom)
     for i in range(state.X.shape[0]):
         state.pend_X[i] = state.X[i]
     for r in range(6):
@@ -160,7 +161,7 @@ class SpatialRCComputedTorque(NNComputedTorque):
         return SpatialRCState(spatial_ct_state(self.settings.ct), np.array(self.initial.W1, dtype=float),
                               np.array(self.initial.W2, dtype=float), np.zeros(n_in1 - 1), np.zeros(n_in1 - 1),
                               np.zeros(n_h), np.zeros(n_h), np.zeros(n_h), np.zeros(model.nc), np.zeros(6),
-                              np.zeros(n_int), np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(n_int),
+                              np.zeros(6), np.zeros(n_int), np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(n_int),
                               np.zeros(model.nc), np.zeros(2, dtype=np.int64))
 
 

@@ -40,9 +40,9 @@ from .dynamics import frames_at, grasp_terms
 from .trajectory import SpatialTrajectory, spatial_trajectory
 from .urdf import ROBOT_DATA, ROBOT_DATA_EXTRA, load_urdf, robot_data_distribution, robot_data_path, rpy_matrix
 
-from ..scenario.schema import (ILC, MAX_PLANT_STEPS, Adaptive, Angle, Count, Duration, Force, Gain, Inertia, Length,
-                               Lewis, Mass, NeuralNet, Position, ReferenceCompensation, Scale, SensingSettings, _Strict,
-                               _quantity)
+from ..scenario.schema import (ILC, MAX_PLANT_STEPS, Adaptive, Angle, Count, Duration, Force, Gain, HoldForm, Inertia,
+                               Length, Lewis, Mass, NeuralNet, Position, ReferenceCompensation, Scale, SensingSettings,
+                               _Strict, _quantity)
 
 Vec3 = tuple[Position, Position, Position]
 Rpy = tuple[Angle, Angle, Angle]
@@ -251,6 +251,13 @@ class SpatialControllerSpec(_Strict):
         "spatial_computed_torque_ilc (the law plus a feed-forward torque per sample, learned over trials) or "
         "spatial_computed_torque_adaptive (Slotine-Li adaptive computed torque: the inertial parameters estimated on "
         "line; arms of 6 joints)")
+    hold: HoldForm = Field(
+        "sample", description="form of the law in every controller built on it: at the sample, or for the middle of "
+        "the interval its torque is held over (hold-aware; docs/spatial.md); spatial_computed_torque_adaptive takes "
+        "sample only")
+    hold_iterations: Count = Field(
+        2, ge=1, le=10, description="hold = midpoint: how often the mid-interval state is predicted and the law solved "
+        "again (1: from the sample law's accelerations; each more uses the previous solve's)")
     kp_pos: Gain = Field(400.0, description="position gain [1/s^2]")
     kd_pos: Gain = Field(40.0, description="velocity gain [1/s]")
     kp_rot: Gain = Field(400.0, description="orientation gain [1/s^2]")
@@ -490,7 +497,8 @@ def compile_spatial(scenario: SpatialScenario) -> SpatialSystem:
         model = model._replace(obj_mass=float(m), obj_inertia=np.ascontiguousarray(inertia_model, dtype=float))
     law = spatial_ct_settings(model, traj, kp_pos=ct.kp_pos, kd_pos=ct.kd_pos,
                               kp_rot=ct.kp_rot, kd_rot=ct.kd_rot, y_d=ct.y_d, kp_null=ct.kp_null, kd_null=ct.kd_null,
-                              q_rest=q0, force_kp=ct.force_kp, force_ki=ct.force_ki, dt=st.dt_ctrl)
+                              q_rest=q0, force_kp=ct.force_kp, force_ki=ct.force_ki, dt=st.dt_ctrl, hold=ct.hold,
+                              hold_iterations=ct.hold_iterations)
     settings = RunSettings.make(st.duration, st.h, st.dt_ctrl, project=st.project, on_event=st.on_event,
                                 residual_tol=st.residual_tol, singular_tol=st.singular_tol)
     return SpatialSystem(scenario, chain, law, x0, nu0, settings, spatial_sensing(scenario.sensing, chain, settings))
