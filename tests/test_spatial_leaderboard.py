@@ -25,8 +25,9 @@ def test_every_entry_is_a_spatial_controller_and_learns_as_its_registry_says():
     for name, entry in SPATIAL_ENTRIES.items():
         assert entry.kind in SPATIAL_CONTROLLERS, name
         assert entry.learns == (entry.kind in SPATIAL_LEARNERS.values()), name
-        assert not any(o.startswith("controller.hold") for o in entry.overrides)  # a planar setting
+        load_scenario(NAME, list(entry.overrides))  # settings a spatial scenario has
     assert SPATIAL_ENTRIES["nn"].learns and not SPATIAL_ENTRIES["computed_torque"].learns
+    assert load_scenario(NAME, list(SPATIAL_ENTRIES["hold_aware"].overrides)).controller.hold == "midpoint"
 
 
 def test_the_suite_varies_the_spatial_model_and_plant():
@@ -115,7 +116,7 @@ def test_model_error_hurts_and_the_net_learns_it_back(board):
 
 
 @pytest.mark.parametrize("args, words", [
-    (["--controllers", "hold_aware"], ["'hold_aware'", "computed_torque", "nn", "spatial"]),
+    (["--controllers", "hold_aware_nn"], ["'hold_aware_nn'", "computed_torque", "nn", "spatial"]),
     (["--controllers", ""], ["empty list"]),
     (["--trials", "0"], ["--trials"]),
     (["--set", "sensing.object_angle_noise=-1.0"], ["sensing.object_angle_noise"]),
