@@ -31,7 +31,7 @@ from ..scenario.compile import System
 from ..trajectory import TaskTrajectory, desired_at
 from .base import CompiledController
 from .force_feedback import force_command
-from .hold_aware import HOLD_FORMS, MIDPOINT, predict_midpoint
+from .hold_aware import HOLD_FORMS, MIDPOINT, move_command, predict_midpoint
 
 
 @inner_kernel
@@ -365,14 +365,6 @@ def ct_law(settings, state, k, t, z, zd, lam_sensor, tau, corrected, du, df, u_n
             if corrected:
                 move_command(state.u, du, u_nom)
             computed_torque(settings.est, w.z_m, w.zd_m, state.u, state.f_c, tau, state.lam, state.zdd, w)
-
-
-@inner_kernel
-def move_command(u, du, u_nom):
-    """u_nom <- u, then u += du: the command before and after a compensator's move (all (n,))."""
-    for r in range(u.shape[0]):
-        u_nom[r] = u[r]
-        u[r] += du[r]
 
 
 @inner_kernel

@@ -46,3 +46,12 @@ def predict_midpoint(z, zd, zdd, dt, z_m, zd_m):
     half = 0.5 * dt
     for i in range(z.shape[0]):
         z_m[i] = z[i] + z_m[i] * half
+
+
+@inner_kernel
+def move_command(u, du, u_nom):
+    """u_nom <- u, then u += du: the command before and after a compensator's move (all (n,)). The
+    hold-aware form moves the command of its last solve only (the predictions come from the unmoved one)."""
+    for r in range(u.shape[0]):
+        u_nom[r] = u[r]
+        u[r] += du[r]

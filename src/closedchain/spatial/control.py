@@ -45,9 +45,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import kernel
-from ..control.computed_torque import move_command
 from ..control.force_feedback import force_loop_off, force_pi
-from ..control.hold_aware import HOLD_FORMS, MIDPOINT, SAMPLE, midpoint_rates
+from ..control.hold_aware import HOLD_FORMS, MIDPOINT, SAMPLE, midpoint_rates, move_command
 from ..dynamics import solve_inplace
 from ..kinematics import cholesky_inplace, cholesky_solve
 from .arm import checked_array
@@ -652,7 +651,7 @@ def held_torque(settings, state, t, x, nu, y, tau, corrected, du, u_nom):
        times, and the last pass solves the whole law at (x_m, nu_m) for its torque.
 
     With ``corrected`` the command of the solve whose torque is held is moved by du (6,), and u_nom (6,) gets the
-    command before the move (:func:`closedchain.control.computed_torque.move_command`); the predictions come from
+    command before the move (:func:`closedchain.control.hold_aware.move_command`); the predictions come from
     the unmoved command (what the move is meant to achieve), as in the planar law. Without it du and u_nom are not
     touched. The state the torque was solved for stays in w.x_m, w.nu_m (the hold-aware form) and its desired pose
     and pose error in w.desired, w.R_d, w.error. Returns the smallest pivot of the last solve."""
