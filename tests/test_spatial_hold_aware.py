@@ -47,6 +47,13 @@ def _metrics(*overrides: str) -> dict:
     return _run(*overrides).metrics()
 
 
+@pytest.fixture
+def as_python(monkeypatch):
+    """Kernel-level checks run the kernels as Python: both tiers give the same bits (tests/test_spatial_nn.py,
+    test_spatial_loop.py), and compiling Python-entry copies of the law's stages would cost more than the checks."""
+    monkeypatch.setenv("CLOSEDCHAIN_EXECUTION", "interpreted")
+
+
 def _state(system, rng):
     """A state on the welds near the start: joints moved by a few degrees, a random object twist."""
     chain = system.chain
@@ -66,7 +73,7 @@ def _sampled(settings, k, x, nu):
 
 
 @pytest.mark.parametrize("iterations", [1, 2])
-def test_the_step_is_the_law_solved_at_its_predicted_mid_interval_states(iterations):
+def test_the_step_is_the_law_solved_at_its_predicted_mid_interval_states(iterations, as_python):
     system = _system(MID, f"controller.hold_iterations={iterations}")
     st = system.controller
     m, dt, nq = st.model, st.dt, st.model.nq
@@ -99,7 +106,7 @@ def test_the_step_is_the_law_solved_at_its_predicted_mid_interval_states(iterati
     np.testing.assert_array_equal(state.u, u)
 
 
-def test_with_a_perfect_model_the_torque_realises_the_midpoint_command_at_the_predicted_state():
+def test_with_a_perfect_model_the_torque_realises_the_midpoint_command_at_the_predicted_state(as_python):
     system = _system(MID)
     st = system.controller
     nq = st.model.nq
@@ -121,7 +128,7 @@ def test_with_a_perfect_model_the_torque_realises_the_midpoint_command_at_the_pr
         assert np.max(np.abs(u - u_sample)) > 1e-3 * np.max(np.abs(u))
 
 
-def test_a_hold_of_zero_length_gives_the_sample_law():
+def test_a_hold_of_zero_length_gives_the_sample_law(as_python):
     system = _system(MID)
     st = system.controller
     x, nu = _state(system, np.random.default_rng(23))
