@@ -31,7 +31,7 @@ from ..scenario.compile import System
 from ..trajectory import TaskTrajectory, desired_at
 from .base import CompiledController
 from .force_feedback import force_command
-from .hold_aware import HOLD_FORMS, MIDPOINT, predict_midpoint
+from .hold_aware import HOLD_FORMS, MIDPOINT, move_command, predict_midpoint
 
 
 @inner_kernel
@@ -348,7 +348,7 @@ def ct_law(settings, state, k, t, z, zd, lam_sensor, tau, corrected, du, df, u_n
     task_command(settings.est, tr.offset, tr.sines, tr.minjerk, tr.is_minjerk, settings.kp, settings.kd, t, z, zd,
                  state.u, w.desired)
     if corrected and not midpoint:
-        _move_command(state.u, du, u_nom)
+        move_command(state.u, du, u_nom)
     _sample_solve(settings.est, z, zd, state.u, state.f_c, settings.keep_factors or not midpoint, tau, state.lam,
                   state.zdd, w)
     if midpoint:
@@ -363,15 +363,8 @@ def ct_law(settings, state, k, t, z, zd, lam_sensor, tau, corrected, du, df, u_n
                 task_accelerations(settings.est, w.A, w.adzd, state.u, True, state.zdd, w.K1, w.perm1)
                 continue
             if corrected:
-                _move_command(state.u, du, u_nom)
+                move_command(state.u, du, u_nom)
             computed_torque(settings.est, w.z_m, w.zd_m, state.u, state.f_c, tau, state.lam, state.zdd, w)
-
-
-@inner_kernel
-def _move_command(u, du, u_nom):
-    for r in range(u.shape[0]):
-        u_nom[r] = u[r]
-        u[r] += du[r]
 
 
 @inner_kernel
