@@ -26,6 +26,7 @@ import numpy as np
 
 from closedchain import compile_scenario, load_scenario
 from closedchain.scenario import ScenarioError
+from closedchain._jit import planned_steps
 from closedchain.batch import default_threads, run_batch
 from closedchain.integrator import rk4_hold, rk4_steps, rk4_workspace
 from closedchain.loop import interval_records
@@ -108,6 +109,7 @@ lis = Listener()
 event.register("numba:compile", lis)
 t0 = time.perf_counter()
 from closedchain import compile_scenario, load_scenario, run_system
+from closedchain._jit import planned_steps
 from closedchain.batch import default_threads, run_batch
 t1 = time.perf_counter()
 system = compile_scenario(load_scenario("paper"))
@@ -618,7 +620,8 @@ def spatial_sweep(runs: int = 1000, duration: float = 2.0, threads: int = 2) -> 
     base = [f"simulation.duration={duration}"]
     table = run_table(varies, runs, seed=0)
     warm = [compile_scenario(load_scenario("spatial-two-arm", scenario(v))) for v in table[:2]]
-    run_batch(warm, threads=threads)  # compile / load the loop
+    with planned_steps(runs * warm[0].settings.n_steps):  # the work is large: compile the loop, not interpret it
+        run_batch(warm, threads=threads)  # compile / load the loop
     load = os.getloadavg()[0]  # other work on the machine takes cores from the threads
     t0 = time.perf_counter()
     systems = [compile_scenario(load_scenario("spatial-two-arm", scenario(v))) for v in table]
