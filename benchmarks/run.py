@@ -8,6 +8,7 @@ in a fresh process with an empty numba cache (a fresh XDG_CACHE_HOME), as a new 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -181,7 +182,13 @@ def cold_make_test() -> dict:
 def loop_against_mujoco(duration: float = 20.0) -> dict:
     """The whole closed loop as `closedchain run weld-two-arm` runs it (controller, per-step records, events) over
     20 s, against MuJoCo's bare RK4 mj_step(nstep) on the exported model over the same steps, in one process;
-    and the cost of one paper control interval (10 RK4 steps, records, computed torque and the monitor)."""
+    and the cost of one paper control interval (10 RK4 steps, records, computed torque and the monitor), compiled
+    (a 2 s paper run is short enough for the interpreted tier)."""
+    with _compiled():
+        return _loop_against_mujoco(duration)
+
+
+def _loop_against_mujoco(duration: float) -> dict:
     from closedchain import run_system
 
     system = compile_scenario(load_scenario("weld-two-arm", [f"simulation.duration={duration}", *SAME_STEP]))
@@ -483,13 +490,21 @@ def _spatial_stages(chain, x, nu, tau, n, ws, nudot, lam, stage):
 
 
 def spatial_step_against_mujoco(n: int = 20000, repeats: int = 7) -> dict:
-    """:func:`_spatial_step_against_mujoco` with every kernel compiled: called from Python, a kernel not yet compiled
-    in this process would otherwise run its first calls interpreted (the two tiers of closedchain._jit), which
-    made one round's 20,000 steps take minutes."""
+    """:func:`_spatial_step_against_mujoco` with every kernel compiled (:func:`_compiled`): one round's 20,000 steps
+    interpreted took minutes."""
+    with _compiled():
+        return _spatial_step_against_mujoco(n, repeats)
+
+
+@contextlib.contextmanager
+def _compiled():
+    """Every kernel and loop compiled: called from Python, one not yet compiled in this process would otherwise run
+    its first calls interpreted (the two tiers of closedchain._jit), and a short warm-up run would leave the timed
+    runs to compile or to run as Python."""
     previous = os.environ.get("CLOSEDCHAIN_EXECUTION")
     os.environ["CLOSEDCHAIN_EXECUTION"] = "compiled"
     try:
-        return _spatial_step_against_mujoco(n, repeats)
+        yield
     finally:
         if previous is None:
             del os.environ["CLOSEDCHAIN_EXECUTION"]
