@@ -45,8 +45,20 @@ def _runs(folder: Path, trials: int) -> list[tuple[str, str]]:
     return [(key, label) for key, label in run_labels(trials) if (folder / key / "metrics.json").is_file()]
 
 
+def _read(folder: Path, key: str) -> dict | None:
+    """The metrics.json of run folder ``folder/key`` (None where it has none)."""
+    path = folder / key / "metrics.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _toml(folder: Path, key: str) -> dict | None:
+    """The scenario.toml of run folder ``folder/key`` (None where it has none)."""
+    path = folder / key / "scenario.toml"
+    return tomllib.loads(path.read_text()) if path.is_file() else None
+
+
 def _scenario_line(folder: Path, key: str) -> str:
-    sc = tomllib.loads((folder / key / "scenario.toml").read_text())
+    sc = _toml(folder, key)
     ctrl = sc["controller"]
     sim = sc["simulation"]
     text = (
@@ -67,7 +79,7 @@ def write_report(folder: Path, *, trials: int) -> Path:
     """Write ``folder/report.md`` from the run folders and figures already in ``folder``."""
     folder = Path(folder)
     runs = _runs(folder, trials)
-    metrics = {key: json.loads((folder / key / "metrics.json").read_text()) for key, _ in runs}
+    metrics = {key: _read(folder, key) for key, _ in runs}
     lines = ["# Reproduction of Pajaziti & Kopacek (IFAC 1998)", ""]
     lines += [
         "Two planar 3-R arms hold a disc between their flat palms (docs/model.md). The object follows a straight-line",
@@ -101,12 +113,12 @@ def write_report(folder: Path, *, trials: int) -> Path:
         "",
     ]
     nn_keys = [k for k, _ in runs if k.startswith("nn-trial-")]
-    scenario = tomllib.loads((folder / nn_keys[-1] / "scenario.toml").read_text()) if nn_keys else None
+    scenario = _toml(folder, nn_keys[-1]) if nn_keys else None
     lines += _assessment(runs, metrics, claim_pos, claim_force, scenario)
     lines += _beyond_lines(folder, trials, metrics.get(f"nn-trial-{trials}"))
     lines += _mujoco_lines(folder, trials)
     lines += ["", "## Figures", ""]
-    first = tomllib.loads((folder / runs[0][0] / "scenario.toml").read_text()) if runs else None
+    first = _toml(folder, runs[0][0]) if runs else None
     hold = f"{first['simulation']['dt_ctrl'] * 1e3:g} ms" if first else "one control interval"
     for name, caption in FIGURES:
         caption = caption.format(hold=hold)
@@ -202,7 +214,7 @@ def _beyond_lines(folder: Path, trials: int, paper_nn: dict | None) -> list[str]
     if paper_nn is not None:
         out.append(_row(f"the paper's CT + NN, trial {trials} (above)",
                         _metric_cells(paper_nn) + [_yes(paper_nn["contact_held"])]))
-    beyond = {key: json.loads((folder / BEYOND / key / "metrics.json").read_text()) for key, _ in found}
+    beyond = {key: _read(folder / BEYOND, key) for key, _ in found}
     for key, label in found:
         m = beyond[key]
         out.append(_row(label, _metric_cells(m) + [_yes(m["contact_held"])]))
@@ -240,7 +252,7 @@ def _mujoco_lines(folder: Path, trials: int) -> list[str]:
     verdicts = []
     notes: list[str] = []
     for key, label in runs:
-        m = json.loads((folder / "mujoco" / key / "metrics.json").read_text())
+        m = _read(folder / "mujoco", key)
         slip = m["slip_distance"]
         loss = max(m["longest_contact_loss"].values())
         verdicts.append((label, m["contact_held"]))
@@ -287,8 +299,8 @@ def _friction_lines(folder: Path, runs: list[tuple[str, str]]) -> list[str]:
     ]
     lags, agree, total = [], 0, 0
     for key, label in pairs:
-        rigid = json.loads((folder / key / "metrics.json").read_text())
-        mj = json.loads((folder / "mujoco" / key / "metrics.json").read_text())
+        rigid = _read(folder, key)
+        mj = _read(folder / "mujoco", key)
         for row in friction_prediction(rigid, mj):
             total += 1
             agree += row["agree"]
@@ -452,16 +464,6 @@ def _spatial_setup(sc: dict, trials: int, learner: str, learner_sc: dict | None,
     return out
 
 
-def _read(folder: Path, key: str) -> dict | None:
-    path = folder / key / "metrics.json"
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
-def _toml(folder: Path, key: str) -> dict | None:
-    path = folder / key / "scenario.toml"
-    return tomllib.loads(path.read_text()) if path.is_file() else None
-
-
 def write_spatial_report(folder: Path, *, trials: int, learner: str) -> Path:
     """Write ``folder/report.md`` of the spatial reproduction from the run folders and figures in ``folder``."""
     folder = Path(folder)
@@ -591,10 +593,9 @@ def _spatial_claims(metrics: dict, sc: dict | None, trials: int, learner: str) -
                    "coordinates, the moments and shears whose desired value is 0 among them.")
     out += ["", "| run | position error / amplitude [%] | orientation error / turn [%] | "
             "internal-wrench error / squeeze [%] | grasp held |", "|---|---:|---:|---:|---|"]
-    for key, label in [("ct-perfect", "CT, perfect model"), ("ct-half", "CT, half model"),
-                       (f"nn-trial-{trials}", f"CT + NN, trial {trials}"),
-                       (f"{BEYOND}/{spatial_beyond_key(learner)}", f"CT + {learner.upper()}, trial {trials}")]:
-        m = metrics.get(key)
+    labels = dict(spatial_run_labels(trials, learner))
+    for key in ("ct-perfect", "ct-half", f"nn-trial-{trials}", f"{BEYOND}/{spatial_beyond_key(learner)}"):
+        label, m = labels[key], metrics.get(key)
         if m is None:
             continue
         pos = f"{m['max_position_error'] / amplitude[0] * 100:.2f}" if amplitude and amplitude[0] > 0 else "-"
