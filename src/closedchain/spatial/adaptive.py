@@ -639,7 +639,8 @@ def build(system: SpatialSystem) -> SpatialAdaptiveComputedTorque:
     law's posture task (``controller.kp_null``, ``kd_null``, the start pose) through their self-motion.
 
     Raises:
-        ScenarioError: for the internal-wrench PI loop, or an estimates file that cannot be read or does not fit.
+        ScenarioError: for the internal-wrench PI loop or the hold-aware form, or an estimates file that cannot be
+            read or does not fit.
     """
     cfg = system.scenario.controller.adaptive
     law = system.controller
@@ -647,6 +648,10 @@ def build(system: SpatialSystem) -> SpatialAdaptiveComputedTorque:
     if law.force_sensor:
         raise ScenarioError("controller.force_kp, controller.force_ki: spatial_computed_torque_adaptive has no "
                             "internal-wrench PI loop (its weld wrenches come from the adapted model); set both to 0")
+    hold = system.scenario.controller.hold
+    if hold != "sample":  # its reference twist and estimate update are built on the sample's state
+        raise ScenarioError(f"controller.hold: {hold!r} is not available with spatial_computed_torque_adaptive, whose "
+                            "law is taken at the sample; use 'sample'")
     names = parameter_names(est)
     initial = load_estimates(Path(cfg.initial), names) if cfg.initial else np.ones(len(names))
     lam_gain, k_gain = gain_pair(law.kp, law.kd)

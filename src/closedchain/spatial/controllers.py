@@ -11,7 +11,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..nn import Weights
-from ..scenario.load import ScenarioError
 from .adaptive import build as build_adaptive
 from .lewis import build as build_lewis
 from .ilc import build as build_ilc
@@ -26,20 +25,10 @@ def _law(system: SpatialSystem):
     return system.controller
 
 
-def _adaptive(system: SpatialSystem):
-    """The adaptive law, which is taken at the sample only: its reference twist and estimate update are built on the
-    sample's state (:mod:`closedchain.spatial.adaptive`)."""
-    hold = system.scenario.controller.hold
-    if hold != "sample":
-        raise ScenarioError(f"controller.hold: {hold!r} is not available with spatial_computed_torque_adaptive, whose "
-                            "law is taken at the sample; use 'sample'")
-    return build_adaptive(system)
-
-
 SPATIAL_CONTROLLERS: dict[str, Callable[[SpatialSystem], object]] = {
     "spatial_computed_torque": _law,
     "spatial_computed_torque_nn": build_nn,
-    "spatial_computed_torque_adaptive": _adaptive,
+    "spatial_computed_torque_adaptive": build_adaptive,
     "spatial_computed_torque_rc": build_rc,
     "spatial_computed_torque_lewis": build_lewis,
     "spatial_computed_torque_ilc": build_ilc,
